@@ -1,0 +1,3 @@
+from rowbag.cli import main
+
+main()

@@ -1,0 +1,24 @@
+"""``rowbag config``: print the full configuration (defaults, or a file overlaid on them)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from rowbag.config import config_schema, load_config
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("config")
+    def config_cmd(
+        config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML file overlaid on the defaults."),
+        schema: bool = typer.Option(False, "--schema", help="Print the JSON Schema of the configuration instead."),
+    ) -> None:
+        """Print the configuration as YAML (the thesis' defaults unless --config is given)."""
+        if schema:
+            typer.echo(json.dumps(config_schema(), indent=2))
+            return
+        typer.echo(load_config(config).to_yaml(), nl=False)

@@ -1,0 +1,39 @@
+"""Shared fixtures. Tests that need ``../shared`` (the surveyed Riseholme vineyard) skip cleanly
+when it is absent, as it is on a user's machine."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+SCHEMAS = REPO / "schemas"
+SAMPLE_DATA = REPO / "sample_data"
+
+
+@pytest.fixture(scope="session")
+def riseholme_dir() -> Path:
+    d = SHARED / "field" / "riseholme"
+    if not (d / "vines_latlon.csv").is_file():
+        pytest.skip("../shared/field/riseholme not available")
+    return d
+
+
+@pytest.fixture(scope="session")
+def schemas_dir() -> Path:
+    return SCHEMAS
+
+
+def load_schema(name: str) -> dict:
+    import json
+
+    return json.loads((SCHEMAS / name).read_text())
+
+
+def validate_against(instance: object, schema_name: str) -> None:
+    """Validate ``instance`` against ``schemas/<schema_name>`` (raises on mismatch)."""
+    import jsonschema
+
+    jsonschema.validate(instance, load_schema(schema_name))
