@@ -16,7 +16,7 @@ import typer
 from rowbag import __version__
 from rowbag.errors import RowbagError
 
-COMMANDS = ["config"]
+COMMANDS = ["config", "evaluate", "info", "replay", "viz", "simulate", "regress", "bench"]
 
 app = typer.Typer(
     name="rowbag",

@@ -210,7 +210,7 @@ class TargetDetection:
     """The closest target cluster in one RGB-D frame."""
 
     stamp: float
-    position_rover: tuple[float, float, float]  # centroid in base_link
+    position_rover: tuple[float, float, float]  # bounding-box centre in base_link
     position_odom: tuple[float, float, float]  # centroid in the odometry frame at image time
     extent: tuple[float, float, float]  # axis-aligned bounding box size (m)
     n_points: int

@@ -1,0 +1,42 @@
+"""``rowbag regress``: replay stored bags and compare with their expected summaries."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from rowbag.errors import ProcessingError
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("regress")
+    def regress_cmd(
+        directory: Path = typer.Argument(..., help="Directory of bags, each with BAG.expected.json next to it."),
+        update: bool = typer.Option(False, "--update", help="Rewrite the expected files from this replay (keeps tolerances)."),
+        create: bool = typer.Option(False, "--create", help="With --update: also create expectations for bags without one."),
+        jobs: int = typer.Option(0, "--jobs", "-j", help="Parallel processes (0 = CPU count)."),
+        out: Optional[Path] = typer.Option(None, "--out", "-o", help="Keep the replay outputs here (default: a temporary dir)."),
+    ) -> None:
+        """Exit 1 when a key figure moved beyond its tolerance or the config hash changed."""
+        from rich.console import Console
+
+        from rowbag.regress import differences_table, regress
+
+        console = Console()
+        if not console.is_terminal:  # CI logs: do not squeeze the table to 80 columns
+            console = Console(width=200)
+        outcomes, skipped = regress(directory, update=update, create=create and update, jobs=jobs, out=out)
+        for b in skipped:
+            console.print(f"{b.name}: no {b.name.rsplit('.', 1)[0]}.expected.json, skipped")
+        if update:
+            for o in outcomes:
+                console.print(f"{o.bag.name}: {'ERROR ' + o.error if o.error else 'wrote ' + o.expected_file.name}")
+        elif any(o.differences or o.error for o in outcomes):
+            console.print(differences_table(outcomes))
+        failed = [o for o in outcomes if o.failed]
+        if not update:
+            console.print(f"{len(outcomes) - len(failed)} of {len(outcomes)} bags match their expectations")
+        if failed:
+            raise ProcessingError(f"regression in {len(failed)} of {len(outcomes)} bags: {', '.join(o.bag.name for o in failed)}")

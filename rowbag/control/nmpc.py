@@ -1,0 +1,346 @@
+"""NMPC row-following controller (thesis 5.2.2): the OCP of rowbag.control.ocp, solved per frame.
+
+Real-time engineering: the NLP is built once (casadi SX, exact sparse Hessian) with all data as
+parameters; warm start from the previous solution shifted by one step and re-expressed in the new
+rover frame (primal, and the dynamics multipliers for IPOPT); obstacles pruned exactly (a point
+farther than R + v_max T_H from the rover can never constrain the horizon), ordered by distance to
+the expected path and screened per step (``obstacles_per_step`` nearest to the expected x_k; the
+result is verified against ALL points and re-solved, up to ``max_resolves`` times, when one is
+violated); iteration / CPU caps; a multi-start from swerve guesses when the first solve stops in
+front of an obstacle, needs slack, fails or hits the cap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from rowbag.config import NmpcConfig
+from rowbag.errors import ConfigError
+from rowbag.control import objective as obj
+from rowbag.control.ocp import Problem, build, weights_of
+from rowbag.control.unicycle import IDENTITY_STATE, NX, rk4_function, simulate, states_to_poses, to_frame_of
+from rowbag.types import ControlResult, Line, SolveStatus
+
+__all__ = ["NmpcController", "safe_command", "weights_of", "reach_radius"]
+
+DUMMY_OBSTACLE = (30.0, 30.0)  # padding slot: far (never active) but well scaled for the solver
+_OK_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+_CAP_STATUSES = {"Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded"}
+
+
+def reach_radius(cfg: NmpcConfig) -> float:
+    """Obstacles farther than this from the rover cannot violate eq. 5.12 within the horizon.
+
+    |p_k| <= v_max k dt for unit quaternions; 5 % + 5 cm covers RK4's intermediate stages.
+    """
+    return cfg.obstacle_radius + 1.05 * cfg.v_max * cfg.horizon * cfg.dt + 0.05
+
+
+def validate_inputs(lane_left: Line | None, lane_right: Line | None, obstacles, last_cmd) -> str | None:
+    """Return a reason string when the inputs cannot be used, else None."""
+    if lane_left is None or lane_right is None:
+        return "missing lane line"
+    vals = [lane_left.a, lane_left.b, lane_right.a, lane_right.b]
+    if not all(math.isfinite(float(v)) for v in vals):
+        return "non-finite lane line"
+    if lane_left.b <= lane_right.b:
+        return "left lane line is not left of the right one"
+    try:
+        if len(last_cmd) != 2 or not all(math.isfinite(float(v)) for v in last_cmd):
+            return "non-finite last command"
+        arr = np.asarray(obstacles, float)
+    except (TypeError, ValueError):
+        return "last command / obstacles not numeric"
+    if arr.size and (arr.ndim != 2 or arr.shape[1] < 2):
+        return f"obstacles must be (M, 2), got {arr.shape}"
+    if arr.size and not np.isfinite(arr[:, :2]).all():
+        return "non-finite obstacle point"
+    return None
+
+
+def relevant_obstacles(obstacles: np.ndarray, path_xy: np.ndarray, reach: float, max_count: int) -> np.ndarray:
+    """Obstacle points within ``reach`` of the rover, nearest to ``path_xy (K, 2)`` first, at most
+    ``max_count``. Ties keep the input order (stable sort), for determinism."""
+    pts = np.asarray(obstacles, float).reshape(-1, 2)
+    pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= reach]
+    if len(pts) == 0 or max_count <= 0:
+        return np.zeros((0, 2))
+    d = np.min(np.linalg.norm(pts[:, None, :] - path_xy[None, :, :], axis=2), axis=1)
+    return pts[np.argsort(d, kind="stable")[:max_count]]
+
+
+def screen_per_step(candidates: np.ndarray, paths_xy: np.ndarray, per_step: int) -> np.ndarray:
+    """``(per_step, N, 2)``: for each step k the ``per_step`` candidates nearest to the expected
+    x_k, padded with far-away dummies. ``paths_xy (N, 2 j)`` holds j expected paths side by side
+    (x, y, x, y, ...); a candidate's distance at step k is its distance to the nearest of them."""
+    n = len(paths_xy)
+    out = np.tile(np.asarray(DUMMY_OBSTACLE, float), (per_step, n, 1))
+    if len(candidates) and per_step:
+        pts = paths_xy.reshape(n, -1, 2)  # (N, j, 2)
+        d = np.linalg.norm(pts[:, :, None, :] - candidates[None, None], axis=3).min(axis=1)  # (N, M)
+        order = np.argsort(d, axis=1, kind="stable")[:, :per_step]  # (N, k)
+        k = order.shape[1]
+        out[:k] = np.transpose(candidates[order], (1, 0, 2))
+    return out
+
+
+def _slack_needed(path_xy: np.ndarray, candidates: np.ndarray, radius: float) -> np.ndarray:
+    """Per step the smallest s_k that makes eq. 5.12 (softened) hold: max(R^2 - d_min^2, 0)."""
+    if len(candidates) == 0:
+        return np.zeros(len(path_xy))
+    d = np.linalg.norm(path_xy[:, None, :] - candidates[None, :, :], axis=2).min(axis=1)
+    return np.maximum(radius**2 - d * d, 0.0)
+
+
+def obstacle_violation(path_xy: np.ndarray, candidates: np.ndarray, radius: float) -> np.ndarray:
+    """Per step max(R - d_min, 0) over ``candidates`` for states ``path_xy (N, 2)``."""
+    if len(candidates) == 0:
+        return np.zeros(len(path_xy))
+    d = np.linalg.norm(path_xy[:, None, :] - candidates[None, :, :], axis=2).min(axis=1)
+    return np.maximum(radius - d, 0.0)
+
+
+class NmpcController:
+    """``solve(lane_left, lane_right, obstacles (M, 2), last_cmd (v, w)) -> ControlResult``; never raises."""
+
+    def __init__(self, cfg: NmpcConfig | None = None):
+        self.cfg = cfg or NmpcConfig()
+        if self.cfg.solver not in ("fatrop", "ipopt"):
+            raise ConfigError(f"config key 'nmpc.solver' must be 'fatrop' or 'ipopt', got {self.cfg.solver!r}")
+        if self.cfg.backup_solver not in ("", "fatrop", "ipopt"):
+            raise ConfigError(f"config key 'nmpc.backup_solver' must be '', 'fatrop' or 'ipopt', got {self.cfg.backup_solver!r}")
+        if self.cfg.failure_mode not in ("stop", "decay"):
+            raise ConfigError(f"config key 'nmpc.failure_mode' must be 'stop' or 'decay', got {self.cfg.failure_mode!r}")
+        self._problems: dict[tuple[str, int], Problem] = {}
+        self._step = rk4_function(self.cfg.dt)
+        self._prev: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None] | None = None  # U, X, S, lam
+        self.last_failure: str | None = None  # why the last solve returned a safe command
+        self.last_attempts = 0  # solver starts used by the last solve (multi-start diagnostics)
+        self._detour_cooldown = 0  # frames to skip the "slow" multi-start trigger
+
+    # ------------------------------------------------------------------ public
+    def reset(self) -> None:
+        """Forget the warm start (new row, after fallback, after a jump in time)."""
+        self._prev = None
+        self._detour_cooldown = 0
+
+    def problem(self, per_step: int, solver: str | None = None) -> Problem:
+        """The NLP with ``per_step`` obstacle slots per step (0: no obstacle constraints, used
+        when no point is in reach: exact, and cheaper) for ``solver`` (default cfg.solver);
+        built on first use, then reused."""
+        solver = solver or self.cfg.solver
+        key = (solver, per_step)
+        if key not in self._problems:
+            self._problems[key] = build(dataclasses.replace(self.cfg, solver=solver), per_step)
+        return self._problems[key]
+
+    def warm_up(self) -> None:
+        """Build the NLPs of the first attempt now (avoids a slow first solve in timing loops)."""
+        self.problem(self.cfg.obstacles_per_step)
+        self.problem(0)
+        if self.cfg.backup_solver:
+            self.problem(self.cfg.obstacles_per_step, self.cfg.backup_solver)
+
+    def solve(self, lane_left: Line | None, lane_right: Line | None, obstacles=None, last_cmd=(0.0, 0.0)) -> ControlResult:
+        t0 = time.perf_counter()
+        obstacles = np.zeros((0, 2)) if obstacles is None else obstacles
+        reason = validate_inputs(lane_left, lane_right, obstacles, last_cmd)
+        self.last_failure = reason
+        if reason is not None:
+            self._prev = None
+            return self._safe(SolveStatus.BAD_INPUT, last_cmd, t0)
+        try:
+            pts = np.asarray(obstacles, float)
+            pts = pts[:, :2] if pts.size else np.zeros((0, 2))
+            return self._solve(lane_left, lane_right, pts, (float(last_cmd[0]), float(last_cmd[1])), t0)
+        except Exception as exc:  # noqa: BLE001 - contract: a solver error yields a safe command
+            self._prev = None
+            self.last_failure = f"solver error: {exc}".splitlines()[0]
+            return self._safe(SolveStatus.FAILED, last_cmd, t0)
+
+    # ------------------------------------------------------------------ internals
+    def _initial_guess(self, last_cmd: tuple[float, float]):
+        """(U, X, S), dynamics multipliers: the previous solution shifted by one step and
+        expressed in the new rover frame, else a rollout of the last command."""
+        cfg, n = self.cfg, self.cfg.horizon
+        if cfg.warm_start and self._prev is not None:
+            U, X, S, lam = self._prev
+            U = np.column_stack([U[:, 1:], U[:, -1:]])
+            X = to_frame_of(X.T, X[:, 0]).T  # new frame = predicted pose after one step
+            X = np.column_stack([X[:, 1:], np.asarray(self._step(X[:, -1], U[:, -1])).reshape(NX, 1)])
+            S = np.concatenate([S[1:], S[-1:]])
+            if lam is not None:
+                lam = lam.reshape(n, NX)
+                lam = np.vstack([lam[1:], lam[-1:]]).ravel()
+            return (U, X, S), lam
+        v0 = float(np.clip(last_cmd[0], cfg.v_min, cfg.v_max))
+        w0 = float(np.clip(last_cmd[1], -cfg.w_max, cfg.w_max))
+        U = np.tile([[v0], [w0]], (1, n))
+        return (U, simulate(IDENTITY_STATE, U.T, cfg.dt)[1:].T, np.zeros(n)), None
+
+    def _detour_guesses(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Cold guesses that swerve left / right then straighten (for a blocked lane), and
+        standing still (feasible whenever no point is within R now, so the solver starts
+        outside every obstacle)."""
+        cfg, n = self.cfg, self.cfg.horizon
+        still = np.zeros((2, n))
+        out = []
+        for sign in (1.0, -1.0):
+            w = np.where(np.arange(n) < n // 2, sign, -sign) * cfg.detour_turn_rate
+            U = np.vstack([np.full(n, cfg.v_max), np.clip(w, -cfg.w_max, cfg.w_max)])
+            out.append((U, simulate(IDENTITY_STATE, U.T, cfg.dt)[1:].T, np.zeros(n)))
+        out.append((still, simulate(IDENTITY_STATE, still.T, cfg.dt)[1:].T, np.zeros(n)))
+        return out
+
+    def _solve(self, lane_left: Line, lane_right: Line, obstacles: np.ndarray, last_cmd, t0: float) -> ControlResult:
+        cfg = self.cfg
+        guess, lam = self._initial_guess(last_cmd)
+        path0 = np.vstack([[0.0, 0.0], guess[1][:2].T])
+        cand = relevant_obstacles(obstacles, path0, reach_radius(cfg), cfg.max_obstacles)
+        lane_p = [lane_left.a, lane_left.b, lane_right.a, lane_right.b, *last_cmd]
+        self.last_attempts = 1
+        best = self._attempt(cfg.solver, lane_p, cand, guess, lam)
+        iterations = best["iterations"]
+        # Multi-start against two local minima of the non-convex OCP: stopping in front of an
+        # obstacle (plan travels less than detour_trigger of v_max T_H) and driving through it on
+        # the slack (from a guess that crosses the cluster). Then also solve from swerve-left /
+        # right and standing-still guesses and keep the lowest objective (eq. 5.13 + slack).
+        # A failed or capped first attempt (e.g. a cold guess through a cluster) also triggers it.
+        # If the best is still failed / capped / on the slack, the backup solver (IPOPT, more
+        # robust than fatrop on the slackened problem) repeats the warm guess and the multi-start.
+        if len(cand) and cfg.detour_trigger > 0:
+            travel = float(np.hypot(*best["states"][-1, :2])) if best["ok"] else 0.0
+            slow = travel < cfg.detour_trigger * cfg.v_max * cfg.horizon * cfg.dt
+            if slow and not _doubtful(best) and self._detour_cooldown > 0:
+                self._detour_cooldown -= 1  # the last swerve attempts lost to the warm start
+            elif _doubtful(best) or slow:
+                # standing still only helps a first result that is doubtful, not merely slow
+                first = best
+                guesses = self._detour_guesses()[: None if _doubtful(best) else 2]
+                best, its = self._best_of(cfg.solver, lane_p, cand, guesses, best, t0)
+                iterations += its
+                self._detour_cooldown = cfg.detour_cooldown if best is first else 0
+        if _doubtful(best) and cfg.backup_solver and cfg.backup_solver != cfg.solver:
+            starts = [guess, *self._detour_guesses()] if len(cand) else [guess]
+            best, its = self._best_of(cfg.backup_solver, lane_p, cand, starts, best, t0)
+            iterations += its
+        if not best["ok"]:
+            self._prev = None
+            self.last_failure = "solver did not converge"
+            return self._safe(SolveStatus.FAILED, last_cmd, t0, iterations=iterations)
+        U, X, S = best["uxs"]
+        self._prev = (U, X, S, best["lam"])
+        return ControlResult(
+            v=float(U[0, 0]),
+            w=float(U[1, 0]),
+            status=best["status"],
+            iterations=iterations,
+            solve_ms=(time.perf_counter() - t0) * 1e3,
+            objective=best["f"],
+            predicted=states_to_poses(best["states"]),
+            controls=U.T.copy(),
+            source="nmpc",
+        )
+
+    def _best_of(self, solver: str, lane_p: list, cand: np.ndarray, guesses: list, best: dict, t0: float) -> tuple[dict, int]:
+        """The lowest-objective result among ``best`` and solves from each of ``guesses``, as far
+        as the per-frame ``time_budget`` allows (counted from ``t0``)."""
+        iterations = 0
+        for g in guesses:
+            if self.cfg.time_budget > 0 and time.perf_counter() - t0 > self.cfg.time_budget:
+                break
+            self.last_attempts += 1
+            alt = self._attempt(solver, lane_p, cand, g, None)
+            iterations += alt["iterations"]
+            if alt["ok"] and (not best["ok"] or alt["f"] < best["f"] - 1e-9):
+                best = alt
+        return best, iterations
+
+    def _attempt(self, solver: str, lane_p: list, cand: np.ndarray, guess, lam_dyn: np.ndarray | None) -> dict:
+        """Solve from ``guess`` (U, X, S) with screening + verification (module docstring)."""
+        cfg, n = self.cfg, self.cfg.horizon
+        path = guess[1][:2].T  # expected x_1..x_N
+        z0, iterations = guess, 0
+        for attempt in range(cfg.max_resolves + 1):
+            # re-solves double the slots per step and screen around old and new path together
+            per_step = cfg.obstacles_per_step * 2**attempt if len(cand) else 0
+            prob = self.problem(per_step, solver)
+            z0 = prob.pack(*z0, lane_p[4:6])
+            screened = screen_per_step(cand, path, per_step)  # (K, N, 2)
+            p = np.concatenate([lane_p, screened[:, :, 0].T.ravel(), screened[:, :, 1].T.ravel()])
+            args = dict(x0=z0, p=p, lbx=prob.lbx, ubx=prob.ubx, lbg=prob.lbg, ubg=prob.ubg)
+            if lam_dyn is not None and prob.dual_warm_start:
+                args["lam_g0"] = np.concatenate([lam_dyn, np.zeros(per_step * n)])
+            try:
+                sol = prob.solver(**args)
+            except RuntimeError:  # casadi raises on solver-internal errors: a failed attempt
+                return {"ok": False, "iterations": iterations}
+            stats = prob.solver.stats()
+            iterations += _iterations(stats)
+            z = np.asarray(sol["x"]).ravel()
+            status = _status_of(stats, cfg.max_iter)
+            if status is SolveStatus.FAILED or not np.isfinite(z).all():
+                return {"ok": False, "iterations": iterations}
+            U, X, S = prob.unpack(z)
+            # interior-point iterates may sit ~1e-8 outside the input bounds: clip them
+            U = np.vstack([np.clip(U[0], cfg.v_min, cfg.v_max), np.clip(U[1], -cfg.w_max, cfg.w_max)])
+            # Predicted trajectory = the discrete model driven by the returned controls (equal to
+            # the multiple-shooting states at convergence; consistent even for a capped iterate).
+            states = simulate(IDENTITY_STATE, U.T, cfg.dt)
+            new_path = states[1:, :2]
+            lam_dyn = np.asarray(sol["lam_g"]).ravel()[: NX * n] if prob.dual_warm_start else None
+            # Accept when no point outside the screened set is violated beyond what the slack
+            # already admits (points already within R are handled by the slack, not re-solved).
+            allowed = np.sqrt(np.maximum(cfg.obstacle_radius**2 - S, 0.0))
+            missed = obstacle_violation(new_path, cand, cfg.obstacle_radius) > (cfg.obstacle_radius - allowed) + 1e-3
+            if not missed.any():
+                break
+            z0, path = (U, X, S), np.concatenate([path, new_path], axis=1)
+        # Reported objective: eq. 5.13 of the returned controls and their rollout (the numpy twin
+        # of the OCP cost) plus the slack penalty actually needed; the solver's f differs by ~mu.
+        slack = float(np.sum(_slack_needed(new_path, cand, cfg.obstacle_radius)))
+        f = obj.objective(states.T, U, lane_p[4:6], obj.Lanes(*lane_p[:4]), weights_of(cfg)) + cfg.slack_weight * slack
+        return {"ok": True, "iterations": iterations, "uxs": (U, X, S), "lam": lam_dyn, "f": float(f), "slack": slack,
+                "states": states, "status": status}
+
+    def _safe(self, status: SolveStatus, last_cmd, t0: float, iterations: int = 0) -> ControlResult:
+        v, w = safe_command(self.cfg, last_cmd)
+        return ControlResult(v=v, w=w, status=status, iterations=iterations, solve_ms=(time.perf_counter() - t0) * 1e3, source="safe")
+
+
+def safe_command(cfg: NmpcConfig, last_cmd) -> tuple[float, float]:
+    """Command after a failed solve: stop, or the last command decayed (config ``failure_mode``)."""
+    try:
+        v, w = float(last_cmd[0]), float(last_cmd[1])
+    except (TypeError, ValueError, IndexError):
+        return 0.0, 0.0
+    if cfg.failure_mode != "decay" or not (math.isfinite(v) and math.isfinite(w)):
+        return 0.0, 0.0
+    v = float(np.clip(v * cfg.decay, cfg.v_min, cfg.v_max))
+    w = float(np.clip(w * cfg.decay, -cfg.w_max, cfg.w_max))
+    return v, w
+
+
+def _doubtful(result: dict) -> bool:
+    """A result worth another start: failed, capped, or paying slack."""
+    return not result["ok"] or result["status"] is SolveStatus.MAX_ITER or result["slack"] > 1e-6
+
+
+def _iterations(stats: dict) -> int:
+    return int(stats.get("iter_count", 0) or 0)
+
+
+def _status_of(stats: dict, cap: int) -> SolveStatus:
+    """Map the solver's return status (IPOPT strings, fatrop codes) to SolveStatus."""
+    rs = str(stats.get("return_status", ""))
+    if stats.get("success") or rs in _OK_STATUSES:
+        return SolveStatus.OK
+    if rs in _CAP_STATUSES or stats.get("unified_return_status") == "SOLVER_RET_LIMITED" or (
+        rs == "1" and stats.get("iter_count", 0) >= cap  # fatrop: code 1 at the iteration cap
+    ):
+        return SolveStatus.MAX_ITER
+    return SolveStatus.FAILED

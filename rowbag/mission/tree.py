@@ -1,0 +1,489 @@
+"""The mission behaviour tree of thesis Fig. 5.3 (py_trees).
+
+    Root (Parallel)
+    ├── Topics2BB            inputs of this frame → blackboard; row frame, last good lane centre,
+    │                        "rows absent since" bookkeeping
+    └── Tasks (Sequence, memory)
+        ├── Start?           waits (v = w = 0) for the start topic or the first usable frame
+        ├── FailureIsSuccess
+        │   └── Move or be cancelled (Selector, no memory)
+        │       ├── Cancel?  SUCCESS once the cancel variable is set (pre-empts Navigate?)
+        │       └── Navigate? (Selector, no memory)
+        │           ├── End of row?    SUCCESS when rows were absent for a distance or a time
+        │           ├── SuccessIsFailure   ← the decorator that resumes the row after a target
+        │           │   └── Target (Sequence, memory): select → approach → pause → mark done
+        │           ├── Row navigation     NMPC on the lane lines (coasts while rows are absent,
+        │           │                      holds still during a short misaligned blip)
+        │           └── Fallback           FallbackController to the last good lane centre
+        └── Idle             v = w = 0 forever; state "idle" | "cancelled" | "failed"
+
+One ``Mission.tick(MissionInput)`` per point-cloud frame. The command of the frame is the one the
+active leaf produced (``MissionOutput.control``). The controllers are injected, so the tree runs
+with the real NMPC / fallback or with test doubles.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+import weakref
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import py_trees
+from py_trees.common import Access, ParallelPolicy, Status
+
+from rowbag.config import MissionConfig
+from rowbag.control.fallback import lane_centre_pose
+from rowbag.mission.approach import RowFrame
+from rowbag.mission.events import EventLog
+from rowbag.mission.tracker import TargetTracker
+from rowbag.types import ControlResult, Line, Pose2D, RowResult, RowStatus, SolveStatus, Target
+
+# Row statuses meaning "no row in view" (end of row / open field / no data): the rover coasts
+# straight and the end-of-row counters run. The others (misaligned, too narrow) trigger fallback.
+ABSENT = frozenset({RowStatus.EMPTY, RowStatus.NO_DATA})
+
+
+class RowController(Protocol):
+    def solve(
+        self, lane_left: Line, lane_right: Line, obstacles: np.ndarray, last_cmd: tuple[float, float]
+    ) -> ControlResult: ...
+
+    def reset(self) -> None: ...
+
+
+class RecoveryController(Protocol):
+    @property
+    def failed(self) -> bool: ...
+
+    def start(self, goal: Pose2D, now: Pose2D, stamp: float | None = None) -> None: ...
+
+    def step(self, now: Pose2D, stamp: float | None = None) -> tuple[float, float, bool]: ...
+
+    def cancel(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class MissionInput:
+    """What one frame brings to the tree."""
+
+    stamp: float
+    row: RowResult
+    pose: Pose2D | None  # odometry pose at the frame's stamp (interpolated), None if unknown
+
+
+@dataclass
+class MissionOutput:
+    control: ControlResult
+    state: str
+    control_ms: float = 0.0  # wall time spent in the controllers this tick
+
+
+def command(v: float, w: float, source: str) -> ControlResult:
+    """A fixed command not produced by a solver (pause, idle, coast, fallback)."""
+    return ControlResult(v=float(v), w=float(w), status=SolveStatus.OK, source=source)
+
+
+@dataclass
+class _Memory:
+    """Frame-to-frame state shared by the leaves (services and bookkeeping, not topic data)."""
+
+    cfg: MissionConfig
+    nmpc: RowController
+    fallback: RecoveryController
+    tracker: TargetTracker
+    events: EventLog
+    wait_for_start: bool
+    started: bool = False
+    row_frame: RowFrame | None = None
+    last_good_goal: Pose2D | None = None  # last good lane centre, odometry frame
+    absent_since: float | None = None  # stamp of the first frame of the current absent run
+    absent_distance: float = 0.0  # path length travelled since then
+    absent_last_pose: Pose2D | None = None
+    unusable_since: float | None = None  # first frame of the current misaligned / too-narrow run
+    row_ok: bool = False  # this frame's lane lines can be driven on (usable, heading along the row)
+    nmpc_stale: bool = False  # another branch commanded since the last NMPC solve → reset it
+    last_cmd: tuple[float, float] = (0.0, 0.0)
+    last_row_v: float = 0.0  # last NMPC forward speed, used to coast through absent frames
+    target_id: int | None = None  # the target the target branch is working on
+    outcome: str = ""  # "end_of_row" | "cancelled" | "failed"
+    control_ms: float = 0.0
+    output: MissionOutput | None = None
+
+    def set_output(self, control: ControlResult, state: str) -> None:
+        self.output = MissionOutput(control, state)
+        self.last_cmd = (control.v, control.w)
+        if control.source in ("pause", "fallback", "idle"):
+            self.nmpc_stale = True
+
+    def heading_ok(self, pose: Pose2D | None) -> bool:
+        """The rover faces along the row frame (always true before the frame is fixed)."""
+        if self.row_frame is None or pose is None:
+            return True
+        err = math.remainder(pose.yaw - self.row_frame.heading, 2.0 * math.pi)
+        return abs(err) <= math.radians(self.cfg.max_heading_error_deg)
+
+    def target(self, target_id: int | None) -> Target | None:
+        return next((t for t in self.tracker.targets if t.id == target_id), None)
+
+
+class _Leaf(py_trees.behaviour.Behaviour):
+    """A behaviour with the mission memory and read/write access to the frame's blackboard."""
+
+    KEYS = ("stamp", "row", "pose", "start", "cancel")
+
+    def __init__(self, name: str, mem: _Memory, namespace: str) -> None:
+        super().__init__(name)
+        self.mem = mem
+        self.bb = self.attach_blackboard_client(name=name, namespace=namespace)
+        for key in self.KEYS:
+            self.bb.register_key(key, access=Access.WRITE)
+
+    def drive_row(self) -> ControlResult | None:
+        """NMPC on usable lane lines; coast straight on while rows are absent; hold still during a
+        short misaligned / too-narrow blip; None (→ fallback) otherwise."""
+        row: RowResult = self.bb.row
+        mem = self.mem
+        if mem.row_ok:
+            if mem.nmpc_stale:
+                mem.nmpc.reset()
+                mem.nmpc_stale = False
+            t0 = time.perf_counter()
+            result = mem.nmpc.solve(row.lane_left, row.lane_right, row.obstacles, mem.last_cmd)
+            mem.control_ms += (time.perf_counter() - t0) * 1e3
+            mem.last_row_v = result.v
+            return result
+        if row.status in ABSENT and mem.last_good_goal is not None:
+            return command(mem.last_row_v, 0.0, "coast")
+        if mem.unusable_since is not None and self.bb.stamp - mem.unusable_since < mem.cfg.fallback_after_s:
+            return command(0.0, 0.0, "hold")
+        return None
+
+
+class Topics2BB(_Leaf):
+    """Writes the frame's inputs to the blackboard and keeps the row bookkeeping."""
+
+    def __init__(self, name: str, mem: _Memory, namespace: str) -> None:
+        super().__init__(name, mem, namespace)
+        self.pending: MissionInput | None = None
+        self.bb.start = False
+        self.bb.cancel = False
+
+    def update(self) -> Status:
+        inp, mem = self.pending, self.mem
+        if inp is None:
+            raise RuntimeError("Topics2BB ticked outside Mission.tick")
+        self.bb.stamp, self.bb.row, self.bb.pose = inp.stamp, inp.row, inp.pose
+        row, pose = inp.row, inp.pose
+        has_lines = row.status.usable and row.lane_left is not None and row.lane_right is not None
+        mem.row_ok = has_lines and mem.heading_ok(pose)
+        if pose is not None and mem.row_ok:
+            mem.last_good_goal = lane_centre_pose(row.lane_left, row.lane_right, pose)
+            if mem.started and mem.row_frame is None:
+                mem.row_frame = RowFrame.at_row_start(pose, row.lane_left, row.lane_right)
+        if row.status in ABSENT:
+            if mem.absent_since is None:
+                mem.absent_since, mem.absent_distance = inp.stamp, 0.0
+            elif pose is not None and mem.absent_last_pose is not None:
+                mem.absent_distance += math.hypot(pose.x - mem.absent_last_pose.x, pose.y - mem.absent_last_pose.y)
+            mem.absent_last_pose = pose
+        else:
+            mem.absent_since, mem.absent_distance, mem.absent_last_pose = None, 0.0, None
+        if mem.row_ok or row.status in ABSENT:
+            mem.unusable_since = None
+        elif mem.unusable_since is None:
+            mem.unusable_since = inp.stamp
+        return Status.SUCCESS
+
+
+class WaitForStart(_Leaf):
+    def update(self) -> Status:
+        row: RowResult = self.bb.row
+        if self.bb.start or (not self.mem.wait_for_start and row.status.usable):
+            mem = self.mem
+            mem.started = True
+            pose = self.bb.pose
+            if pose is not None and row.status.usable and row.lane_left is not None and row.lane_right is not None:
+                mem.row_frame = RowFrame.at_row_start(pose, row.lane_left, row.lane_right)
+            mem.events.emit(self.bb.stamp, "start", trigger="topic" if self.bb.start else "first_usable_frame")
+            return Status.SUCCESS
+        self.mem.set_output(command(0.0, 0.0, "idle"), "waiting")
+        return Status.RUNNING
+
+
+class CancelRequested(_Leaf):
+    """SUCCESS once the cancel variable is set: the selector then invalidates Navigate?."""
+
+    def update(self) -> Status:
+        if not self.bb.cancel:
+            return Status.FAILURE
+        self.mem.outcome = "cancelled"
+        self.mem.events.emit(self.bb.stamp, "cancel")
+        return Status.SUCCESS
+
+
+class EndOfRow(_Leaf):
+    def update(self) -> Status:
+        mem, cfg = self.mem, self.mem.cfg
+        if mem.absent_since is None:
+            return Status.FAILURE
+        elapsed = self.bb.stamp - mem.absent_since
+        if elapsed < cfg.end_of_row_time and mem.absent_distance < cfg.end_of_row_distance:
+            return Status.FAILURE
+        mem.outcome = "end_of_row"
+        mem.events.emit(self.bb.stamp, "end_of_row", absent_s=round(elapsed, 6), absent_m=round(mem.absent_distance, 6))
+        return Status.SUCCESS
+
+
+class SelectTarget(_Leaf):
+    """SUCCESS with the nearest-ahead target not yet approached, within the lateral limit."""
+
+    def update(self) -> Status:
+        mem, pose = self.mem, self.bb.pose
+        if mem.row_frame is None or pose is None:
+            return Status.FAILURE
+        best, best_x = None, math.inf
+        for t in mem.tracker.targets:
+            if t.approached:
+                continue
+            x, y = mem.row_frame.to_row(t.position_odom[0], t.position_odom[1])
+            if abs(y) <= mem.cfg.target_max_lateral and x < best_x:
+                best, best_x = t, x
+        if best is None:
+            return Status.FAILURE
+        mem.target_id = best.id
+        return Status.SUCCESS
+
+
+class Approach(_Leaf):
+    """Drives the row until x_rover >= x_target (+ offset) in the row frame (thesis 5.3)."""
+
+    def update(self) -> Status:
+        mem, pose = self.mem, self.bb.pose
+        target = mem.target(mem.target_id)
+        if target is None or pose is None or mem.row_frame is None:
+            return Status.FAILURE
+        xy = (target.position_odom[0], target.position_odom[1])
+        if mem.row_frame.reached(pose, xy, mem.cfg.reach_offset):
+            x_rover = mem.row_frame.to_row(pose.x, pose.y)[0]
+            x_target = mem.row_frame.to_row(*xy)[0]
+            mem.events.emit(self.bb.stamp, "target_reached", id=target.id, x_rover=round(x_rover, 6), x_target=round(x_target, 6))
+            return Status.SUCCESS
+        result = self.drive_row()
+        if result is None:
+            return Status.FAILURE  # rows unusable: the fallback branch takes over this frame
+        mem.set_output(result, "approaching")
+        return Status.RUNNING
+
+
+class Pause(_Leaf):
+    """v = w = 0 for ``mission.pause_s`` seconds of frame time."""
+
+    def __init__(self, name: str, mem: _Memory, namespace: str) -> None:
+        super().__init__(name, mem, namespace)
+        self.t0: float | None = None
+
+    def initialise(self) -> None:
+        self.t0 = self.bb.stamp
+        self.mem.events.emit(self.t0, "pause_start", id=self.mem.target_id)
+
+    def update(self) -> Status:
+        if self.t0 is not None and self.bb.stamp - self.t0 >= self.mem.cfg.pause_s:
+            self.mem.events.emit(self.bb.stamp, "pause_end", id=self.mem.target_id)
+            self.t0 = None
+            return Status.SUCCESS
+        self.mem.set_output(command(0.0, 0.0, "pause"), "paused")
+        return Status.RUNNING
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status == Status.INVALID and self.t0 is not None:  # interrupted (cancel)
+            self.mem.events.emit(self.bb.stamp, "pause_end", id=self.mem.target_id, interrupted=True)
+            self.t0 = None
+
+
+class MarkDone(_Leaf):
+    def update(self) -> Status:
+        target = self.mem.target(self.mem.target_id)
+        if target is None:
+            return Status.FAILURE
+        target.approached = True
+        self.mem.target_id = None
+        return Status.SUCCESS
+
+
+class RowNavigation(_Leaf):
+    def update(self) -> Status:
+        result = self.drive_row()
+        if result is None:
+            return Status.FAILURE
+        self.mem.set_output(result, "navigating")
+        return Status.RUNNING
+
+
+class Fallback(_Leaf):
+    """Back to the last good lane centre and re-align (thesis 5.1), then hold still until rows are
+    usable. FAILURE (mission failure) without a goal or pose, on the controller's timeout, or
+    when rows stay unusable for ``mission.recovery_wait_s`` after the manoeuvre."""
+
+    def __init__(self, name: str, mem: _Memory, namespace: str) -> None:
+        super().__init__(name, mem, namespace)
+        self.t0: float | None = None  # stamp the manoeuvre started (None when not manoeuvring)
+        self.finished = False  # manoeuvre done, waiting for usable rows
+        self.t_done = 0.0
+
+    def initialise(self) -> None:
+        self.t0, self.finished = None, False
+
+    def _fail(self, reason: str) -> Status:
+        mem = self.mem
+        if self.t0 is not None:
+            mem.events.emit(self.bb.stamp, "fallback_end", reason=reason)
+            self.t0 = None
+        mem.outcome = "failed"
+        mem.events.emit(self.bb.stamp, "failure", reason=reason)
+        return Status.FAILURE
+
+    def update(self) -> Status:
+        mem, pose = self.mem, self.bb.pose
+        if pose is None:
+            return self._fail("no odometry for the fallback")
+        if self.finished:
+            if self.bb.stamp - self.t_done > mem.cfg.recovery_wait_s:
+                return self._fail("rows still unusable after the fallback manoeuvre")
+            mem.set_output(command(0.0, 0.0, "fallback"), "fallback")
+            return Status.RUNNING
+        if self.t0 is None:
+            if mem.last_good_goal is None:
+                return self._fail("no lane centre seen yet to fall back to")
+            mem.fallback.start(mem.last_good_goal, pose, self.bb.stamp)
+            self.t0 = self.bb.stamp
+            goal = mem.last_good_goal
+            mem.events.emit(self.t0, "fallback_start", status=self.bb.row.status.value, heading_ok=mem.heading_ok(pose), goal=[round(goal.x, 6), round(goal.y, 6), round(goal.yaw, 6)])
+        t0 = time.perf_counter()
+        v, w, done = mem.fallback.step(pose, self.bb.stamp)
+        mem.control_ms += (time.perf_counter() - t0) * 1e3
+        if mem.fallback.failed:
+            return self._fail("fallback timeout")
+        if done:
+            mem.events.emit(self.bb.stamp, "fallback_end", reason="done")
+            self.t0, self.finished, self.t_done = None, True, self.bb.stamp
+        mem.set_output(command(v, w, "fallback"), "fallback")
+        return Status.RUNNING
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status == Status.INVALID and self.t0 is not None:  # pre-empted
+            reason = "cancelled" if self.mem.outcome == "cancelled" else "rows_seen"
+            self.mem.fallback.cancel()
+            self.mem.events.emit(self.bb.stamp, "fallback_end", reason=reason)
+            self.t0 = None
+        if new_status == Status.INVALID:
+            self.finished = False
+
+
+class Idle(_Leaf):
+    STATES = {"end_of_row": "idle", "cancelled": "cancelled", "failed": "failed"}
+
+    def update(self) -> Status:
+        self.mem.set_output(command(0.0, 0.0, "idle"), self.STATES.get(self.mem.outcome, "idle"))
+        return Status.RUNNING
+
+
+_namespaces = itertools.count(1)
+
+
+def _unregister(clients: list[py_trees.blackboard.Client]) -> None:
+    for client in clients:
+        client.unregister(clear=True)
+
+
+class Mission:
+    """The behaviour tree plus its memory; one ``tick`` per frame."""
+
+    def __init__(
+        self,
+        cfg: MissionConfig,
+        nmpc: RowController,
+        fallback: RecoveryController,
+        tracker: TargetTracker,
+        events: EventLog | None = None,
+        wait_for_start: bool | None = None,
+    ) -> None:
+        self.mem = _Memory(
+            cfg=cfg,
+            nmpc=nmpc,
+            fallback=fallback,
+            tracker=tracker,
+            events=events if events is not None else EventLog(),
+            wait_for_start=cfg.start_on_topic if wait_for_start is None else wait_for_start,
+        )
+        ns = f"/rowbag_mission_{next(_namespaces)}"  # one blackboard namespace per mission
+        self.namespace = ns
+        m = self.mem
+        self._topics = Topics2BB("Topics2BB", m, ns)
+        target = py_trees.composites.Sequence(
+            "Target",
+            memory=True,
+            children=[SelectTarget("Target not approached?", m, ns), Approach("Approach", m, ns), Pause("Pause", m, ns), MarkDone("Mark done", m, ns)],
+        )
+        navigate = py_trees.composites.Selector(
+            "Navigate?",
+            memory=False,
+            children=[
+                EndOfRow("End of row?", m, ns),
+                py_trees.decorators.SuccessIsFailure("Resume row", target),
+                RowNavigation("Row navigation", m, ns),
+                Fallback("Fallback", m, ns),
+            ],
+        )
+        move = py_trees.composites.Selector("Move or be cancelled", memory=False, children=[CancelRequested("Cancel?", m, ns), navigate])
+        tasks = py_trees.composites.Sequence(
+            "Tasks",
+            memory=True,
+            children=[WaitForStart("Start?", m, ns), py_trees.decorators.FailureIsSuccess("Mission over", move), Idle("Idle", m, ns)],
+        )
+        self.root = py_trees.composites.Parallel(
+            "Root", policy=ParallelPolicy.SuccessOnAll(synchronise=False), children=[self._topics, tasks]
+        )
+        self.root.setup_with_descendants()
+        self._bb = self._topics.bb
+        # py_trees' blackboard is process-global: drop this mission's keys when it is collected
+        clients = [b.bb for b in self.root.iterate() if isinstance(b, _Leaf)]
+        self._finalizer = weakref.finalize(self, _unregister, clients)
+
+    def close(self) -> None:
+        """Remove this mission's variables from the (process-global) blackboard now."""
+        self._finalizer()
+
+    @property
+    def events(self) -> EventLog:
+        return self.mem.events
+
+    @property
+    def state(self) -> str:
+        return self.mem.output.state if self.mem.output is not None else "waiting"
+
+    def request_start(self) -> None:
+        """The start topic fired (latched until the mission starts)."""
+        self._bb.start = True
+
+    def request_cancel(self) -> None:
+        """The cancel topic fired (latched)."""
+        self._bb.cancel = True
+
+    def tick(self, inp: MissionInput) -> MissionOutput:
+        self._topics.pending = inp
+        self.mem.control_ms = 0.0
+        self.mem.output = None
+        self.root.tick_once()
+        out = self.mem.output
+        if out is None:  # every path through the tree sets an output; guard against a silent stop
+            out = MissionOutput(command(0.0, 0.0, "safe"), "failed")
+        out.control_ms = self.mem.control_ms
+        return out
+
+    def ascii(self) -> str:
+        """The tree as text (py_trees.display)."""
+        return py_trees.display.ascii_tree(self.root)

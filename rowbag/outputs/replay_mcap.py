@@ -1,0 +1,99 @@
+"""``replay.mcap``: rowbag's outputs as ROS 2 messages on the recorded time line, to overlay
+on the original bag in Foxglove / RViz. Lines, obstacles and the predicted path are in the
+rover frame (``base_link``) at the cloud stamp; targets in the odometry frame."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rowbag.io import messages as m
+from rowbag.io.mcap_writer import McapWriter
+
+TOPIC_CMD = "/rowbag/cmd_vel"
+TOPIC_ROWS = "/rowbag/rows"
+TOPIC_OBSTACLES = "/rowbag/obstacles"
+TOPIC_PATH = "/rowbag/nmpc/predicted"
+TOPIC_TARGETS = "/rowbag/targets"
+
+_LINE = m.MARKER_TYPES["line_strip"]
+_COLORS = {"left": (0.1, 0.4, 1.0, 1.0), "right": (1.0, 0.3, 0.1, 1.0),
+           "lane_left": (0.4, 0.8, 1.0, 1.0), "lane_right": (1.0, 0.7, 0.3, 1.0)}
+
+
+def line_points(line: Any, x_max: float, n: int = 2) -> np.ndarray:
+    """(n, 2) points of ``y = a x + b`` for x in [0, x_max]."""
+    x = np.linspace(0.0, x_max, n)
+    return np.column_stack([x, line.a * x + line.b])
+
+
+class ReplayMcapWriter:
+    def __init__(self, path: str | Path, base_frame: str = "base_link", odom_frame: str = "odom",
+                 line_length: float = 5.0) -> None:
+        self._w = McapWriter(path)
+        self.base_frame = base_frame
+        self.odom_frame = odom_frame
+        self.line_length = line_length
+        self._targets: dict[int, tuple[float, float, float]] = {}
+
+    def write_frame(self, result: Any, log_time: float, events: list[Any] | None = None) -> None:
+        """The frame's command, lines, obstacles, predicted path; targets when ``events`` (default:
+        the frame's own) carry a new or moved target."""
+        st = float(result.stamp)
+        self._w.write(TOPIC_CMD, m.TWIST_STAMPED, m.twist_stamped(st, self.base_frame, result.command.v, result.command.w), log_time)
+        markers = []
+        for i, name in enumerate(("left", "right", "lane_left", "lane_right")):
+            line = getattr(result.row, name)
+            if line is None:  # delete a stale line when the border is not seen in this frame
+                markers.append(m.marker(st, self.base_frame, name, i, _LINE, action=2))
+            else:
+                markers.append(m.marker(st, self.base_frame, name, i, _LINE, line_points(line, self.line_length),
+                                        scale=(0.03, 0.03, 0.03), rgba=_COLORS[name]))
+        self._w.write(TOPIC_ROWS, m.MARKER_ARRAY, m.marker_array(markers), log_time)
+        obs = np.asarray(result.row.obstacles, np.float64).reshape(-1, 2)
+        self._w.write(TOPIC_OBSTACLES, m.MARKER_ARRAY, m.marker_array([
+            m.marker(st, self.base_frame, "obstacles", 0, m.MARKER_TYPES["sphere_list"], obs,
+                     scale=(0.08, 0.08, 0.08), rgba=(1.0, 0.0, 0.0, 1.0))]), log_time)
+        pred = np.asarray(result.control.predicted, np.float64).reshape(-1, 3)
+        self._w.write(TOPIC_PATH, m.PATH, m.path(st, self.base_frame, pred), log_time)
+        changed = False
+        for ev in (result.events if events is None else events):
+            tid, pos = target_of(ev)
+            if tid is not None and pos is not None:
+                changed |= self._targets.get(tid) != pos
+                self._targets[tid] = pos
+        if changed:
+            self._write_targets(st, log_time)
+
+    def _write_targets(self, stamp: float, log_time: float) -> None:
+        markers = []
+        for tid, (x, y, z) in sorted(self._targets.items()):
+            markers.append(m.marker(stamp, self.odom_frame, "targets", tid, m.MARKER_TYPES["sphere"],
+                                    pose=(x, y, 0.0), scale=(0.3, 0.3, 0.3), rgba=(1.0, 0.6, 0.0, 0.9)))
+            markers.append(m.marker(stamp, self.odom_frame, "target_labels", tid, m.MARKER_TYPES["text"],
+                                    pose=(x, y, 0.0), scale=(0.2, 0.2, 0.2), text=f"target {tid}"))
+        self._w.write(TOPIC_TARGETS, m.MARKER_ARRAY, m.marker_array(markers), log_time)
+
+    def close(self) -> None:
+        self._w.close()
+
+    def __enter__(self) -> ReplayMcapWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def target_of(event: Any) -> tuple[int | None, tuple[float, float, float] | None]:
+    """Target id and odometry-frame position carried by a target event, if any."""
+    data = getattr(event, "data", {}) or {}
+    if not str(getattr(event, "kind", "")).startswith("target"):
+        return None, None
+    tid = data.get("id", data.get("target_id"))
+    pos = data.get("position_odom", data.get("position"))
+    if tid is None or pos is None or len(pos) < 2:
+        return None, None
+    p = [float(v) for v in pos] + [0.0] * (3 - len(pos))
+    return int(tid), (p[0], p[1], p[2])

@@ -1,0 +1,169 @@
+"""Contours → left / right row borders (thesis 5.2.1, step 4 and 5 of the second list).
+
+- one contour: split it on an evident far hole (the farthest point the sensor sees between the
+  crops is the separator); else the side seen in the previous frame; else the cluster's trend;
+- two contours: left and right;
+- more: the two extreme zones are left and right, the others are merged, one at a time, into the
+  closer of the two;
+then, per grid row (x), the point of each cluster facing the lane (left: smallest y, right:
+largest y) is its border.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from rowbag.perceive.grid import Shadow
+from rowbag.types import Line
+
+LEFT, RIGHT, BOTH = "left", "right", "both"
+
+
+@dataclass
+class SideMemory:
+    """What the previous frame saw (part of RowState)."""
+
+    last_side: str | None = None  # "left" | "right" | "both" | None
+    last_left: Line | None = None
+    last_right: Line | None = None
+
+
+@dataclass
+class Sides:
+    left: np.ndarray  # indices of the kept points in the left cluster
+    right: np.ndarray
+    how: str  # "two" | "many" | "hole" | "memory" | "trend" | "none"
+
+
+def facing_border(xy: np.ndarray, row: np.ndarray, idx: np.ndarray, side: str) -> np.ndarray:
+    """Indices (subset of ``idx``) of the cluster's lane-facing point in each grid row."""
+    if idx.size == 0:
+        return idx
+    y = xy[idx, 1]
+    order = np.lexsort((y if side == LEFT else -y, row[idx]))
+    r = row[idx][order]
+    first = np.r_[True, r[1:] != r[:-1]]
+    return idx[order[first]]
+
+
+def assign_sides(
+    xy: np.ndarray,
+    row: np.ndarray,
+    point_label: np.ndarray,
+    contours: list[np.ndarray],
+    shadow: Shadow,
+    sensor_xy: tuple[float, float],
+    memory: SideMemory,
+    hole_min_gap: float,
+    hole_run_fraction: float,
+    min_border_points: int,
+) -> Sides:
+    """Split the kept points into the left and right clusters (labels from ``grid.contours``)."""
+    ids = np.flatnonzero(np.bincount(point_label, minlength=len(contours) + 1)[1:]) + 1
+    order_by_label = np.argsort(point_label, kind="stable")
+    bounds = np.searchsorted(point_label[order_by_label], np.r_[ids, ids[-1:] + 1] if ids.size else ids)
+    clusters = [np.sort(order_by_label[bounds[i]:bounds[i + 1]]) for i in range(ids.size)]
+    empty = np.zeros(0, np.int64)
+    if not clusters:
+        return Sides(empty, empty, "none")
+    if len(clusters) == 1:
+        (only,) = clusters
+        split = _split_on_hole(xy, row, only, shadow, sensor_xy, hole_min_gap, hole_run_fraction,
+                               min_border_points)
+        if split is not None:
+            return Sides(split[0], split[1], "hole")
+        side, how = _side_of_single(xy[only], memory)
+        return Sides(only, empty, how) if side == LEFT else Sides(empty, only, how)
+    mean_y = np.array([xy[c, 1].mean() for c in clusters])
+    order = np.argsort(-mean_y, kind="stable")  # left (largest y) first
+    if len(clusters) == 2:
+        return Sides(clusters[order[0]], clusters[order[1]], "two")
+    return _merge_into_extremes(clusters, [contours[k - 1] for k in ids], order)
+
+
+def _merge_into_extremes(clusters: list[np.ndarray], outlines: list[np.ndarray], order: np.ndarray) -> Sides:
+    """Seed: "the remaining contours are iteratively united with the closest one" (of the two
+    extremes as they grow); distance = nearest pair of outline cells."""
+    members = {LEFT: [int(order[0])], RIGHT: [int(order[-1])]}
+    trees = {side: cKDTree(outlines[members[side][0]]) for side in (LEFT, RIGHT)}
+    rest = [int(k) for k in order[1:-1]]
+    gaps = {(k, side): trees[side].query(outlines[k], k=1)[0].min() for k in rest for side in (LEFT, RIGHT)}
+    while rest:
+        k, side = min(((k, side) for k in rest for side in (LEFT, RIGHT)), key=lambda ks: (gaps[ks], ks))
+        members[side].append(k)
+        rest.remove(k)
+        trees[side] = cKDTree(np.vstack([outlines[m] for m in members[side]]))
+        for j in rest:
+            gaps[(j, side)] = trees[side].query(outlines[j], k=1)[0].min()
+    left = np.sort(np.concatenate([clusters[k] for k in members[LEFT]]))
+    right = np.sort(np.concatenate([clusters[k] for k in members[RIGHT]]))
+    return Sides(left, right, "many")
+
+
+def _split_on_hole(
+    xy: np.ndarray,
+    row: np.ndarray,
+    idx: np.ndarray,
+    shadow: Shadow,
+    sensor_xy: tuple[float, float],
+    min_gap: float,
+    run_fraction: float,
+    min_points: int,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Left/right halves of one contour split by the ray to the farthest visible point, or None.
+
+    The hole is evident when the sensor sees far into the zone (the deepest run of angular bins)
+    and, on both sides of that ray, lane-facing borders stand at least ``min_gap`` apart.
+    """
+    free = shadow.free_range
+    finite = np.isfinite(free)
+    if not finite.any():
+        return None
+    depth = np.where(finite, free, -np.inf)
+    peak = int(np.argmax(depth))
+    lo, hi = _run_around(depth >= run_fraction * depth[peak], peak)
+    separator = ((lo + hi + 1) / 2.0) * shadow.bin_width - math.pi
+    ang = np.arctan2(xy[idx, 1] - sensor_xy[1], xy[idx, 0] - sensor_xy[0])
+    rel = (ang - separator + math.pi) % (2 * math.pi) - math.pi
+    left, right = idx[rel > 0], idx[rel <= 0]
+    if left.size < min_points or right.size < min_points:
+        return None
+    bl = facing_border(xy, row, left, LEFT)
+    br = facing_border(xy, row, right, RIGHT)
+    common, il, ir = np.intersect1d(row[bl], row[br], return_indices=True)
+    if common.size < min_points:
+        return None
+    gap = np.median(xy[bl[il], 1] - xy[br[ir], 1])
+    return (left, right) if gap >= min_gap else None
+
+
+def _run_around(mask: np.ndarray, at: int) -> tuple[int, int]:
+    """First and last index (unwrapped, may leave [0, n)) of the circular True run holding ``at``."""
+    n = mask.size
+    off = np.flatnonzero(~mask)
+    if off.size == 0:
+        return at - n // 2, at - n // 2 + n - 1
+    k = int(np.searchsorted(off, at))
+    hi = (off[k] if k < off.size else off[0] + n) - 1
+    lo = (off[k - 1] if k > 0 else off[-1] - n) + 1
+    return int(lo), int(hi)
+
+
+def _side_of_single(xy: np.ndarray, memory: SideMemory) -> tuple[str, str]:
+    """Side of a lone cluster: the side seen alone last frame, else the nearer previous line,
+    else the sign of the cluster's main trend line at the rover (x = 0)."""
+    if memory.last_side in (LEFT, RIGHT):
+        return memory.last_side, "memory"
+    if memory.last_left is not None and memory.last_right is not None:
+        dl = np.median(np.abs(xy[:, 1] - memory.last_left.y(xy[:, 0])))
+        dr = np.median(np.abs(xy[:, 1] - memory.last_right.y(xy[:, 0])))
+        return (LEFT if dl <= dr else RIGHT), "memory"
+    if np.ptp(xy[:, 0]) > 1e-6:
+        a, b = np.polyfit(xy[:, 0].astype(np.float64), xy[:, 1].astype(np.float64), 1)
+    else:
+        b = float(np.mean(xy[:, 1]))
+    return (LEFT if b > 0 else RIGHT), "trend"

@@ -1,0 +1,110 @@
+"""Border lines y = a x + b (thesis 5.2.1, third list and closing operations, eq. 5.1-5.6)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rowbag.types import Line
+
+
+def fit_line(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> Line:
+    """Weighted least-squares y = a x + b (``np.polyfit`` with weights sqrt(w))."""
+    x = x.astype(np.float64)
+    y = y.astype(np.float64)
+    w = w.astype(np.float64)
+    sw, sx, sy = w.sum(), (w * x).sum(), (w * y).sum()
+    sxx, sxy = (w * x * x).sum(), (w * x * y).sum()
+    det = sw * sxx - sx * sx
+    if det <= 1e-12 * max(1.0, sw * sxx):
+        return Line(0.0, float(sy / sw))
+    a = (sw * sxy - sx * sy) / det
+    return Line(float(a), float((sy - a * sx) / sw))
+
+
+def distance_to(line: Line, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Perpendicular distance of points from a line."""
+    return np.abs(line.a * x - y + line.b) / math.sqrt(1.0 + line.a * line.a)
+
+
+def shifted(line: Line, offset: float) -> Line:
+    """The parallel line ``offset`` metres to the left (+y side) of ``line``."""
+    return Line(line.a, line.b + offset * math.sqrt(1.0 + line.a * line.a))
+
+
+def update_width(width: float, median_width: float, gain: float) -> float:
+    """Eq. 5.1 as intended: w_{k+1} = (1 - K) w_k + K median(w) (the seed prints w_{k+1} twice)."""
+    return (1.0 - gain) * width + gain * median_width
+
+
+def left_from_right(right: Line, width: float) -> Line:
+    """Eq. 5.2 in its geometric form: a_l = a_r, b_l = b_r + w sqrt(1 + a^2) (seed: a_l + ...)."""
+    return shifted(right, width)
+
+
+def right_from_left(left: Line, width: float) -> Line:
+    """Eq. 5.3 in its geometric form: a_r = a_l, b_r = b_l - w sqrt(1 + a^2) (seed: a_l - ...)."""
+    return shifted(left, -width)
+
+
+def with_margin(left: Line, right: Line, margin: float) -> tuple[Line, Line]:
+    """Eq. 5.4: move both borders ``margin`` metres towards the lane, directions unchanged."""
+    return shifted(left, -margin), shifted(right, margin)
+
+
+def choose_lane(left: Line, right: Line, lane: str) -> tuple[Line, Line]:
+    """Eq. 5.5 / 5.6: "right" replaces the left line by the centre line, "left" the right one."""
+    centre = Line((left.a + right.a) / 2.0, (left.b + right.b) / 2.0)
+    if lane == "right":
+        return centre, right
+    if lane == "left":
+        return left, centre
+    return left, right
+
+
+def is_misaligned(line: Line, max_angle_deg: float) -> bool:
+    """The line makes more than ``max_angle_deg`` with the x axis (direction of motion)."""
+    return math.degrees(math.atan(abs(line.a))) > max_angle_deg
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Fit weight 1 / (1 + k_range * range + k_width * (w_i - w_hat)^2): the two penalty terms of
+    the seed (far points; points whose distance from the other side departs from the tracked
+    width) add up in the denominator, so either one alone can discount a point."""
+
+    k_range: float
+    k_width: float
+
+    def of(self, x: np.ndarray, y: np.ndarray, width_dev: np.ndarray | None = None) -> np.ndarray:
+        p = 1.0 + self.k_range * np.hypot(x, y)
+        if width_dev is not None:
+            p = p + self.k_width * width_dev * width_dev
+        return 1.0 / p
+
+
+def median_width(left: np.ndarray, right: np.ndarray, weights: Weights) -> float:
+    """Median distance of each border's points from the other border's range-weighted line."""
+    fl = fit_line(left[:, 0], left[:, 1], weights.of(left[:, 0], left[:, 1]))
+    fr = fit_line(right[:, 0], right[:, 1], weights.of(right[:, 0], right[:, 1]))
+    w = np.concatenate([distance_to(fr, left[:, 0], left[:, 1]), distance_to(fl, right[:, 0], right[:, 1])])
+    return float(np.median(w))
+
+
+def fit_pair(left: np.ndarray, right: np.ndarray, width: float, weights: Weights, iterations: int) -> tuple[Line, Line]:
+    """Both borders with range and width-consistency weights, re-weighted ``iterations`` times."""
+    lx, ly, rx, ry = left[:, 0], left[:, 1], right[:, 0], right[:, 1]
+    fl = fit_line(lx, ly, weights.of(lx, ly))
+    fr = fit_line(rx, ry, weights.of(rx, ry))
+    for _ in range(iterations):
+        dev_l = distance_to(fr, lx, ly) - width
+        dev_r = distance_to(fl, rx, ry) - width
+        fl, fr = fit_line(lx, ly, weights.of(lx, ly, dev_l)), fit_line(rx, ry, weights.of(rx, ry, dev_r))
+    return fl, fr
+
+
+def fit_single(border: np.ndarray, weights: Weights) -> Line:
+    """One border with the range weight only (the one-side case of the seed)."""
+    return fit_line(border[:, 0], border[:, 1], weights.of(border[:, 0], border[:, 1]))

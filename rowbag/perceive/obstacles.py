@@ -1,0 +1,39 @@
+"""Obstacle points: occupied points inside the lane, for the NMPC's avoidance constraints."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rowbag.types import Line
+
+
+def inside_lane(xy: np.ndarray, left: Line, right: Line, margin: float) -> np.ndarray:
+    """Points at least ``margin`` metres inside both border lines (perpendicular distance)."""
+    x, y = xy[:, 0].astype(np.float64), xy[:, 1].astype(np.float64)
+    nl = np.sqrt(1.0 + left.a * left.a)
+    nr = np.sqrt(1.0 + right.a * right.a)
+    below_left = (left.a * x + left.b - y) / nl >= margin
+    above_right = (y - right.a * x - right.b) / nr >= margin
+    return xy[below_left & above_right]
+
+
+def thin_nearest(points: np.ndarray, max_count: int) -> np.ndarray:
+    """At most ``max_count`` points: the nearest half exactly, the rest evenly by distance rank.
+
+    Deterministic; the output is sorted by distance from the rover origin.
+    """
+    if points.shape[0] <= max_count:
+        order = np.argsort(np.hypot(points[:, 0], points[:, 1]), kind="stable")
+        return points[order]
+    if max_count <= 0:
+        return points[:0]
+    order = np.argsort(np.hypot(points[:, 0], points[:, 1]), kind="stable")
+    near = (max_count + 1) // 2
+    rest = order[near:]
+    picks = rest[np.linspace(0, rest.size - 1, max_count - near).round().astype(np.int64)]
+    return points[np.concatenate([order[:near], picks])]
+
+
+def lane_obstacles(xy: np.ndarray, left: Line, right: Line, margin: float, max_count: int) -> np.ndarray:
+    """(M, 2) float32 obstacle points, M <= max_count, nearest first."""
+    return thin_nearest(inside_lane(xy, left, right, margin), max_count).astype(np.float32)

@@ -1,0 +1,201 @@
+"""Row detection (thesis 5.2.1): one point cloud → the two lane borders and the obstacle points.
+
+    reduce (metres, rover frame, crop + voxels, outliers, empty check)
+    → grid (occupancy, shadowing from the sensor, morphology, contours)
+    → borders (contours → left/right clusters → lane-facing points)
+    → lines (width tracking eq. 5.1, weighted fits, one side eq. 5.2/5.3, margin eq. 5.4,
+      lane eq. 5.5/5.6, misalignment) → obstacles.
+
+Frame-to-frame memory is the explicit ``RowState``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rowbag.config import RowsConfig
+from rowbag.errors import ConfigError, InputError
+from rowbag.perceive import borders, grid, lines, obstacles, reduce
+from rowbag.perceive.depth import depth_to_points
+from rowbag.types import CameraIntrinsics, DepthImage, RowDebug, RowResult, RowStatus
+
+_OUTLIER_METHODS = ("lattice", "open3d")
+_LANES = ("middle", "right", "left")
+
+
+@dataclass
+class RowState:
+    """Everything row detection carries from one frame to the next."""
+
+    width: float  # tracked row width ŵ (eq. 5.1)
+    memory: borders.SideMemory = field(default_factory=borders.SideMemory)
+    frames: int = 0  # frames processed since the last reset
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+        self._t = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.ms[name] = (now - self._t) * 1e3
+        self._t = now
+
+
+class RowDetector:
+    """Stateful row detector; ``detect`` once per cloud, ``reset`` between rows or bags."""
+
+    def __init__(self, cfg: RowsConfig | None = None, cloud_scale: float = 1.0) -> None:
+        self.cfg = cfg if cfg is not None else RowsConfig()
+        if self.cfg.outlier_method not in _OUTLIER_METHODS:
+            raise ConfigError(f"config key 'rows.outlier_method' must be one of {list(_OUTLIER_METHODS)}")
+        if self.cfg.lane not in _LANES:
+            raise ConfigError(f"config key 'rows.lane' must be one of {list(_LANES)}")
+        self.cloud_scale = float(cloud_scale)
+        try:
+            self.box = reduce.VoxelBox.from_config(self.cfg)
+        except ValueError as exc:
+            raise ConfigError(f"config section 'rows': {exc}") from None
+        self.weights = lines.Weights(self.cfg.weight_range, self.cfg.weight_width)
+        self.state = RowState(width=self.cfg.width_init)
+        self.last_step_ms: dict[str, float] = {}  # per-step wall time of the last call
+
+    def reset(self) -> None:
+        self.state = RowState(width=self.cfg.width_init)
+
+    # ------------------------------------------------------------------------------ inputs
+    def detect_depth(
+        self,
+        depth: DepthImage,
+        intr: CameraIntrinsics,
+        cam_to_base: np.ndarray,
+        stride: int = 1,
+        debug: bool = False,
+    ) -> RowResult:
+        """Same as ``detect`` on the cloud reconstructed from a depth image (thesis 3.4)."""
+        xyz = depth_to_points(depth, intr, stride=stride)
+        return self.detect(xyz, cam_to_base, depth.stamp, debug=debug)
+
+    def detect(
+        self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False
+    ) -> RowResult:
+        """Borders, lane lines and obstacles of one cloud given in the sensor frame."""
+        xyz = np.asarray(xyz_sensor)
+        if xyz.ndim != 2 or xyz.shape[1] != 3:
+            raise InputError(f"row detection needs an (N, 3) point array, got shape {xyz.shape}")
+        t = np.asarray(sensor_to_base, dtype=np.float64)
+        if t.shape != (4, 4) or not np.isfinite(t).all():
+            raise InputError("row detection needs a finite 4x4 sensor-to-base transform")
+        clock = _Clock()
+        result = self._detect(xyz, t, float(stamp), clock, debug)
+        self.last_step_ms = clock.ms
+        if result.debug is not None:
+            result.debug.step_ms = dict(clock.ms)
+        self.state.frames += 1
+        return result
+
+    # ------------------------------------------------------------------------------ pipeline
+    def _detect(self, xyz: np.ndarray, t: np.ndarray, stamp: float, clock: _Clock, debug: bool) -> RowResult:
+        cfg, box, width = self.cfg, self.box, self.state.width
+        dbg = RowDebug(grid_origin=(box.origin[0], box.origin[1]), grid_resolution=box.resolution) if debug else None
+        if xyz.shape[0] == 0:  # nothing in front of the sensor: an empty row (issue 4)
+            return RowResult(stamp, RowStatus.EMPTY, width=width, debug=dbg)
+        index, xy, n_reference = self._reduce(xyz, t, clock, dbg)
+        if n_reference == 0:  # no finite point
+            return RowResult(stamp, RowStatus.EMPTY, width=width, debug=dbg)
+        if reduce.is_empty(index.size, n_reference, cfg):
+            return RowResult(stamp, RowStatus.EMPTY, width=width, n_points=int(index.size), debug=dbg)
+        left_pts, right_pts = self._borders(index, xy, (float(t[0, 3]), float(t[1, 3])), clock, dbg)
+        result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
+        clock.lap("lines")
+        if result.status.usable and result.left is not None and result.right is not None:
+            result.obstacles = obstacles.lane_obstacles(
+                xy, result.left, result.right, cfg.obstacle_margin, cfg.max_obstacles
+            )
+        clock.lap("obstacles")
+        return result
+
+    def _reduce(
+        self, xyz: np.ndarray, t: np.ndarray, clock: _Clock, dbg: RowDebug | None
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """Steps 1-6 of the first list: kept voxel indices, their (x, y), reference count."""
+        cfg, box = self.cfg, self.box
+        vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=dbg is not None or cfg.outlier_method == "open3d")
+        clock.lap("voxel_crop")
+        if vox.index.size == 0:
+            return vox.index, vox.xy, vox.n_reference
+        if cfg.outlier_method == "open3d":
+            keep = reduce.open3d_inliers(np.column_stack([vox.xy, vox.z]), cfg.outlier_neighbors, cfg.outlier_std_ratio)
+        else:
+            keep = reduce.lattice_inliers(vox.index, box, cfg.outlier_std_ratio)
+        clock.lap("outliers")
+        if dbg is not None and vox.z is not None:
+            dbg.kept_points = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32)
+        return vox.index[keep], vox.xy[keep], vox.n_reference
+
+    def _borders(
+        self, index: np.ndarray, xy: np.ndarray, sensor_xy: tuple[float, float], clock: _Clock, dbg: RowDebug | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Second list: grid, shadowing, morphology, contours, sides, lane-facing border points."""
+        cfg, box = self.cfg, self.box
+        lit = grid.shadow(grid.occupancy_grid(index, box.shape), box.origin[:2], box.resolution, sensor_xy)
+        clock.lap("shadow")
+        filtered = grid.morphology(lit.grid, cfg.morph_close, cfg.morph_open)
+        outlines, labels = grid.contours(filtered)
+        clock.lap("contours")
+        cell = index // box.shape[2]
+        row = cell // box.shape[1]
+        sides = borders.assign_sides(
+            xy, row, labels.ravel()[cell], outlines, lit, sensor_xy, self.state.memory,
+            cfg.hole_min_gap, cfg.hole_run_fraction, cfg.min_border_points,
+        )
+        left_pts = xy[borders.facing_border(xy, row, sides.left, borders.LEFT)]
+        right_pts = xy[borders.facing_border(xy, row, sides.right, borders.RIGHT)]
+        clock.lap("borders")
+        if dbg is not None:
+            res, (x0, y0) = box.resolution, dbg.grid_origin
+            dbg.grid = filtered
+            dbg.contours = [np.column_stack([x0 + (c[:, 0] + 0.5) * res, y0 + (c[:, 1] + 0.5) * res]) for c in outlines]
+            dbg.left_border, dbg.right_border = left_pts, right_pts
+        return left_pts, right_pts
+
+    def _lines(
+        self, stamp: float, left_pts: np.ndarray, right_pts: np.ndarray, n_kept: int, dbg: RowDebug | None
+    ) -> RowResult:
+        cfg, st = self.cfg, self.state
+        # "greater than a given threshold" (seed); facing borders hold one point per grid row,
+        # so their points are unique
+        has_l = left_pts.shape[0] > cfg.min_border_points
+        has_r = right_pts.shape[0] > cfg.min_border_points
+        if has_l and has_r:
+            med = lines.median_width(left_pts, right_pts, self.weights)
+            if med < cfg.min_width:
+                return RowResult(stamp, RowStatus.TOO_NARROW, width=st.width, n_points=n_kept, debug=dbg)
+            st.width = lines.update_width(st.width, med, cfg.width_gain)
+            left, right = lines.fit_pair(left_pts, right_pts, st.width, self.weights, cfg.fit_iterations)
+            side, status = borders.BOTH, RowStatus.OK
+        elif has_r:
+            right = lines.fit_single(right_pts, self.weights)
+            left = lines.left_from_right(right, st.width)
+            side, status = borders.RIGHT, RowStatus.ONE_SIDE
+        elif has_l:
+            left = lines.fit_single(left_pts, self.weights)
+            right = lines.right_from_left(left, st.width)
+            side, status = borders.LEFT, RowStatus.ONE_SIDE
+        else:
+            return RowResult(stamp, RowStatus.NO_DATA, width=st.width, n_points=n_kept, debug=dbg)
+
+        if lines.is_misaligned(left, cfg.max_line_angle_deg) or lines.is_misaligned(right, cfg.max_line_angle_deg):
+            return RowResult(stamp, RowStatus.MISALIGNED, left=left, right=right, width=st.width,
+                             n_points=n_kept, debug=dbg)
+        st.memory = borders.SideMemory(side, left, right)
+        lane_left, lane_right = lines.choose_lane(*lines.with_margin(left, right, cfg.safety_margin), cfg.lane)
+        return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right,
+                         width=st.width, n_points=n_kept, debug=dbg)
+
+
+__all__ = ["RowDetector", "RowState"]

@@ -1,0 +1,382 @@
+"""``rowbag replay``: stream a bag through rows → NMPC → mission in open loop.
+
+One pass over the bag in log-time order; nothing grows with the bag's length except the few
+scalars per frame kept for summary.json. Per message:
+
+- odometry → ``Navigator.on_odometry``; start / cancel topics → ``on_start`` / ``on_cancel``;
+- ``/tf``, ``/tf_static`` → the TF tree (the sensor → base_link transform of each cloud);
+- a PointCloud2 → ``on_cloud``; without a PointCloud2 topic, each depth image (with the latest
+  CameraInfo) is back-projected into a cloud (rowbag.perceive.depth);
+- an RGB image and a depth image within ``RGBD_SYNC_S`` of each other → ``on_rgbd`` (targets).
+
+Recorded ``cmd_vel`` and the odometry twist are aligned to each frame by zero-order hold on log
+time: the latest message received before the cloud, if at most ``evaluate.max_align_gap`` old.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rowbag.config import Config
+from rowbag.errors import InputError
+from rowbag.types import CameraIntrinsics, Cloud, ColorImage, DepthImage, MissionEvent, Pose2D
+
+RGBD_SYNC_S = 0.02  # s; RGB and depth frames this close in stamp form a pair (< half a 30 Hz period)
+DEPTH_STRIDE = 2  # pixel stride when a depth image becomes the cloud (5 cm voxels need no more)
+BAG_SUFFIXES = (".mcap", ".bag", ".db3")
+
+_CMD_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
+
+
+@dataclass
+class ReplayFrame:
+    """One replayed cloud frame with what the rover actually did at that time."""
+
+    result: Any  # rowbag.pipeline.FrameResult
+    log_time: float
+    rec_cmd: tuple[float, float]  # recorded cmd_vel (v, w), NaN when none within the gap
+    odom_twist: tuple[float, float]  # odometry (v, w), NaN when none within the gap
+    pose: Pose2D | None  # latest odometry pose
+    cloud: Cloud
+    sensor_to_base: np.ndarray
+    rgbd_events: list[MissionEvent] = field(default_factory=list)  # target events since the last frame
+
+
+@dataclass
+class _Held:
+    """The latest value of a stream, with its log time."""
+
+    value: Any = None
+    log_time: float = -math.inf
+
+    def get(self, now: float, max_gap: float) -> Any:
+        return self.value if now - self.log_time <= max_gap else None
+
+
+class _DebugRows:
+    """Wraps a row detector so that every call fills RowResult.debug (for the Rerun view)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+
+    def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False) -> Any:
+        return self.inner.detect(xyz_sensor, sensor_to_base, stamp, debug=True)
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+
+def no_cloud_message(path: Path, bag: Any) -> str:
+    from rowbag.io.reader import topic_list
+
+    return (f"{path}: no point cloud to replay (needs a sensor_msgs/PointCloud2 topic, or a depth image "
+            f"with sensor_msgs/CameraInfo); the bag has: {topic_list(bag.topics)}")
+
+
+class Replayer:
+    """Iterates the frames of one bag (``for frame in Replayer(bag, cfg).frames(): ...``)."""
+
+    def __init__(self, bag: Any, cfg: Config, *, start: float | None = None, end: float | None = None,
+                 debug: bool = False, navigator: Any = None) -> None:
+        from rowbag.io.roles import detect_roles
+        from rowbag.io.tf import TfTree
+
+        self.bag = bag
+        self.cfg = cfg
+        self.start, self.end = start, end
+        self.roles = detect_roles(bag.topics, cfg.topics)
+        self.use_depth_cloud = not self.roles.cloud
+        if self.use_depth_cloud and not (self.roles.depth and self.roles.camera_info):
+            raise InputError(no_cloud_message(bag.path, bag))
+        if navigator is None:
+            from rowbag.pipeline import Navigator, _default_stages
+
+            rows, nmpc, fallback = _default_stages(cfg)
+            navigator = Navigator(cfg, wait_for_start=bool(self.roles.start) or cfg.mission.start_on_topic,
+                                  row_detector=_DebugRows(rows) if debug else rows, nmpc=nmpc, fallback=fallback)
+        self.nav = navigator
+        self.tf = TfTree()
+        self.frames_seen = 0
+        self._paired: tuple[float, float] = (math.nan, math.nan)  # stamps of the last RGB-D pair used
+        self.cloud_source = "depth" if self.use_depth_cloud else "pointcloud2"
+
+    @property
+    def topics(self) -> list[str]:
+        r = self.roles
+        names = [r.cloud, r.depth, r.camera_info, r.rgb, r.odom, r.cmd_vel, r.tf, r.start, r.cancel]
+        return sorted({n for n in names if n})
+
+    @property
+    def expected_frames(self) -> int:
+        topic = self.roles.depth if self.use_depth_cloud else self.roles.cloud
+        return self.bag.topics[topic].count
+
+    def _load_static_tf(self) -> None:
+        from rowbag.io.decode import tf_to_transforms
+
+        if not self.roles.tf_static:
+            return
+        for bm in self.bag.messages(topics=[self.roles.tf_static]):
+            for tr in tf_to_transforms(bm.msg, static=True):
+                self.tf.add(tr)
+
+    def _sensor_to_base(self, frame_id: str, stamp: float) -> np.ndarray:
+        from rowbag.io.tf import sensor_to_base
+
+        return sensor_to_base(self.tf, frame_id, self.cfg.frames, stamp)
+
+    def frames(self) -> Iterator[ReplayFrame]:
+        from rowbag.perceive.depth import depth_to_points
+
+        r, nav, gap = self.roles, self.nav, self.cfg.evaluate.max_align_gap
+        warn = self.bag.warnings.warn
+        self._load_static_tf()
+        cmd, odom = _Held(), _Held()
+        intr: CameraIntrinsics | None = None
+        rgb: ColorImage | None = None
+        depth: DepthImage | None = None
+        pending: list[MissionEvent] = []
+        pose: Pose2D | None = None
+        for bm in self.bag.messages(topics=self.topics, start=self.start, end=self.end):
+            topic, now = bm.topic, bm.log_time
+            try:
+                value = self._decode(topic, bm.msgtype, bm.msg, now)
+            except ValueError as exc:  # a malformed message: counted, the replay goes on
+                warn(f"replay:{topic}", f"{topic}: {exc}; message skipped")
+                continue
+            if topic == r.odom:
+                nav.on_odometry(value)
+                odom.value, odom.log_time, pose = value, now, value.pose
+            elif topic == r.cmd_vel:
+                cmd.value, cmd.log_time = value, now
+            elif topic == r.tf:
+                for tr in value:
+                    self.tf.add(tr)
+            elif topic == r.start:
+                nav.on_start(now)
+            elif topic == r.cancel:
+                nav.on_cancel(now)
+            elif topic == r.camera_info:
+                intr = value
+            elif topic == r.rgb:
+                rgb = value
+                pending += self._rgbd(rgb, depth, intr)
+            elif topic == r.depth:
+                depth = value
+                pending += self._rgbd(rgb, depth, intr)
+                if self.use_depth_cloud:
+                    if intr is None:
+                        warn("replay:no_camera_info", "depth image before any CameraInfo: frame skipped")
+                        continue
+                    xyz = depth_to_points(depth, intr, stride=DEPTH_STRIDE)
+                    yield self._frame(Cloud(depth.stamp, depth.frame_id or intr.frame_id, xyz), now, cmd, odom, pose, pending, gap)
+                    pending = []
+            elif topic == r.cloud:
+                yield self._frame(value, now, cmd, odom, pose, pending, gap)
+                pending = []
+
+    def _decode(self, topic: str, msgtype: str, msg: Any, log_time: float) -> Any:
+        """The typed value of one message of a role topic (ValueError when malformed)."""
+        from rowbag.io import decode
+
+        r = self.roles
+        compressed = "Compressed" in msgtype
+        if topic == r.odom:
+            return decode.odometry_to_odom(msg)
+        if topic == r.cmd_vel:
+            return decode.twist_to_twist(msg, log_time)
+        if topic == r.tf:
+            return decode.tf_to_transforms(msg, static=False)
+        if topic == r.camera_info:
+            return decode.camera_info_to_intrinsics(msg)
+        if topic == r.rgb:
+            return (decode.compressed_to_color if compressed else decode.image_to_color)(msg)
+        if topic == r.depth:
+            return (decode.compressed_to_depth if compressed else decode.image_to_depth)(msg)
+        if topic == r.cloud:
+            return decode.pointcloud2_to_cloud(msg)
+        return None  # start / cancel triggers carry no value
+
+    def _rgbd(self, rgb: ColorImage | None, depth: DepthImage | None, intr: CameraIntrinsics | None) -> list[MissionEvent]:
+        if rgb is None or depth is None or intr is None or abs(rgb.stamp - depth.stamp) > RGBD_SYNC_S:
+            return []
+        if rgb.stamp == self._paired[0] or depth.stamp == self._paired[1]:
+            return []  # each image is used in one pair only
+        self._paired = (rgb.stamp, depth.stamp)
+        cam_to_base = self._sensor_to_base(depth.frame_id or intr.frame_id, depth.stamp)
+        events = self.nav.on_rgbd(rgb, depth, intr, cam_to_base)
+        return list(events)
+
+    def _frame(self, cloud: Cloud, now: float, cmd: _Held, odom: _Held, pose: Pose2D | None,
+               pending: list[MissionEvent], gap: float) -> ReplayFrame:
+        s2b = self._sensor_to_base(cloud.frame_id, cloud.stamp)
+        if self.cfg.frames.cloud_scale != 1.0:  # thesis 5.2.1 step 1
+            cloud = Cloud(cloud.stamp, cloud.frame_id, cloud.xyz * np.float32(self.cfg.frames.cloud_scale), cloud.rgb, cloud.intensity)
+        result = self.nav.on_cloud(cloud, s2b)
+        c, o = cmd.get(now, gap), odom.get(now, gap)
+        self.frames_seen += 1
+        return ReplayFrame(
+            result=result, log_time=now,
+            rec_cmd=(c.v, c.w) if c is not None else (math.nan, math.nan),
+            odom_twist=(o.v, o.w) if o is not None else (math.nan, math.nan),
+            pose=pose, cloud=cloud, sensor_to_base=s2b, rgbd_events=list(pending),
+        )
+
+
+def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = None, end: float | None = None,
+               timings: bool = True, mcap: bool = True, progress: bool = True) -> dict[str, Any]:
+    """Replay one bag into ``outdir`` (frames.csv, events.jsonl, summary.json, replay.mcap)."""
+    from rowbag.io.reader import open_bag
+    from rowbag.outputs.events_jsonl import EventsJsonlWriter
+    from rowbag.outputs.frames_csv import FramesCsvWriter, frame_record
+    from rowbag.outputs.replay_mcap import ReplayMcapWriter
+    from rowbag.outputs.summary import SummaryAccumulator, build_summary, write_json
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    with open_bag(path) as bag:
+        rep = Replayer(bag, cfg, start=start, end=end)
+        wall0 = time.perf_counter()  # throughput excludes imports and building the NMPC
+        t0 = bag.start_time
+        acc = SummaryAccumulator()
+        with FramesCsvWriter(outdir / "frames.csv", timings=timings) as fw, \
+                EventsJsonlWriter(outdir / "events.jsonl") as ew, \
+                (ReplayMcapWriter(outdir / "replay.mcap", cfg.frames.base_frame, line_length=cfg.rows.max_range)
+                 if mcap else _NullWriter()) as mw, \
+                ProgressBar(progress, rep.expected_frames, Path(path).name) as advance:
+            for fr in rep.frames():
+                rec = frame_record(fr.result, t0, fr.rec_cmd, fr.odom_twist)
+                fw.write(rec)
+                acc.add(rec, fr.result.timings_ms)
+                events = sorted(fr.rgbd_events + list(fr.result.events), key=lambda e: e.stamp)
+                for ev in events:
+                    ew.write(ev, t0)
+                mw.write_frame(fr.result, fr.log_time, events)
+                advance()
+        replayed = _replayed_duration(bag, start, end)
+        warnings = dict(bag.warnings.counts)
+        warnings.update({f"pipeline: {k}": v for k, v in getattr(rep.nav, "warnings", {}).items()})
+        summary = build_summary(
+            acc,
+            bag={"name": Path(path).name, "format": bag.format, "start_time": bag.start_time,
+                 "duration_s": bag.duration, "replayed_s": replayed, "cloud_source": rep.cloud_source},
+            roles=dict(sorted(rep.roles.as_dict().items())),
+            config_hash=cfg.hash(), events=ew.kinds, warnings=warnings, max_lag_s=cfg.evaluate.max_lag,
+            wall_s=time.perf_counter() - wall0, replayed_duration_s=replayed,
+        )
+    if acc.frames == 0:
+        raise InputError(f"{path}: no cloud frame could be replayed in the selected time range")
+    write_json(outdir / "summary.json", summary)
+    return summary
+
+
+def _replayed_duration(bag: Any, start: float | None, end: float | None) -> float:
+    s = max(0.0, start or 0.0)
+    e = min(bag.duration, end if end is not None else bag.duration)
+    return max(0.0, e - s)
+
+
+class _NullWriter:
+    def write_frame(self, result: Any, log_time: float, events: list[Any] | None = None) -> None:
+        pass
+
+    def __enter__(self) -> _NullWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+
+class ProgressBar:
+    """A rich progress bar on stderr (a no-op when disabled); yields an ``advance()`` callable."""
+
+    def __init__(self, enabled: bool, total: int, name: str) -> None:
+        self.enabled, self.total, self.name = enabled, total, name
+        self._p: Any = None
+
+    def __enter__(self) -> Callable[[], None]:
+        if not self.enabled:
+            return lambda: None
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._p = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                           TimeRemainingColumn(), console=Console(stderr=True), transient=True)
+        self._p.start()
+        task = self._p.add_task(f"replay {self.name}", total=self.total or None)
+        return lambda: self._p.advance(task)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._p is not None:
+            self._p.stop()
+
+
+def collect_bags(inputs: list[Path]) -> list[Path]:
+    """Bags named on the command line; a directory contributes its bags (files with a bag
+    suffix, and rosbag2 directories holding metadata.yaml), sorted by name."""
+    out: list[Path] = []
+    for p in inputs:
+        if not p.exists():
+            raise InputError(f"bag not found: {p}")
+        if p.is_dir() and not (p / "metadata.yaml").is_file():
+            found = sorted(c for c in p.iterdir()
+                           if (c.is_file() and c.suffix in BAG_SUFFIXES and not c.name.startswith("replay"))
+                           or (c.is_dir() and (c / "metadata.yaml").is_file()))
+            if not found:
+                raise InputError(f"directory {p} holds no bags (*.mcap, *.bag, rosbag2 directories)")
+            out.extend(found)
+        else:
+            out.append(p)
+    return out
+
+
+def _replay_job(path: str, outdir: str, cfg: Config, start: float | None, end: float | None,
+                timings: bool, mcap: bool) -> tuple[str, dict[str, Any] | None, str | None]:
+    from rowbag.errors import RowbagError
+
+    try:
+        s = replay_bag(Path(path), Path(outdir), cfg, start=start, end=end,
+                       timings=timings, mcap=mcap, progress=False)
+        return path, s, None
+    except RowbagError as exc:
+        return path, None, str(exc).splitlines()[0]
+
+
+def replay_many(bags: list[Path], outdir: Path, cfg: Config, *, jobs: int = 0, start: float | None = None,
+                end: float | None = None, timings: bool = True, mcap: bool = True,
+                on_done: Callable[[str, dict[str, Any] | None, str | None], None] | None = None,
+                ) -> list[tuple[str, dict[str, Any] | None, str | None]]:
+    """Replay several bags in parallel processes, each into ``outdir/<bag name>/``.
+    Returns (bag, summary or None, error or None) in input order."""
+    jobs = jobs or min(len(bags), os.cpu_count() or 1)
+    names = _unique_names(bags)
+    args = [(str(b), str(outdir / n), cfg, start, end, timings, mcap) for b, n in zip(bags, names)]
+    results: dict[str, tuple[str, dict[str, Any] | None, str | None]] = {}
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as ex:
+        futures = [ex.submit(_replay_job, *a) for a in args]
+        for fut in futures:
+            res = fut.result()
+            results[res[0]] = res
+            if on_done:
+                on_done(*res)
+    return [results[str(b)] for b in bags]
+
+
+def _unique_names(bags: list[Path]) -> list[str]:
+    names, seen = [], set()
+    for b in bags:
+        base = b.name[: -len(b.suffix)] if b.suffix in BAG_SUFFIXES else b.name
+        name, i = base, 2
+        while name in seen:
+            name, i = f"{base}_{i}", i + 1
+        seen.add(name)
+        names.append(name)
+    return names

@@ -1,0 +1,1 @@
+"""Synthetic vineyard field logs (``rowbag simulate``): worlds, sensors, rover, drivers, run loop."""

@@ -1,0 +1,168 @@
+"""rowbag bench: scoring of true trajectories, target counting, the table, and the reduced matrix."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from rowbag import bench
+
+from tests.conftest import SHARED
+
+STRAIGHT = np.array([[0.0, 0.0], [20.0, 0.0]])
+
+
+def test_projection_straight_and_arc() -> None:
+    along, lat, head = bench.project_onto_polyline(np.array([[-1, 0.5], [5, -0.2], [22, 1.0]]), STRAIGHT)
+    assert np.allclose(along, [-1, 5, 22]) and np.allclose(lat, [0.5, -0.2, 1.0]) and np.allclose(head, 0)
+    r = 10.0
+    th = np.linspace(0, math.pi / 2, 400)
+    arc = np.column_stack([r * np.sin(th), r - r * np.cos(th)])  # turning left
+    p = np.array([[(r - 0.3) * math.sin(0.5), r - (r - 0.3) * math.cos(0.5)]])  # 0.3 m inside = left
+    a, l, h = bench.project_onto_polyline(p, arc)
+    assert a[0] == pytest.approx(5.0, abs=0.01) and l[0] == pytest.approx(0.3, abs=0.005)
+    assert h[0] == pytest.approx(0.5, abs=0.01)
+
+
+def test_track_metrics_of_a_known_weave() -> None:
+    t = np.arange(0.0, 60.0, 0.05)
+    x = 0.4 * t - 1.0
+    y = 0.05 * np.sin(0.5 * t) - 0.1
+    yaw = np.arctan2(np.gradient(y, t), np.gradient(x, t))
+    m = bench.track_metrics(t, np.column_stack([x, y]), yaw, STRAIGHT, desired_offset=-0.1, row_length=20.0)
+    assert m.completed and m.progress > 20
+    assert m.clearance_time == pytest.approx(50.0, abs=0.1)
+    assert m.v_avg == pytest.approx(0.4, abs=0.005)
+    assert m.mae == pytest.approx(0.05 * 2 / math.pi, abs=0.003)
+    assert m.mse == pytest.approx(0.05**2 / 2, rel=0.05)
+    assert m.w_std is not None and 0 < m.w_std < 0.05
+    stuck = bench.track_metrics(t, np.column_stack([np.minimum(x, 5.0), y]), yaw, STRAIGHT, 0.0, 20.0)
+    assert not stuck.completed
+
+
+def _stop_and_go(stops_at: list[float], t_end: float = 80.0) -> tuple[np.ndarray, np.ndarray]:
+    t = np.arange(0.0, t_end, 0.1)
+    v = np.full(t.size, 0.4)
+    x, pos, hold = np.zeros(t.size), -1.0, 0.0
+    pending = sorted(stops_at)
+    for i in range(t.size):
+        if hold > 0:
+            hold -= 0.1
+        elif pending and pos >= pending[0]:
+            pending.pop(0)
+            hold = 3.0
+        else:
+            pos += v[i] * 0.1
+        x[i] = pos
+    return t, np.column_stack([x, np.zeros_like(x)])
+
+
+def test_score_targets_counts_approached_missed_double_spurious() -> None:
+    boxes = np.array([[4.0, 0.8], [9.0, -0.8], [14.0, 0.8], [17.0, -0.8]])
+    t, xy = _stop_and_go([4.05, 9.1, 9.6, 5.7 + 6.0])  # box 2 twice, box 3/4 never, 11.7 spurious
+    s = bench.score_targets(t, xy, STRAIGHT, boxes, match_distance=1.0)
+    assert (s.boxes, s.approached, s.missed, s.double_stops, s.spurious_stops) == (4, 2, 2, 1, 1)
+    assert s.stop_errors[0] == pytest.approx(0.05, abs=0.05)
+
+
+def test_matrix_shape() -> None:
+    full = bench.build_matrix(seeds=5)
+    nav = [c for c in full if not c.n_boxes]
+    assert len({c.group for c in nav}) == 4 * (3 * 2 + 2)  # nmpc everywhere, segmin camera+centre
+    assert all(c.sensor in bench.CAMERAS and c.lane == "center" for c in nav if c.controller == "segmin")
+    assert all(len([c for c in nav if c.group == g]) == 5 for g in {c.group for c in nav})
+    boxes = [c for c in full if c.n_boxes]
+    assert sum(c.n_boxes for c in boxes) >= 14 and all(3 <= c.n_boxes <= 5 and c.odom_drift for c in boxes)
+    reduced = bench.build_matrix(reduced=True)
+    assert len({c.group for c in reduced if not c.n_boxes}) == len([c for c in reduced if not c.n_boxes])
+    assert len({c.name for c in full}) == len(full)
+
+
+def _fake_record(case: bench.Case, mae: float, w_std: float, collisions: int = 0) -> dict:
+    m = {"clearance_time": 50.0, "cum_gamma_avg": 0.01, "gamma_std": 0.02, "v_avg": 0.395, "w_std": w_std,
+         "mae": mae, "mse": mae * mae, "completed": True, "progress": 20.5}
+    return {"case": bench.case_dict(case), "metrics": m, "collisions": collisions, "min_clearance": 0.3,
+            "targets": None, "error": None}
+
+
+def test_table_checks_and_thesis_column() -> None:
+    cases = [bench.Case("nmpc", "straight", "d435", "center", s, 20.0) for s in range(2)]
+    cases += [bench.Case("segmin", "straight", "d435", "center", s, 20.0) for s in range(2)]
+    recs = [_fake_record(c, 0.03 if c.controller == "nmpc" else 0.09, 0.02 if c.controller == "nmpc" else 0.08)
+            for c in cases]
+    box = bench.Case("nmpc", "straight", "d435", "center", 100, 16.0, n_boxes=3, odom_drift=True)
+    recs.append({**_fake_record(box, 0.03, 0.02), "targets": {"boxes": 3, "approached": 3, "missed": 0,
+                 "double_stops": 0, "spurious_stops": 0, "stop_errors": [0.1, 0.0, 0.05]}})
+    rows = bench.aggregate(recs)
+    assert [r["controller"] for r in rows] == ["nmpc", "segmin"]
+    assert rows[0]["mae"]["mean"] == pytest.approx(0.03) and rows[0]["mae"]["n"] == 2
+    assert rows[0]["thesis"]["table"] == "6.5" and rows[1]["thesis"] is None
+    targets = bench.aggregate_targets(recs)
+    assert targets["boxes"] == 3 and targets["approached"] == 3
+    checks = bench.checks(rows, targets)
+    assert all(c["pass"] for c in checks), checks
+    md = bench.markdown(rows, targets, checks)
+    assert "T6.5 PCD cam, no seg" in md and "0.030 ± 0.000" in md and "[x] every box approached" in md
+    recs[0]["collisions"] = 1
+    assert not all(c["pass"] for c in bench.checks(bench.aggregate(recs), targets))
+
+
+@pytest.fixture(scope="module")
+def reduced(tmp_path_factory) -> dict:
+    """The whole reduced matrix in closed loop, once (one seed per cell, short rows); the
+    riseholme world only where the surveyed vineyard is available."""
+    out = tmp_path_factory.mktemp("bench")
+    vines = SHARED / "field" / "riseholme" / "vines_latlon.csv"
+    worlds = [w for w in bench.WORLDS if w != "riseholme" or vines.is_file()]
+    cases = bench.build_matrix(reduced=True, worlds=worlds)
+    t0 = time.perf_counter()
+    report = bench.run_bench(cases, out, bench.Config(), jobs=2, vines_csv=vines if vines.is_file() else None)
+    print(f"reduced matrix: {len(cases)} runs in {time.perf_counter() - t0:.0f} s")
+    doc = json.loads((out / "bench.json").read_text())
+    assert (out / "bench.md").read_text() == report["markdown"]
+    return doc
+
+
+def _rows(doc: dict, controller: str) -> list[dict]:
+    return [r for r in doc["table"] if r["controller"] == controller]
+
+
+@pytest.mark.slow
+def test_reduced_matrix_every_run_scored(reduced: dict) -> None:
+    assert not [r["error"] for r in reduced["records"] if r["error"]]
+    assert reduced["runs"] == len(reduced["records"]) and len(_rows(reduced, "segmin")) >= 6
+    for r in reduced["records"]:
+        assert r["min_clearance"] is not None and r["sim"]["messages"] > 0 and r["metrics"]["progress"] is not None
+
+
+@pytest.mark.slow
+def test_reduced_matrix_segmin_completes_without_collision(reduced: dict) -> None:
+    for row in _rows(reduced, "segmin"):
+        cell = f"{row['world']}/{row['sensor']}"
+        assert row["collisions"] == 0 and row["completed"] == row["runs"], cell
+        assert row["mae"]["mean"] < 0.25, cell
+
+
+@pytest.mark.slow
+def test_reduced_matrix_nmpc_completes_without_collision(reduced: dict) -> None:
+    bad = [f"{r['world']}/{r['sensor']}/{r['lane']}: {r['completed']}/{r['runs']} done, {r['collisions']} collisions"
+           for r in _rows(reduced, "nmpc") if r["collisions"] or r["completed"] != r["runs"]]
+    assert not bad, bad
+
+
+@pytest.mark.slow
+def test_reduced_matrix_nmpc_straight_rows_loose_bounds(reduced: dict) -> None:
+    for row in _rows(reduced, "nmpc"):
+        if row["world"] == "straight" and row["lane"] == "center":
+            assert row["mae"]["mean"] < 0.10 and row["v_avg"]["mean"] > 0.35, row["sensor"]
+
+
+@pytest.mark.slow
+def test_reduced_matrix_target_row_every_box_once(reduced: dict) -> None:
+    t = reduced["targets"]
+    assert t["boxes"] == 3 and t["collisions"] == 0
+    assert t["approached"] == 3 and t["double_stops"] == 0, t

@@ -1,0 +1,221 @@
+"""open_bag on every supported format, built in a temp dir, read back exactly."""
+
+from __future__ import annotations
+
+import shutil
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from rowbag.errors import InputError
+from rowbag.io import messages as M
+from rowbag.io.decode import pointcloud2_to_cloud
+from rowbag.io.reader import open_bag
+from rowbag.io.typestore import ros2_store
+from rowbag.types import Pose2D
+from tests.bags import FORMATS, T0, realsense_cloud, rover_messages, velodyne_cloud, write_bag, write_mcap
+
+EXPECTED_FORMAT = {"rosbag2-db3-split": "rosbag2-db3", "rosbag2-mcap-split": "rosbag2-mcap"}
+
+
+@pytest.fixture(scope="module")
+def rover():
+    return rover_messages()
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_every_format_reads_back_exactly(tmp_path, fmt, rover):
+    vel, vel_ref = velodyne_cloud(T0 + 0.01)
+    rs, rs_ref = realsense_cloud(T0 + 0.02)
+    msgs = sorted(rover + [("/velodyne_points", M.POINTCLOUD2, vel, T0 + 0.011),
+                           ("/realsense/points", M.POINTCLOUD2, rs, T0 + 0.021)], key=lambda m: m[3])
+    path = write_bag(tmp_path / "bag", fmt, msgs)
+    with open_bag(path) as bag:
+        assert bag.format == EXPECTED_FORMAT.get(fmt, fmt)
+        assert bag.start_time == pytest.approx(T0) and bag.duration == pytest.approx(msgs[-1][3] - T0, abs=1e-6)
+        counts = {t: sum(1 for m in msgs if m[0] == t) for t in {m[0] for m in msgs}}
+        assert {t: i.count for t, i in bag.topics.items()} == counts
+        assert bag.topics["/gps/fix"].msgtype == "sensor_msgs/msg/NavSatFix"
+        got = list(bag.messages())
+    assert [(m.topic, round(m.log_time, 6)) for m in got] == [(m[0], round(m[3], 6)) for m in msgs]
+    by_topic = {m.topic: m.msg for m in got}
+    np.testing.assert_array_equal(pointcloud2_to_cloud(by_topic["/velodyne_points"]).xyz, vel_ref["xyz"])
+    np.testing.assert_array_equal(pointcloud2_to_cloud(by_topic["/velodyne_points"]).intensity, vel_ref["intensity"])
+    rs_cloud = pointcloud2_to_cloud(by_topic["/realsense/points"])
+    np.testing.assert_array_equal(rs_cloud.xyz, rs_ref["xyz"])
+    np.testing.assert_array_equal(rs_cloud.rgb, rs_ref["rgb"])
+    info = by_topic["/camera/color/camera_info"]
+    assert info.header.frame_id == "camera_color_optical_frame" and info.width == 8
+    fix = [m.msg for m in got if m.topic == "/gps/fix"]
+    assert [f.status.status for f in fix] == [-1, 2, 2, 2, 2]
+
+
+def test_topic_filter_and_time_range(tmp_path, rover):
+    path = write_bag(tmp_path / "b", "mcap-ros2", rover)
+    with open_bag(path) as bag:
+        odom = [m.log_time - T0 for m in bag.messages(["/odom"], start=0.1, end=0.3)]
+        assert odom == pytest.approx([0.106, 0.206])
+        assert [m.topic for m in bag.messages(["/odom", "/cmd_vel"], end=0.01)] == ["/odom", "/cmd_vel"]
+        with pytest.raises(InputError, match="bag has no topic /nope; it has: .*/odom \\(nav_msgs/msg/Odometry\\)"):
+            list(bag.messages(["/nope"]))
+        with pytest.raises(InputError, match="before --start"):
+            list(bag.messages(start=2.0, end=1.0))
+
+
+def test_format_is_chosen_by_content_not_extension(tmp_path, rover):
+    mcap = write_bag(tmp_path / "b", "mcap-ros2", rover)
+    disguised = tmp_path / "recording.bag"
+    shutil.copy(mcap, disguised)
+    ros1 = write_bag(tmp_path / "r", "rosbag1", rover)
+    disguised1 = tmp_path / "recording.mcap"
+    shutil.copy(ros1, disguised1)
+    with open_bag(disguised) as a, open_bag(disguised1) as b:
+        assert (a.format, b.format) == ("mcap-ros2", "rosbag1")
+
+
+def test_db3_file_or_metadata_opens_its_bag_directory(tmp_path, rover):
+    d = write_bag(tmp_path / "run", "rosbag2-db3", rover)
+    db3 = next(d.glob("*.db3"))
+    for p in (db3, d / "metadata.yaml"):
+        with open_bag(p) as bag:
+            assert bag.path == d and bag.message_count == len(rover)
+
+
+def test_truncated_mcap_recovers_complete_chunks_and_warns(tmp_path, rover, caplog):
+    path = write_mcap(tmp_path / "full.mcap", rover, chunk_size=2000)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 3])
+    with open_bag(cut) as bag:
+        assert bag.truncated
+        got = list(bag.messages())
+        assert 0 < len(got) < len(rover) and bag.message_count == len(got)
+        assert [m.log_time for m in got] == pytest.approx([m[3] for m in rover[: len(got)]], abs=1e-6)
+        assert bag.warnings.counts == {"truncated": 1}
+    assert "truncated" in caplog.text
+
+
+def test_unchunked_mcap_is_streamed(tmp_path, rover):
+    from mcap.writer import Writer
+
+    path = tmp_path / "flat.mcap"
+    store = ros2_store()
+    with open(path, "wb") as f:
+        w = Writer(f, use_chunking=False)
+        w.start("ros2", "test")
+        schemas, channels = {}, {}
+        for topic, msgtype, msg, t in rover:
+            if msgtype not in schemas:
+                schemas[msgtype] = w.register_schema(msgtype, "ros2msg", store.generate_msgdef(msgtype, ros_version=2)[0].encode())
+            if topic not in channels:
+                channels[topic] = w.register_channel(topic, "cdr", schemas[msgtype])
+            ns = int(round((t - T0) * 1e9)) + int(T0) * 1_000_000_000
+            w.add_message(channels[topic], ns, bytes(store.serialize_cdr(msg, msgtype)), ns)
+        w.finish()
+    with open_bag(path) as bag:
+        assert bag._linear and not bag.truncated and bag.message_count == len(rover)
+        assert [m.topic for m in bag.messages()] == [m[0] for m in rover]
+
+
+def test_decode_failure_is_skipped_counted_and_warned_once(tmp_path, caplog):
+    from rowbag.io.mcap_writer import McapWriter
+
+    path = tmp_path / "bad.mcap"
+    with McapWriter(path) as w:
+        for i in range(4):
+            w.write("/fix", M.NAV_SAT_FIX, M.nav_sat_fix(i, "gps", 1.0, 2.0, 3.0), float(i))
+            w.write_raw("/bad_fix", M.NAV_SAT_FIX, b"\x00\x01\x00\x00\x05", float(i) + 0.5)
+    with open_bag(path) as bag:
+        got = list(bag.messages())
+        assert [m.topic for m in got] == ["/fix"] * 4
+        assert bag.warnings.counts == {"decode:/bad_fix": 4}
+    assert caplog.text.count("/bad_fix") == 1
+
+
+def test_unknown_types_are_listed_but_not_decoded(tmp_path):
+    from mcap.writer import Writer
+
+    path = tmp_path / "unknown.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start("ros2", "test")
+        sid = w.register_schema("acme_msgs/msg/Secret", "ros2msg", b"")
+        cid = w.register_channel("/secret", "cdr", sid)
+        jid = w.register_channel("/json", "json", w.register_schema("Foo", "jsonschema", b"{}"))
+        oid = w.register_channel("/odom", "cdr", w.register_schema(M.ODOMETRY, "ros2msg", b""))
+        odom = bytes(ros2_store().serialize_cdr(M.odometry(1.0, "odom", "base_link", Pose2D(0, 0, 0), 0.1, 0.0), M.ODOMETRY))
+        for i in range(3):
+            w.add_message(cid, i, b"\x00\x01\x00\x00", i)
+            w.add_message(jid, i, b"{}", i)
+            w.add_message(oid, i, odom, i)
+        w.finish()
+    with open_bag(path) as bag:
+        assert not bag.topics["/secret"].known and not bag.topics["/json"].known and bag.topics["/odom"].known
+        assert [m.topic for m in bag.messages()] == ["/odom"] * 3  # odom schema text empty → standard definition
+        assert list(bag.messages(["/secret"])) == [] and "unknown:/secret" in bag.warnings.counts
+        assert len(list(bag.messages(["/secret"], decode=False))) == 3
+
+
+@pytest.mark.parametrize("case,match", [
+    ("missing", "no such file or directory"),
+    ("dir", "is a directory but not a ROS 2 bag"),
+    ("random", "is not a bag: unrecognised content"),
+    ("empty", "is empty \\(0 bytes\\)"),
+    ("no_messages", "contains no messages"),
+    ("lone_db3", "without its metadata.yaml"),
+    ("bad_mcap", "truncated|not a readable MCAP"),
+])
+def test_bad_input_raises_input_error(tmp_path, case, match):
+    p = tmp_path / "x"
+    if case == "dir":
+        p.mkdir()
+    elif case == "random":
+        p.write_bytes(np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes())
+    elif case == "empty":
+        p.write_bytes(b"")
+    elif case == "no_messages":
+        from rowbag.io.mcap_writer import McapWriter
+
+        p = tmp_path / "x.mcap"
+        McapWriter(p).close()
+    elif case == "lone_db3":
+        p.write_bytes(b"SQLite format 3\x00" + bytes(100))
+    elif case == "bad_mcap":
+        p.write_bytes(b"\x89MCAP0\r\n" + bytes(50))
+    with pytest.raises(InputError, match=match):
+        open_bag(p)
+
+
+def _streaming_peak(path) -> tuple[int, int]:
+    with open_bag(path) as bag:
+        tracemalloc.start()
+        n = sum(1 for _ in bag.messages())
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+    return n, peak
+
+
+def test_memory_does_not_grow_with_bag_length(tmp_path):
+    """Peak traced memory while streaming 24 clouds of 2.4 MB is that of streaming 6."""
+    msg = M.point_cloud2(0.0, "lidar", np.zeros((200_000, 3), np.float32))
+    peaks = {}
+    for n in (6, 24):
+        path = write_mcap(tmp_path / f"{n}.mcap", [("/points", M.POINTCLOUD2, msg, float(i)) for i in range(n)])
+        count, peaks[n] = _streaming_peak(path)
+        assert count == n
+    assert peaks[24] < 1.3 * peaks[6] and peaks[24] < 24 * 2.4e6 / 4
+
+
+def test_corrupt_chunk_in_indexed_mcap_stops_with_a_warning(tmp_path, rover):
+    path = write_mcap(tmp_path / "full.mcap", rover, chunk_size=2000)
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 3
+    data[middle:middle + 200] = bytes(200)  # zero 200 bytes inside the data section
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with open_bag(bad) as bag:
+        got = list(bag.messages())
+        assert 0 < len(got) < len(rover)
+        assert bag.warnings  # either the damage is detected (CRC) or the missing messages are counted
+        assert set(bag.warnings.counts) <= {"corrupt"} | {f"missing:{t}" for t in bag.topics}

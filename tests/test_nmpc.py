@@ -1,0 +1,181 @@
+"""NMPC: closed loop in the kinematic simulator (tests/kinematic_sim.py) and failure behaviour."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rowbag.config import NmpcConfig
+from rowbag.control import objective as obj
+from rowbag.control.nmpc import NmpcController, weights_of
+from rowbag.control.unicycle import IDENTITY_STATE, simulate
+from rowbag.types import ControlResult, Line, SolveStatus
+
+from tests.kinematic_sim import arc_lane, box_points, run, straight_lane
+
+CFG = NmpcConfig()
+WIDTH = 1.9  # lane lines after the safety margins of a 2.5 m row
+
+
+@pytest.fixture(scope="module")
+def ctrl():
+    c = NmpcController(CFG)
+    c.warm_up()
+    return c
+
+
+@pytest.fixture(scope="module")
+def ipopt_ctrl():
+    c = NmpcController(NmpcConfig(solver="ipopt"))
+    c.warm_up()
+    return c
+
+
+def _fresh(ctrl):
+    ctrl.reset()
+    return ctrl
+
+
+@pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
+def test_straight_lane_converges_to_centre_at_full_speed(solver, ctrl, ipopt_ctrl):
+    ctrl = ctrl if solver == "fatrop" else ipopt_ctrl
+    log = run(_fresh(ctrl), straight_lane(WIDTH), pose0=(0.0, 0.2, 0.1), steps=40, dt=CFG.dt)
+    p = log.xyyaw
+    assert abs(p[-1, 1]) < 0.03 and abs(p[-1, 2]) < 0.03
+    v = np.array(log.commands)[20:, 0]
+    assert v.min() >= 0.95 * CFG.v_max
+    assert all(r.status is SolveStatus.OK for r in log.results)
+
+
+def test_half_metre_offset_converges(ctrl):
+    log = run(_fresh(ctrl), straight_lane(WIDTH), pose0=(0.0, -0.5, 0.0), steps=50, dt=CFG.dt)
+    y = log.xyyaw[:, 1]
+    assert abs(y[-1]) < 0.05
+    assert np.all(np.diff(np.abs(y[:30])) < 1e-3)  # no overshoot on the way in
+
+
+def test_right_lane_converges_to_right_lane_centre(ctrl):
+    log = run(_fresh(ctrl), straight_lane(WIDTH), pose0=(0.0, 0.0, 0.0), steps=50, dt=CFG.dt, lane="right")
+    assert log.xyyaw[-1, 1] == pytest.approx(-WIDTH / 4, abs=0.05)
+
+
+@pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
+def test_box_obstacle_in_lane_is_passed_with_clearance(solver, ctrl, ipopt_ctrl):
+    ctrl = ctrl if solver == "fatrop" else ipopt_ctrl
+    g = np.linspace(-0.2, 0.2, 6)
+    box = np.array([(3.0 + dx, 0.1 + dy) for dx in g for dy in g if max(abs(dx), abs(dy)) > 0.19])
+    log = run(_fresh(ctrl), straight_lane(WIDTH), pose0=(0.0, 0.0, 0.0), steps=60, dt=CFG.dt, obstacles_world=box)
+    p = log.xyyaw
+    clearance = np.min(np.linalg.norm(p[:, None, :2] - box[None], axis=2))
+    assert clearance >= CFG.obstacle_radius - 2e-3
+    assert p[-1, 0] > 3.5  # got past the box
+    assert np.all(np.abs(p[:, 1]) < WIDTH / 2)  # stayed inside the lane lines
+
+
+def test_curved_lane_is_followed(ctrl):
+    radius = 8.0
+    log = run(_fresh(ctrl), arc_lane(radius, WIDTH), pose0=(0.0, 0.0, 0.0), steps=60, dt=CFG.dt)
+    p = log.xyyaw
+    lateral = np.abs(np.hypot(p[:, 0], p[:, 1] - radius) - radius)
+    assert lateral.max() < 0.15
+    assert math.atan2(p[-1, 0], radius - p[-1, 1]) > 0.5  # travelled > 0.5 rad along the arc
+
+
+def test_result_contents_and_objective_consistency(ctrl):
+    left, right = Line(0.05, 0.9), Line(0.05, -1.0)
+    r = _fresh(ctrl).solve(left, right, np.array([[1.0, 0.6]]), (0.2, 0.0))
+    assert isinstance(r, ControlResult) and r.status is SolveStatus.OK
+    assert r.predicted.shape == (CFG.horizon + 1, 3) and r.controls.shape == (CFG.horizon, 2)
+    assert r.iterations > 0 and r.solve_ms > 0
+    np.testing.assert_allclose(r.predicted[0], 0.0)
+    assert (r.v, r.w) == (r.controls[0, 0], r.controls[0, 1])
+    X = simulate(IDENTITY_STATE, r.controls, CFG.dt).T
+    f = obj.objective(X, r.controls.T, (0.2, 0.0), obj.Lanes(left.a, left.b, right.a, right.b), weights_of(CFG))
+    assert r.objective == pytest.approx(f, abs=1e-5)  # no slack used: same cost as numpy twin
+
+
+def test_obstacle_within_radius_stays_feasible_and_moves_away(ctrl):
+    r = _fresh(ctrl).solve(Line(0, 0.95), Line(0, -0.95), np.array([[0.1, 0.2]]), (0.0, 0.0))
+    assert r.status in (SolveStatus.OK, SolveStatus.MAX_ITER)
+    d = np.hypot(r.predicted[:, 0] - 0.1, r.predicted[:, 1] - 0.2)
+    assert d[-1] > CFG.obstacle_radius
+
+
+@pytest.mark.parametrize(
+    "left,right,obst,last",
+    [
+        (Line(float("nan"), 1.0), Line(0.0, -1.0), None, (0.3, 0.1)),
+        (None, Line(0.0, -1.0), None, (0.3, 0.1)),
+        (Line(0.0, -1.0), Line(0.0, 1.0), None, (0.3, 0.1)),  # swapped
+        (Line(0.0, 1.0), Line(0.0, -1.0), np.array([[1.0, np.inf]]), (0.3, 0.1)),
+    ],
+)
+def test_bad_input_gives_decayed_safe_command(ctrl, left, right, obst, last):
+    r = ctrl.solve(left, right, obst, last)
+    assert r.status is SolveStatus.BAD_INPUT and r.source == "safe"
+    assert (r.v, r.w) == pytest.approx((0.3 * CFG.decay, 0.1 * CFG.decay))
+
+
+class _Broken:
+    def __call__(self, **kw):
+        raise RuntimeError("solver crashed")
+
+
+def test_solver_failure_gives_stop_command_when_configured():
+    c = NmpcController(NmpcConfig(failure_mode="stop", backup_solver=""))
+    c.problem(4).solver = _Broken()
+    c.problem(0).solver = _Broken()
+    r = c.solve(Line(0, 1), Line(0, -1), None, (0.3, 0.1))
+    assert r.status is SolveStatus.FAILED and (r.v, r.w) == (0.0, 0.0) and r.source == "safe"
+    assert c.last_failure
+
+
+def test_backup_solver_takes_over_when_primary_fails():
+    c = NmpcController(NmpcConfig(solver="fatrop", backup_solver="ipopt"))
+    c.problem(4).solver = _Broken()
+    c.problem(0).solver = _Broken()
+    r = c.solve(Line(0, 1), Line(0, -1), np.array([[1.0, 0.5]]), (0.3, 0.0))
+    assert r.status is SolveStatus.OK and r.source == "nmpc" and c.last_attempts >= 2
+
+
+@pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
+def test_iteration_cap_reports_max_iter_with_usable_command(solver):
+    c = NmpcController(NmpcConfig(max_iter=1, warm_start=False, solver=solver, backup_solver=""))
+    r = c.solve(Line(0, 1), Line(0, -1), None, (0.0, 0.0))
+    assert r.status is SolveStatus.MAX_ITER and r.source == "nmpc"
+    assert 0.0 <= r.v <= c.cfg.v_max and abs(r.w) <= c.cfg.w_max
+    if solver == "ipopt":
+        assert r.iterations == 1
+
+
+def test_deterministic():
+    out = []
+    for _ in range(2):
+        c = NmpcController(CFG)
+        res = [c.solve(Line(0.02, 0.9), Line(0.02, -1.0), np.array([[1.2, 0.1], [1.3, 0.2]]), (0.1, 0.0)) for _ in range(3)]
+        out.append([(r.v, r.w, r.objective, r.predicted.tobytes()) for r in res])
+    assert out[0] == out[1]
+
+
+def test_none_last_command_is_bad_input(ctrl):
+    r = ctrl.solve(Line(0, 1), Line(0, -1), None, None)
+    assert r.status is SolveStatus.BAD_INPUT and (r.v, r.w) == (0.0, 0.0)
+    assert ctrl.last_failure
+
+
+def test_unknown_solver_is_a_config_error():
+    from rowbag.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        NmpcController(NmpcConfig(solver="nope"))
+
+
+def test_cold_starts_next_to_clusters_never_violate_any_point(ctrl):
+    """Screening + verification + multi-start: eq. 5.12 holds for ALL points, not just screened."""
+    rng = np.random.default_rng(3)
+    for _ in range(8):
+        box = box_points(50, (rng.uniform(1.2, 1.8), rng.uniform(-0.3, 0.3)), rng.uniform(0.3, 0.5))
+        r = _fresh(ctrl).solve(Line(0.0, 0.95), Line(0.0, -0.95), box, (float(rng.uniform(0, 0.4)), 0.0))
+        assert r.status is SolveStatus.OK
+        d = np.linalg.norm(r.predicted[1:, None, :2] - box[None], axis=2).min()
+        assert d >= CFG.obstacle_radius - 1e-3
