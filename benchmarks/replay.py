@@ -1,15 +1,26 @@
-"""End-to-end replay benchmark: throughput as a multiple of real time for a simulated D435 bag
-(15 Hz) and VLP-16 bag (10 Hz), and peak RSS of replaying a 1-minute and a 10-minute bag (memory
-must not grow with the bag's length). Each replay runs in its own process; prints one JSON
-document on stdout.
+"""End-to-end replay benchmark (issue 7): throughput as a multiple of real time for a simulated
+D435 bag (640x480 point clouds, 15 Hz; zstd chunks as simulated, and the same messages
+uncompressed) and VLP-16 bag (10 Hz), where the time goes per frame,
+and peak RSS of replaying a 1-minute and a 10-minute bag (memory must not grow with the bag's
+length). Each replay runs in its own process; prints one JSON document on stdout.
 
-    /work/venv/bin/python benchmarks/replay.py [--seconds 60] [--long-seconds 600] [--keep DIR]
+    /work/venv/bin/python benchmarks/replay.py [--seconds 20] [--memory-seconds 60]
+        [--long-seconds 600] [--repeat 3] [--no-memory] [--keep DIR]
+
+Per bag, every figure is the median over ``--repeat`` replays measured in the same run. The
+per-frame breakdown (``per_frame_ms``, means) comes from the replay itself (navigator time per
+frame, frames.csv; stage medians in ``stage_median_ms``) plus one extra pass over the same bag that only reads (MCAP chunks, zstd, CDR)
+and decodes the clouds; ``outputs_and_loop`` is what remains (frames.csv, events.jsonl,
+replay.mcap, TF lookups, Python overhead). ``cpu_realtime_factor`` divides by process CPU time,
+which a loaded machine (see ``load_average``) inflates less than wall time.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -17,67 +28,172 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 
-def simulate_bag(path: Path, sensor: str, seconds: float, rate: float | None) -> Path:
+
+def simulate_bag(path: Path, sensor: str, seconds: float, rate: float | None, full_res: bool = False) -> Path:
+    """A straight-row bag; ``full_res``: undecimated 640x480 camera clouds (~250k points)."""
     from rowbag.config import Config
     from rowbag.sim.simulate import SimOptions, simulate
 
     if not path.exists():
+        cfg = Config()
+        if full_res:
+            cfg.sim.camera_width, cfg.sim.camera_height = 640, 480
         simulate(SimOptions(world="straight", sensor=sensor, duration=seconds, image_mode="cloud", targets=0,
-                            sensor_rate=rate), Config(), path)
+                            sensor_rate=rate, decimation=1 if full_res else 4), cfg, path)
     return path
 
 
-def child(bag: str, out: str) -> None:
-    """Replay one bag; print wall time, frames, real-time factor and this process's peak RSS."""
+def uncompressed_copy(src: Path, dst: Path) -> Path:
+    """The same messages in an MCAP without chunk compression (what ``ros2 bag record`` writes
+    by default): separates zstd decompression from rowbag's own per-frame time."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    if dst.exists():
+        return dst
+    with open(src, "rb") as fi, open(dst, "wb") as fo:
+        reader = make_reader(fi)
+        w = Writer(fo, compression=CompressionType.NONE)
+        w.start(profile=reader.get_header().profile, library="rowbag benchmarks/replay.py")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, msg in reader.iter_messages(log_time_order=True):
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                          schemas.get(channel.schema_id, 0), channel.metadata)
+            w.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time, msg.sequence)
+        w.finish()
+    return dst
+
+
+def read_pass(bag_path: Path, topics: list[str], cloud_topic: str | None) -> dict:
+    """Median ms per cloud frame to read + deserialise every replayed message, and to decode the
+    cloud as the replay does (zero-copy x, y, z view) and as the full decoder does."""
+    from rowbag.io import decode
+    from rowbag.io.reader import open_bag
+
+    read_s, xyz_ms, full_ms, frames = 0.0, [], [], 0
+    with open_bag(bag_path) as bag:
+        t = time.perf_counter()
+        for bm in bag.messages(topics=topics):
+            if bm.topic == cloud_topic:
+                read_s += time.perf_counter() - t
+                frames += 1
+                t0 = time.perf_counter()
+                decode.pointcloud2_to_xyz_cloud(bm.msg)
+                t1 = time.perf_counter()
+                decode.pointcloud2_to_cloud(bm.msg)
+                t2 = time.perf_counter()
+                xyz_ms.append((t1 - t0) * 1e3)
+                full_ms.append((t2 - t1) * 1e3)
+                t = time.perf_counter()
+        read_s += time.perf_counter() - t
+    med = lambda v: round(float(np.median(v)), 3) if v else None  # noqa: E731
+    return {"read_ms": round(read_s * 1e3 / max(frames, 1), 3), "decode_xyz_view_ms": med(xyz_ms),
+            "decode_full_ms": med(full_ms)}
+
+
+def child(bag: str, out: str, breakdown: bool) -> None:
+    """Replay one bag; print wall / CPU time, frames, real-time factor, stage medians, peak RSS."""
     from rowbag.config import Config
     from rowbag.replay import replay_bag
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     s = replay_bag(Path(bag), Path(out), Config(), progress=False, timings=True)
-    total = time.perf_counter() - t
-    print(json.dumps({
-        "frames": s["frames"], "bag_s": s["bag"]["duration_s"],
+    total, cpu = time.perf_counter() - t, time.process_time() - c
+    frames, replayed = s["frames"], s["bag"]["replayed_s"]
+    res = {
+        "frames": frames, "bag_s": s["bag"]["duration_s"],
         "realtime_factor": s["timing"]["realtime_factor"], "loop_wall_s": s["timing"]["wall_s"],
-        "total_wall_s": round(total, 3), "stage_median_ms": s["timing"]["stage_median_ms"],
+        "total_wall_s": round(total, 3), "cpu_s": round(cpu, 3),
+        "cpu_realtime_factor": round(replayed / cpu, 3) if cpu > 0 else None,
+        "stage_median_ms": s["timing"]["stage_median_ms"],
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
-    }))
+    }
+    if breakdown:
+        roles = s["roles"]
+        topics = sorted({v for k, v in roles.items() if v and k in ("cloud", "odom", "cmd_vel", "tf", "start", "cancel")})
+        rp = read_pass(Path(bag), topics, roles.get("cloud"))
+        wall_ms = s["timing"]["wall_s"] * 1e3 / max(frames, 1)
+        with open(Path(out) / "frames.csv", newline="") as f:
+            nav_ms = float(np.mean([float(r["frame_ms"]) for r in csv.DictReader(f)]))  # navigator, mean
+        res["per_frame_ms"] = {  # means, so that the parts add up to the wall time per frame
+            "wall_per_frame": round(wall_ms, 3), "budget_for_5x": round(1e3 / (5 * frames / replayed), 3),
+            "read_deserialise": rp["read_ms"], "decode_cloud": rp["decode_xyz_view_ms"],
+            "navigator": round(nav_ms, 3),
+            "outputs_and_loop": round(wall_ms - rp["read_ms"] - rp["decode_xyz_view_ms"] - nav_ms, 3),
+        }
+        res["decode_full_ms"] = rp["decode_full_ms"]  # pointcloud2_to_cloud (finite gather + rgb), median
+    print(json.dumps(res))
 
 
-def run_child(bag: Path, out: Path) -> dict:
-    r = subprocess.run([sys.executable, __file__, "--child", str(bag), str(out)], capture_output=True, text=True, check=True)
+def run_child(bag: Path, out: Path, breakdown: bool = True) -> dict:
+    cmd = [sys.executable, __file__, "--child", str(bag), str(out)] + ([] if breakdown else ["--no-breakdown"])
+    r = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def median_of(runs: list[dict]) -> dict:
+    """Element-wise median of the numeric leaves of several child results (same keys)."""
+    out: dict = {}
+    for k, v in runs[0].items():
+        if isinstance(v, dict):
+            out[k] = median_of([r[k] for r in runs])
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[k] = round(float(np.median([r[k] for r in runs])), 3)
+        else:
+            out[k] = v
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--seconds", type=float, default=20.0, help="length of the throughput bags")
+    ap.add_argument("--memory-seconds", type=float, default=60.0)
     ap.add_argument("--long-seconds", type=float, default=600.0)
     ap.add_argument("--memory-rate", type=float, default=5.0, help="camera Hz of the memory bags")
+    ap.add_argument("--repeat", type=int, default=3, help="replays per throughput bag (medians reported)")
+    ap.add_argument("--no-memory", action="store_true", help="skip the 1-minute / 10-minute RSS bags")
     ap.add_argument("--keep", type=Path, default=None, help="keep / reuse the simulated bags here")
     ap.add_argument("--child", nargs=2, metavar=("BAG", "OUT"))
+    ap.add_argument("--no-breakdown", action="store_true")
     a = ap.parse_args()
     if a.child:
-        child(*a.child)
+        child(*a.child, breakdown=not a.no_breakdown)
         return
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         d = a.keep or Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
+        d435 = simulate_bag(d / f"d435_640x480_{a.seconds:g}s.mcap", "d435", a.seconds, 15.0, full_res=True)
         bags = {
-            "d435_15hz": simulate_bag(d / f"d435_{a.seconds:g}s.mcap", "d435", a.seconds, 15.0),
+            "d435_640x480_15hz": d435,
+            "d435_640x480_15hz_uncompressed": uncompressed_copy(d435, d / f"d435_640x480_{a.seconds:g}s_raw.mcap"),
             "vlp16_10hz": simulate_bag(d / f"vlp16_{a.seconds:g}s.mcap", "vlp16", a.seconds, 10.0),
-            "memory_short": simulate_bag(d / f"mem_{a.seconds:g}s.mcap", "d435", a.seconds, a.memory_rate),
-            "memory_long": simulate_bag(d / f"mem_{a.long_seconds:g}s.mcap", "d435", a.long_seconds, a.memory_rate),
         }
-        results = {name: run_child(bag, d / f"out_{name}") for name, bag in bags.items()}
-    short, long_ = results["memory_short"]["peak_rss_mb"], results["memory_long"]["peak_rss_mb"]
-    print(json.dumps({
+        results = {name: median_of([run_child(bag, d / f"out_{name}") for _ in range(a.repeat)]) | {"repeats": a.repeat}
+                   for name, bag in bags.items()}
+        if not a.no_memory:
+            for name, secs in (("memory_short", a.memory_seconds), ("memory_long", a.long_seconds)):
+                bag = simulate_bag(d / f"mem_{secs:g}s.mcap", "d435", secs, a.memory_rate)
+                results[name] = run_child(bag, d / f"out_{name}", breakdown=False)
+    report = {
         "results": results,
-        "d435_realtime_factor": results["d435_15hz"]["realtime_factor"],
+        "d435_realtime_factor": results["d435_640x480_15hz"]["realtime_factor"],
+        "d435_uncompressed_realtime_factor": results["d435_640x480_15hz_uncompressed"]["realtime_factor"],
         "vlp16_realtime_factor": results["vlp16_10hz"]["realtime_factor"],
-        "peak_rss_mb_short": short, "peak_rss_mb_long": long_,
-        "rss_ratio_long_over_short": round(long_ / short, 3),
-    }, indent=2))
+        "target_realtime_factor": 5.0,
+        "load_average": {"before": [round(x, 2) for x in load_before], "after": [round(x, 2) for x in os.getloadavg()]},
+        "cpu_count": os.cpu_count(),
+    }
+    if not a.no_memory:
+        short, long_ = results["memory_short"]["peak_rss_mb"], results["memory_long"]["peak_rss_mb"]
+        report.update(peak_rss_mb_short=short, peak_rss_mb_long=long_, rss_ratio_long_over_short=round(long_ / short, 3))
+    print(json.dumps(report, indent=2))
 
 
 if __name__ == "__main__":

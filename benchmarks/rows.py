@@ -4,6 +4,10 @@
 
 Clouds: a 640x480 D435-like depth frame under a pergola canopy (every pixel returns, 307k points)
 and a VLP-16 scan (16 x 1800 rays, ~27k returns) of the same synthetic vineyard. Prints JSON.
+
+For the same clouds it also times the open3d route the guide suggests (``open3d_ms``: transform,
+``voxel_down_sample``, crop, ``remove_statistical_outlier``), the detector with
+``outlier_method: open3d``, and the ratio to rowbag's lattice route, all medians of one run.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core: open3d / OpenBLAS
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -49,9 +54,51 @@ def run(xyz: np.ndarray, t: np.ndarray, frames: int, cfg: RowsConfig) -> dict:
     }
 
 
+def open3d_reduce(xyz: np.ndarray, t: np.ndarray, cfg: RowsConfig) -> dict[str, float]:
+    """One frame of steps 2-6 with open3d: ms per step."""
+    from rowbag.o3d import o3d
+
+    ms: dict[str, float] = {}
+    t0 = time.perf_counter()
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz.astype(np.float64)))
+    pc.transform(t)
+    t1 = time.perf_counter()
+    down = pc.voxel_down_sample(cfg.voxel_size)
+    t2 = time.perf_counter()
+    box = o3d.geometry.AxisAlignedBoundingBox([cfg.min_x, -cfg.max_lateral, cfg.min_height],
+                                              [cfg.max_range, cfg.max_lateral, cfg.max_height])
+    crop = down.crop(box)
+    t3 = time.perf_counter()
+    crop.remove_statistical_outlier(nb_neighbors=cfg.outlier_neighbors, std_ratio=cfg.outlier_std_ratio)
+    t4 = time.perf_counter()
+    ms.update(transform=(t1 - t0) * 1e3, voxel_down_sample=(t2 - t1) * 1e3, crop=(t3 - t2) * 1e3,
+              statistical_outliers=(t4 - t3) * 1e3, total=(t4 - t0) * 1e3)
+    return ms
+
+
+def run_open3d(xyz: np.ndarray, t: np.ndarray, frames: int, cfg: RowsConfig) -> dict:
+    steps: dict[str, list[float]] = {}
+    for _ in range(frames):
+        for k, v in open3d_reduce(xyz, t, cfg).items():
+            steps.setdefault(k, []).append(v)
+    return {k: round(float(np.median(v)), 3) for k, v in steps.items()}
+
+
+def compare(xyz: np.ndarray, t: np.ndarray, frames: int, cfg: RowsConfig, o3d_frames: int) -> dict:
+    ours = run(xyz, t, frames, cfg)
+    o3d_steps = run_open3d(xyz, t, o3d_frames, cfg)
+    with_o3d_outliers = run(xyz, t, o3d_frames, dataclasses.replace(cfg, outlier_method="open3d"))
+    ours_reduce = ours["steps_median_ms"]["voxel_crop"] + ours["steps_median_ms"]["outliers"]
+    ours["open3d_reduce_ms"] = o3d_steps
+    ours["open3d_over_rowbag_reduce"] = round(o3d_steps["total"] / ours_reduce, 1)
+    ours["detect_with_open3d_outliers"] = {k: with_o3d_outliers[k] for k in ("median_ms", "p95_ms", "status")}
+    return ours
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--open3d-frames", type=int, default=10, help="frames for the (slow) open3d timings")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     scene = vineyard(width=2.5, offset=0.2, yaw_deg=4.0, canopy_z=2.2,
@@ -59,12 +106,13 @@ def main() -> None:
     d435, cam = d435_cloud(scene)
     vlp, lidar = vlp16_cloud(scene)
     cfg = RowsConfig()
+    load_before = os.getloadavg()
     out = {
         "one_core": True,
-        "d435": run(d435, cam, args.frames, cfg),
-        "vlp16": run(vlp, lidar, args.frames, cfg),
+        "d435": compare(d435, cam, args.frames, cfg, args.open3d_frames),
+        "vlp16": compare(vlp, lidar, args.frames, cfg, args.open3d_frames),
         "targets_ms": {"d435": 10.0, "vlp16": 3.0},
-        "load_average": os.getloadavg()[0],
+        "load_average": {"before": [round(x, 2) for x in load_before], "after": [round(x, 2) for x in os.getloadavg()]},
     }
     print(json.dumps(out, indent=2))
 

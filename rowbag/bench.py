@@ -167,16 +167,6 @@ def project_onto_polyline(xy: np.ndarray, line: np.ndarray) -> tuple[np.ndarray,
     return along, lateral, heading
 
 
-def lane_offset(lane: str, row_width: float, safety_margin: float) -> float:
-    """Lateral position of the desired path relative to the row centre line (left positive).
-
-    Centre: 0. Right lane: midway between the centre and the right border moved in by the
-    safety margin (thesis eq. 5.4 + 5.5), i.e. -(w/2 - R_m)/2; left lane mirrored.
-    """
-    half_lane = 0.5 * (0.5 * row_width - safety_margin)
-    return {"center": 0.0, "right": -half_lane, "left": half_lane}[lane]
-
-
 # ------------------------------------------------------------------------------ run scoring
 @dataclass
 class TrackMetrics:
@@ -189,6 +179,7 @@ class TrackMetrics:
     w_std: float | None
     mae: float | None
     mse: float | None
+    bias: float | None  # mean signed lateral error (m, + = left of the desired path)
     completed: bool  # the rover covered the row (reached row_length - tolerance)
     progress: float  # furthest along-row position reached (m)
 
@@ -209,7 +200,7 @@ def track_metrics(t: np.ndarray, xy: np.ndarray, yaw: np.ndarray, centre_line: n
     completed = progress >= row_length - end_tolerance
     win = metrics.clearance_window(t, along, row_length, speed, min_speed)
     if win is None:
-        return TrackMetrics(None, None, None, None, None, None, None, completed, progress)
+        return TrackMetrics(None, None, None, None, None, None, None, None, completed, progress)
     i, j = win
     sl = slice(i, j + 1)
     gamma = np.asarray(metrics.wrap_angle(np.asarray(yaw, float)[sl] - tangent[sl]), float)
@@ -224,6 +215,7 @@ def track_metrics(t: np.ndarray, xy: np.ndarray, yaw: np.ndarray, centre_line: n
         w_std=metrics.std(w),
         mae=metrics.mae(err),
         mse=metrics.mse(err),
+        bias=metrics.mean(err),
         completed=completed,
         progress=progress,
     )
@@ -308,7 +300,7 @@ def aggregate(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
         row: dict[str, Any] = dict(zip(("controller", "world", "sensor", "lane"), key))
         row["runs"] = len(rs)
         row["failed_runs"] = len(rs) - len(ok)
-        for m in METRICS + ("gamma_std", "mae_gps"):
+        for m in METRICS + ("gamma_std", "bias", "mae_gps"):
             mean, std, n = metrics.mean_std([r["metrics"].get(m) for r in ok])
             row[m] = {"mean": mean, "std": std, "n": n}
         row["completed"] = sum(1 for r in ok if r["metrics"]["completed"])
@@ -377,12 +369,19 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
 def markdown(rows: list[dict[str, Any]], targets: dict[str, Any], check_list: list[dict[str, Any]]) -> str:
     """The summary in the thesis' table format, the thesis' figures in the last column."""
     head = ["Controller", "World", "Sensor", "Lane", "Runs", "Clearance time [s]", "Cum. γ_avg [rad]",
-            "v_avg [m/s]", "ω_std [rad/s]", "MAE [m]", "MSE [m²]", "Done", "Collisions",
+            "v_avg [m/s]", "ω_std [rad/s]", "MAE [m]", "MSE [m²]", "Bias [m]", "MAE GPS [m]", "Done", "Collisions",
             "Min clearance [m]", "Thesis (same columns)"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [
+        "Closed-loop runs, mean ± std over seeds. Metrics from the simulator's true poses, v and ω against "
+        "the driven lane's centre line (right lane: a quarter of the row width right of it, as `rowbag "
+        "evaluate`); Bias: mean signed lateral error (+ left); MAE GPS: `rowbag evaluate` on the log's GPS (straight lanes only). Thesis: tables "
+        "6.5/6.6 (Gazebo), 6.7/6.8 (real vineyards: γ_std instead of Cum. γ_avg, no clearance time).",
+        "",
+        "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
+    ]
     for r in rows:
         cells = [r["controller"], r["world"], r["sensor"], r["lane"], str(r["runs"])]
-        cells += [_fmt(r[m]["mean"], r[m]["std"], 2 if m == "clearance_time" else 3) for m in METRICS]
+        cells += [_fmt(r[m]["mean"], r[m]["std"], 2 if m == "clearance_time" else 3) for m in METRICS + ("bias", "mae_gps")]
         cells += [f"{r['completed']}/{r['runs']}", str(r["collisions"]),
                   "-" if r["min_clearance"] is None else f"{r['min_clearance']:.3f}", _thesis_cell(r["thesis"])]
         lines.append("| " + " | ".join(cells) + " |")
@@ -522,10 +521,10 @@ def lane_length(case: Case, cfg: Config, vines_csv: Path | None) -> float:
 
 
 def run_duration(length: float, case: Case, cfg: Config) -> float:
-    """Simulated seconds: from the start pose through the row and 1.5 m beyond it at 90 % of
-    v_max, plus each box's pause and 3 s to stop and restart."""
+    """Simulated seconds: from the start pose to 0.5 m past the row's end at 90 % of v_max (a run
+    counts as completed from 1 m before the end), plus each box's pause and 3 s to stop and go."""
     v = 0.9 * min(cfg.nmpc.v_max, cfg.baseline.v_max)
-    return round((cfg.sim.start_backoff + length + 1.5) / v + case.n_boxes * (cfg.mission.pause_s + 3.0), 1)
+    return round((cfg.sim.start_backoff + length + 0.5) / v + case.n_boxes * (cfg.mission.pause_s + 3.0), 1)
 
 
 def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, keep_logs: bool) -> dict[str, Any]:
@@ -544,12 +543,12 @@ def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, ke
     )
     out = runs_dir / f"{case.name}.mcap"
     if case.controller == "segmin":
-        result = _simulate_with_driver(sim_mod, opts, cfg, out, _segmin_factory(cfg))
+        result = sim_mod.simulate(opts, cfg, out, driver_factory=_segmin_factory(cfg))
     else:
         result = sim_mod.simulate(opts, cfg, out)
     truth = json.loads(result.truth.read_text())
     record = score_run(case, truth, cfg)
-    record["sim"] = {"duration_s": opts.duration, "messages": sum(result.messages.values()),
+    record["sim"] = {"duration_s": result.sim_seconds, "messages": sum(result.messages.values()),
                      "gps_degraded_fraction": result.gps_degraded_fraction}
     record["gps_evaluate"] = _gps_evaluate(out, truth, cfg) if case.world != "curved" else None
     if record["gps_evaluate"]:
@@ -565,24 +564,6 @@ def _segmin_factory(cfg: Config) -> Callable[..., Any]:
     from rowbag.baselines.segmin import SegMinDriver
 
     return lambda *args, **kwargs: SegMinDriver(cfg.baseline)
-
-
-def _simulate_with_driver(sim_mod: Any, opts: Any, cfg: Config, out: Path, factory: Callable[..., Any]) -> Any:
-    """``rowbag.sim.simulate.simulate`` with another Driver.
-
-    The simulator chooses its driver in ``make_driver``; until it takes a driver factory, the
-    function is swapped for the duration of this call (in this worker process only).
-    """
-    import inspect
-
-    if "driver_factory" in inspect.signature(sim_mod.simulate).parameters:
-        return sim_mod.simulate(opts, cfg, out, driver_factory=factory)
-    original = sim_mod.make_driver
-    sim_mod.make_driver = factory
-    try:
-        return sim_mod.simulate(opts, cfg, out)
-    finally:
-        sim_mod.make_driver = original
 
 
 def _drive_lane(truth: dict[str, Any]) -> dict[str, Any]:

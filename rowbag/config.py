@@ -124,17 +124,23 @@ class NmpcConfig:
     # violated the set is re-selected around the new trajectory and solved again (max_resolves),
     # so an accepted solution satisfies eq. 5.12 for every point exactly like the full problem
     # (N x M constraints), at a fraction of the cost (benchmarks/nmpc.py).
-    obstacles_per_step: int = 4  # K slots per step; enough for the nearest face of a cluster
+    # K slots per step. 8 rather than 4: with 4, a plan sliding along a box face leaves the screened
+    # window and needs re-solves (fatrop has no dual warm start, so each re-solve costs about as
+    # many iterations as the first); 8 halves the frames that re-solve and cuts the tail.
+    obstacles_per_step: int = 8
     max_resolves: int = 2  # re-selections per solve when the check above finds a violation
     # Multi-start: if obstacles are in reach and the plan travels less than detour_trigger x
-    # v_max T_H (stuck in front of an obstacle) or needs slack (drives through a cluster), both
-    # local minima of the non-convex OCP, it is also solved from swerve-left / swerve-right
-    # guesses turning at detour_turn_rate and the lowest objective wins. 0 disables it.
+    # v_max T_H (stuck in front of an obstacle), needs slack (drives through a cluster) or the
+    # solve failed / hit the cap (and on a cold start whose rollout hits a point), ONE more start
+    # is made: of the cheap guesses detour-left / detour-right / stand-still, scored by eq. 5.13
+    # of their rollout + slack, the best one of another class than the result; the lower
+    # objective wins; then at most one backup-solver start (<= 3 starts per frame). 0 disables it.
     detour_trigger: float = 0.5
-    detour_turn_rate: float = 0.6  # rad/s
+    detour_turn_rate: float = 0.8  # rad/s, largest turn rate of the detour guess
+    detour_margin: float = 0.1  # m beyond R at which the detour guess passes the outermost point
     # After a "slow"-triggered multi-start that the warm start won, skip that trigger for this
     # many frames (the warm start then follows the same local plan; failed / capped / slack
-    # results still trigger every frame). In benchmarks/nmpc.py: 25 -> 10 such frames of 300.
+    # results still trigger every frame).
     detour_cooldown: int = 3
     # Per-frame wall-time budget (s) for the extra starts (multi-start, backup solver): none is
     # begun after it, so a frame costs at most ~budget + one solve; the first solve always runs.

@@ -168,3 +168,8 @@ class Navigator:
     @property
     def mission_state(self) -> str:
         return self.mission.state
+
+    @property
+    def mission_finished(self) -> bool:
+        """End of row, cancelled or failed: only v = w = 0 commands follow."""
+        return self.mission.finished

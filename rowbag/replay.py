@@ -46,7 +46,7 @@ class ReplayFrame:
     rec_cmd: tuple[float, float]  # recorded cmd_vel (v, w), NaN when none within the gap
     odom_twist: tuple[float, float]  # odometry (v, w), NaN when none within the gap
     pose: Pose2D | None  # latest odometry pose
-    cloud: Cloud
+    cloud: Cloud  # with ``finite_clouds=False`` xyz only, non-finite points kept (see Replayer)
     sensor_to_base: np.ndarray
     rgbd_events: list[MissionEvent] = field(default_factory=list)  # target events since the last frame
 
@@ -83,10 +83,16 @@ def no_cloud_message(path: Path, bag: Any) -> str:
 
 
 class Replayer:
-    """Iterates the frames of one bag (``for frame in Replayer(bag, cfg).frames(): ...``)."""
+    """Iterates the frames of one bag (``for frame in Replayer(bag, cfg).frames(): ...``).
+
+    ``finite_clouds`` (default: ``debug``) decodes each PointCloud2 fully (finite points, rgb,
+    intensity); otherwise the cloud handed to the navigator is a zero-copy x, y, z view that may
+    hold NaN / inf points, which the row detector's crop drops (rowbag.perceive.reduce) — the
+    same row results, without the finiteness pass, the gather copy and the colour unpacking.
+    """
 
     def __init__(self, bag: Any, cfg: Config, *, start: float | None = None, end: float | None = None,
-                 debug: bool = False, navigator: Any = None) -> None:
+                 debug: bool = False, navigator: Any = None, finite_clouds: bool | None = None) -> None:
         from rowbag.io.roles import detect_roles
         from rowbag.io.tf import TfTree
 
@@ -108,6 +114,7 @@ class Replayer:
         self.frames_seen = 0
         self._paired: tuple[float, float] = (math.nan, math.nan)  # stamps of the last RGB-D pair used
         self.cloud_source = "depth" if self.use_depth_cloud else "pointcloud2"
+        self.finite_clouds = debug if finite_clouds is None else finite_clouds
 
     @property
     def topics(self) -> list[str]:
@@ -203,7 +210,7 @@ class Replayer:
         if topic == r.depth:
             return (decode.compressed_to_depth if compressed else decode.image_to_depth)(msg)
         if topic == r.cloud:
-            return decode.pointcloud2_to_cloud(msg)
+            return decode.pointcloud2_to_cloud(msg) if self.finite_clouds else decode.pointcloud2_to_xyz_cloud(msg)
         return None  # start / cancel triggers carry no value
 
     def _rgbd(self, rgb: ColorImage | None, depth: DepthImage | None, intr: CameraIntrinsics | None) -> list[MissionEvent]:

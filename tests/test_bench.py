@@ -39,6 +39,7 @@ def test_track_metrics_of_a_known_weave() -> None:
     assert m.v_avg == pytest.approx(0.4, abs=0.005)
     assert m.mae == pytest.approx(0.05 * 2 / math.pi, abs=0.003)
     assert m.mse == pytest.approx(0.05**2 / 2, rel=0.05)
+    assert m.bias == pytest.approx(0.0, abs=0.01)
     assert m.w_std is not None and 0 < m.w_std < 0.05
     stuck = bench.track_metrics(t, np.column_stack([np.minimum(x, 5.0), y]), yaw, STRAIGHT, 0.0, 20.0)
     assert not stuck.completed
@@ -84,7 +85,7 @@ def test_matrix_shape() -> None:
 
 def _fake_record(case: bench.Case, mae: float, w_std: float, collisions: int = 0) -> dict:
     m = {"clearance_time": 50.0, "cum_gamma_avg": 0.01, "gamma_std": 0.02, "v_avg": 0.395, "w_std": w_std,
-         "mae": mae, "mse": mae * mae, "completed": True, "progress": 20.5}
+         "mae": mae, "mse": mae * mae, "bias": 0.0, "completed": True, "progress": 20.5}
     return {"case": bench.case_dict(case), "metrics": m, "collisions": collisions, "min_clearance": 0.3,
             "targets": None, "error": None}
 
@@ -109,6 +110,16 @@ def test_table_checks_and_thesis_column() -> None:
     assert "T6.5 PCD cam, no seg" in md and "0.030 ± 0.000" in md and "[x] every box approached" in md
     recs[0]["collisions"] = 1
     assert not all(c["pass"] for c in bench.checks(bench.aggregate(recs), targets))
+
+
+def test_one_segmin_run_in_closed_loop(tmp_path) -> None:
+    """The SegMin driver really drives the simulator (the scripted driver would weave ±0.15 m)."""
+    case = bench.Case("segmin", "straight", "d455", "center", 0, 3.0)
+    rec = bench.run_case(case, tmp_path, bench.Config(), None, keep_logs=False)
+    assert rec["error"] is None and rec["collisions"] == 0 and rec["min_clearance"] > 0.2
+    assert rec["metrics"]["completed"] and rec["metrics"]["mae"] < 0.05
+    assert rec["metrics"]["v_avg"] > 0.3 and rec["gps_evaluate"]["mae"] is not None
+    assert not list(tmp_path.iterdir())  # logs removed unless keep_logs
 
 
 @pytest.fixture(scope="module")

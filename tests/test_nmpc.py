@@ -121,10 +121,16 @@ class _Broken:
         raise RuntimeError("solver crashed")
 
 
+def _break_primary(c: NmpcController) -> None:
+    """Make every NLP size of the primary solver raise (obstacle-free and all re-solve sizes)."""
+    k = c.cfg.obstacles_per_step
+    for size in [0] + [k * 2**i for i in range(c.cfg.max_resolves + 1)]:
+        c.problem(size).solver = _Broken()
+
+
 def test_solver_failure_gives_stop_command_when_configured():
     c = NmpcController(NmpcConfig(failure_mode="stop", backup_solver=""))
-    c.problem(4).solver = _Broken()
-    c.problem(0).solver = _Broken()
+    _break_primary(c)
     r = c.solve(Line(0, 1), Line(0, -1), None, (0.3, 0.1))
     assert r.status is SolveStatus.FAILED and (r.v, r.w) == (0.0, 0.0) and r.source == "safe"
     assert c.last_failure
@@ -132,8 +138,7 @@ def test_solver_failure_gives_stop_command_when_configured():
 
 def test_backup_solver_takes_over_when_primary_fails():
     c = NmpcController(NmpcConfig(solver="fatrop", backup_solver="ipopt"))
-    c.problem(4).solver = _Broken()
-    c.problem(0).solver = _Broken()
+    _break_primary(c)
     r = c.solve(Line(0, 1), Line(0, -1), np.array([[1.0, 0.5]]), (0.3, 0.0))
     assert r.status is SolveStatus.OK and r.source == "nmpc" and c.last_attempts >= 2
 
@@ -179,3 +184,58 @@ def test_cold_starts_next_to_clusters_never_violate_any_point(ctrl):
         assert r.status is SolveStatus.OK
         d = np.linalg.norm(r.predicted[1:, None, :2] - box[None], axis=2).min()
         assert d >= CFG.obstacle_radius - 1e-3
+
+
+def _box_lane():
+    return Line(0.0, 0.95), Line(0.0, -0.95)
+
+
+def test_plan_class_tells_left_right_and_stop():
+    from rowbag.control.nmpc import plan_class
+
+    lanes = obj.Lanes(0.0, 0.95, 0.0, -0.95)
+    box = box_points(20, (1.0, 0.0), 0.3)
+    xs = np.linspace(0.08, 1.6, CFG.horizon)
+    assert plan_class(np.column_stack([xs, np.full_like(xs, 0.6)]), box, lanes, CFG) == 1
+    assert plan_class(np.column_stack([xs, np.full_like(xs, -0.6)]), box, lanes, CFG) == -1
+    assert plan_class(np.zeros((CFG.horizon, 2)), box, lanes, CFG) == 0
+
+
+@pytest.mark.parametrize("side", [1, -1])
+def test_detour_guess_passes_on_the_requested_side_with_clearance(side):
+    from rowbag.control.nmpc import detour_controls, plan_class
+
+    lanes = obj.Lanes(0.0, 0.95, 0.0, -0.95)
+    box = box_points(20, (1.3, 0.0), 0.3)  # far enough ahead to swerve at detour_turn_rate
+    U = detour_controls(CFG, lanes, box, side)
+    assert U.shape == (2, CFG.horizon) and np.all(np.abs(U[1]) <= CFG.detour_turn_rate)
+    path = simulate(IDENTITY_STATE, U.T, CFG.dt)[1:, :2]
+    assert plan_class(path, box, lanes, CFG) == side
+    assert np.linalg.norm(path[:, None] - box[None], axis=2).min() >= CFG.obstacle_radius
+
+
+def test_cold_start_in_front_of_a_box_is_bounded_and_takes_the_freer_side(ctrl):
+    """Box in the left half of the lane: the plan passes it on the right, with clearance, using
+    at most 3 solver starts (first + one alternative + backup)."""
+    from rowbag.control.nmpc import plan_class
+
+    box = box_points(50, (1.3, 0.3), 0.4)
+    r = _fresh(ctrl).solve(*_box_lane(), box, (0.3, 0.0))
+    assert r.status is SolveStatus.OK and 2 <= ctrl.last_attempts <= 3
+    assert plan_class(r.predicted[1:, :2], box, obj.Lanes(0.0, 0.95, 0.0, -0.95), CFG) == -1
+    assert np.linalg.norm(r.predicted[1:, None, :2] - box[None], axis=2).min() >= CFG.obstacle_radius - 1e-3
+
+
+def test_warm_frames_past_a_box_use_few_starts(ctrl):
+    box = np.array([[1.3 + dx, 0.3 + dy] for dx in (-0.2, 0.2) for dy in np.linspace(-0.2, 0.2, 5)])
+    log = run(_fresh(ctrl), straight_lane(WIDTH), steps=15, dt=CFG.dt, obstacles_world=box)
+    assert all(r.status is SolveStatus.OK for r in log.results)
+    assert ctrl.last_attempts <= 3
+
+
+def test_solve_from_own_solution_reproduces_its_objective(ctrl):
+    box = box_points(20, (1.2, 0.1), 0.3)
+    r = _fresh(ctrl).solve(*_box_lane(), box, (0.3, 0.0))
+    again = ctrl.solve_from(*_box_lane(), box, (0.3, 0.0), r.controls)
+    assert again.status is SolveStatus.OK
+    assert again.objective == pytest.approx(r.objective, rel=1e-4)

@@ -222,9 +222,8 @@ def test_output_writers_format(tmp_path):
 
 @pytest.mark.parametrize("name", ["straight_vlp16", "straight_d435_fruitbox"])
 def test_sample_data_replay_validates(tmp_path, name):
-    from tests.conftest import SAMPLE_DATA
-
     from rowbag.replay import replay_bag
+    from tests.conftest import SAMPLE_DATA
 
     bag = SAMPLE_DATA / f"{name}.mcap"
     if not bag.is_file():

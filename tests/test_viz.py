@@ -70,3 +70,15 @@ def test_helpers():
     cells = grid_cells(np.array([[0, 1], [0, 0]], np.uint8), (1.0, -1.0), 0.1)
     np.testing.assert_allclose(cells, [[1.05, -0.85, 0.0]], atol=1e-6)
     assert recording_id("a.mcap") == recording_id("a.mcap") != recording_id("b.mcap")
+
+
+def test_sample_fruitbox_run_has_targets_and_gps(tmp_path):
+    from tests.conftest import SAMPLE_DATA
+
+    bag = SAMPLE_DATA / "straight_d435_fruitbox.mcap"
+    if not bag.is_file():
+        pytest.skip(f"{bag} not available")
+    out = tmp_path / "fb.rrd"
+    viz_bag(bag, out, Config(), end=20.0, progress=False)
+    paths = {c.entity_path for c in rrc.RrdReader(out).stream()}
+    assert {"/world/targets", "/gps/utm_track", "/events", "/world/grid"} <= paths

@@ -6,8 +6,10 @@ rover frame (primal, and the dynamics multipliers for IPOPT); obstacles pruned e
 farther than R + v_max T_H from the rover can never constrain the horizon), ordered by distance to
 the expected path and screened per step (``obstacles_per_step`` nearest to the expected x_k; the
 result is verified against ALL points and re-solved, up to ``max_resolves`` times, when one is
-violated); iteration / CPU caps; a multi-start from swerve guesses when the first solve stops in
-front of an obstacle, needs slack, fails or hits the cap.
+violated); iteration / CPU caps; a bounded multi-start (at most 3 solver starts per frame) from
+cheap, scored detour / stop guesses when the first solve stops in front of an obstacle, needs
+slack, fails or hits the cap (see ``_solve``). Rollouts and eq. 5.13 of candidate controls are one
+casadi call (ocp.rollout_cost_function), not a Python loop.
 """
 
 from __future__ import annotations
@@ -21,11 +23,11 @@ import numpy as np
 from rowbag.config import NmpcConfig
 from rowbag.errors import ConfigError
 from rowbag.control import objective as obj
-from rowbag.control.ocp import Problem, build, weights_of
-from rowbag.control.unicycle import IDENTITY_STATE, NX, rk4_function, simulate, states_to_poses, to_frame_of
+from rowbag.control.ocp import Problem, build, rollout_cost_function, weights_of
+from rowbag.control.unicycle import IDENTITY_STATE, NX, rk4_function, states_to_poses, to_frame_of
 from rowbag.types import ControlResult, Line, SolveStatus
 
-__all__ = ["NmpcController", "safe_command", "weights_of", "reach_radius"]
+__all__ = ["NmpcController", "plan_class", "safe_command", "weights_of", "reach_radius"]
 
 DUMMY_OBSTACLE = (30.0, 30.0)  # padding slot: far (never active) but well scaled for the solver
 _OK_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
@@ -104,6 +106,66 @@ def obstacle_violation(path_xy: np.ndarray, candidates: np.ndarray, radius: floa
     return np.maximum(radius - d, 0.0)
 
 
+def lane_coordinates(xy: np.ndarray, lanes: obj.Lanes) -> tuple[np.ndarray, np.ndarray]:
+    """(along, lateral) of points ``xy (K, 2)`` w.r.t. the mid line y = a_avg x + b_mid
+    (lateral > 0 on the left)."""
+    a, b = float(lanes.a_avg), (float(lanes.b_l) + float(lanes.b_r)) / 2.0
+    norm = math.hypot(1.0, a)
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    return (xy[:, 0] + a * xy[:, 1]) / norm, (xy[:, 1] - a * xy[:, 0] - b) / norm
+
+
+def blocking_points(candidates: np.ndarray, path_xy: np.ndarray, radius: float, margin: float = 0.15) -> np.ndarray:
+    """Candidates within ``radius + margin`` of the path (the points a plan has to get around);
+    all candidates if none is that close."""
+    if len(candidates) == 0:
+        return candidates
+    d = np.linalg.norm(candidates[:, None, :] - np.asarray(path_xy)[None, :, :2], axis=2).min(axis=1)
+    near = candidates[d <= radius + margin]
+    return near if len(near) else candidates
+
+
+def plan_class(path_xy: np.ndarray, points: np.ndarray, lanes: obj.Lanes, cfg: NmpcConfig) -> int:
+    """Local-minimum class of a plan ``x_1..x_N (N, 2)`` w.r.t. a point cluster: 0 = stops
+    (its end is nearer than detour_trigger x v_max T_H), else +1 / -1 = passes (or heads for)
+    the cluster on the left / right: the sign of its lateral offset from the cluster's mean at
+    the step nearest to the cluster along the lane."""
+    path_xy = np.asarray(path_xy, float).reshape(-1, 2)
+    if len(points) == 0 or np.hypot(*path_xy[-1]) < cfg.detour_trigger * cfg.v_max * cfg.horizon * cfg.dt:
+        return 0
+    s_p, e_p = lane_coordinates(path_xy, lanes)
+    s_o, e_o = lane_coordinates(points, lanes)
+    k = int(np.argmin(np.abs(s_p - s_o.mean())))
+    return 1 if e_p[k] >= e_o.mean() else -1
+
+
+def detour_controls(cfg: NmpcConfig, lanes: obj.Lanes, points: np.ndarray, side: int) -> np.ndarray:
+    """Controls ``(2, N)`` of a guess that passes ``points`` on ``side`` at v_max: a pure-pursuit
+    (lookahead 0.5 m, heading gain 2/s, |w| <= detour_turn_rate) towards the lateral offset
+    max/min(e_i) +- (R + detour_margin), back to the mid line after the last point. Plain float
+    arithmetic (midpoint unicycle steps), ~50 us; the solver gets the exact model's rollout."""
+    s_o, e_o = lane_coordinates(points, lanes)
+    if len(points):
+        target = float(e_o.max() if side > 0 else e_o.min()) + side * (cfg.obstacle_radius + cfg.detour_margin)
+        s_end = float(s_o.max()) + 0.1
+    else:
+        target, s_end = 0.0, -math.inf
+    a, b = float(lanes.a_avg), (float(lanes.b_l) + float(lanes.b_r)) / 2.0
+    norm, lane_yaw = math.hypot(1.0, a), math.atan(a)
+    x = y = yaw = 0.0
+    out = np.zeros((2, cfg.horizon))
+    v, dt = cfg.v_max, cfg.dt
+    for k in range(cfg.horizon):
+        s_r, e_r = (x + a * y) / norm, (y - a * x - b) / norm
+        e_t = target if s_r < s_end else 0.0
+        err = math.remainder(lane_yaw + math.atan2(e_t - e_r, 0.5) - yaw, math.tau)
+        w = min(max(2.0 * err, -cfg.detour_turn_rate), cfg.detour_turn_rate)
+        out[:, k] = v, w
+        mid = yaw + w * dt / 2
+        x, y, yaw = x + v * dt * math.cos(mid), y + v * dt * math.sin(mid), yaw + w * dt
+    return out
+
+
 class NmpcController:
     """``solve(lane_left, lane_right, obstacles (M, 2), last_cmd (v, w)) -> ControlResult``; never raises."""
 
@@ -117,6 +179,7 @@ class NmpcController:
             raise ConfigError(f"config key 'nmpc.failure_mode' must be 'stop' or 'decay', got {self.cfg.failure_mode!r}")
         self._problems: dict[tuple[str, int], Problem] = {}
         self._step = rk4_function(self.cfg.dt)
+        self._rollout = rollout_cost_function(self.cfg)  # (U, lane params) -> (states, eq. 5.13)
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None] | None = None  # U, X, S, lam
         self.last_failure: str | None = None  # why the last solve returned a safe command
         self.last_attempts = 0  # solver starts used by the last solve (multi-start diagnostics)
@@ -139,11 +202,12 @@ class NmpcController:
         return self._problems[key]
 
     def warm_up(self) -> None:
-        """Build the NLPs of the first attempt now (avoids a slow first solve in timing loops)."""
-        self.problem(self.cfg.obstacles_per_step)
-        self.problem(0)
-        if self.cfg.backup_solver:
-            self.problem(self.cfg.obstacles_per_step, self.cfg.backup_solver)
+        """Build every NLP a solve may use now (all re-solve sizes, primary and backup solver):
+        the first solve then costs no build time (~0.1-0.5 s per NLP) in timing loops."""
+        sizes = [0] + [self.cfg.obstacles_per_step * 2**i for i in range(self.cfg.max_resolves + 1)]
+        for solver in dict.fromkeys(s for s in (self.cfg.solver, self.cfg.backup_solver) if s):
+            for k in sizes:
+                self.problem(k, solver)
 
     def solve(self, lane_left: Line | None, lane_right: Line | None, obstacles=None, last_cmd=(0.0, 0.0)) -> ControlResult:
         t0 = time.perf_counter()
@@ -162,6 +226,25 @@ class NmpcController:
             self.last_failure = f"solver error: {exc}".splitlines()[0]
             return self._safe(SolveStatus.FAILED, last_cmd, t0)
 
+    def solve_from(self, lane_left: Line, lane_right: Line, obstacles, last_cmd, controls: np.ndarray) -> ControlResult:
+        """ONE start of the primary solver from ``controls (N, 2)`` (screening and verification as
+        in :meth:`solve`; no multi-start, warm start untouched). For diagnostics: e.g. whether
+        another solver's solution is a local minimum of this OCP too (benchmarks/nmpc.py)."""
+        t0 = time.perf_counter()
+        obstacles = np.zeros((0, 2)) if obstacles is None else obstacles
+        reason = validate_inputs(lane_left, lane_right, obstacles, last_cmd)
+        if reason is not None:
+            return self._safe(SolveStatus.BAD_INPUT, last_cmd, t0)
+        pts = np.asarray(obstacles, float).reshape(-1, 2)
+        guess = self._guess_of(np.asarray(controls, float).reshape(self.cfg.horizon, 2).T)
+        path0 = np.vstack([[0.0, 0.0], guess[1][:2].T])
+        cand = relevant_obstacles(pts, path0, reach_radius(self.cfg), self.cfg.max_obstacles)
+        lane_p = [lane_left.a, lane_left.b, lane_right.a, lane_right.b, float(last_cmd[0]), float(last_cmd[1])]
+        res = self._attempt(self.cfg.solver, lane_p, cand, self._with_slack(guess, cand), None)
+        if not res["ok"]:
+            return self._safe(SolveStatus.FAILED, last_cmd, t0, iterations=res["iterations"])
+        return self._result(res, res["iterations"], t0)
+
     # ------------------------------------------------------------------ internals
     def _initial_guess(self, last_cmd: tuple[float, float]):
         """(U, X, S), dynamics multipliers: the previous solution shifted by one step and
@@ -179,61 +262,88 @@ class NmpcController:
             return (U, X, S), lam
         v0 = float(np.clip(last_cmd[0], cfg.v_min, cfg.v_max))
         w0 = float(np.clip(last_cmd[1], -cfg.w_max, cfg.w_max))
-        U = np.tile([[v0], [w0]], (1, n))
-        return (U, simulate(IDENTITY_STATE, U.T, cfg.dt)[1:].T, np.zeros(n)), None
+        return self._guess_of(np.tile([[v0], [w0]], (1, n))), None
 
-    def _detour_guesses(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Cold guesses that swerve left / right then straighten (for a blocked lane), and
-        standing still (feasible whenever no point is within R now, so the solver starts
-        outside every obstacle)."""
+    def _guess_of(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(U, X_1..X_N, S = 0) for controls ``U (2, N)`` (X: the discrete model's rollout)."""
+        X = np.asarray(self._rollout(U, np.zeros(6))[0])
+        return U, X[:, 1:], np.zeros(self.cfg.horizon)
+
+    def _with_slack(self, guess, cand: np.ndarray):
+        """``guess`` with the slack its path needs (eq. 5.12 softened), so that the solver
+        starts primal feasible: e.g. the step appended by the shift may end inside R."""
+        U, X, S = guess
+        return U, X, np.maximum(S, _slack_needed(X[:2].T, cand, self.cfg.obstacle_radius))
+
+    def _alternatives(self, lanes: obj.Lanes, lane_p: list, blocking: np.ndarray, cand: np.ndarray) -> list[tuple[float, int, tuple]]:
+        """Cheap candidate starts, best first: detour left (+1), detour right (-1), stand still
+        (0), each scored by eq. 5.13 of its rollout + the slack penalty its path would need
+        (one casadi call each, ~20 us): a proxy for the local minimum it leads to."""
         cfg, n = self.cfg, self.cfg.horizon
-        still = np.zeros((2, n))
         out = []
-        for sign in (1.0, -1.0):
-            w = np.where(np.arange(n) < n // 2, sign, -sign) * cfg.detour_turn_rate
-            U = np.vstack([np.full(n, cfg.v_max), np.clip(w, -cfg.w_max, cfg.w_max)])
-            out.append((U, simulate(IDENTITY_STATE, U.T, cfg.dt)[1:].T, np.zeros(n)))
-        out.append((still, simulate(IDENTITY_STATE, still.T, cfg.dt)[1:].T, np.zeros(n)))
-        return out
+        for cls, U in ((1, detour_controls(cfg, lanes, blocking, 1)), (-1, detour_controls(cfg, lanes, blocking, -1)), (0, np.zeros((2, n)))):
+            X, f = self._rollout(U, lane_p)
+            X = np.asarray(X)
+            score = float(f) + cfg.slack_weight * float(np.sum(_slack_needed(X[:2, 1:].T, cand, cfg.obstacle_radius)))
+            out.append((score, cls, (U, X[:, 1:], np.zeros(n))))
+        return sorted(out, key=lambda t: t[0])  # stable: ties keep left, right, still
 
     def _solve(self, lane_left: Line, lane_right: Line, obstacles: np.ndarray, last_cmd, t0: float) -> ControlResult:
         cfg = self.cfg
+        warm = cfg.warm_start and self._prev is not None
         guess, lam = self._initial_guess(last_cmd)
         path0 = np.vstack([[0.0, 0.0], guess[1][:2].T])
         cand = relevant_obstacles(obstacles, path0, reach_radius(cfg), cfg.max_obstacles)
         lane_p = [lane_left.a, lane_left.b, lane_right.a, lane_right.b, *last_cmd]
+        lanes = obj.Lanes(*lane_p[:4])
+        # Bounded multi-start against the local minima of the non-convex OCP (pass left, pass
+        # right, stop in front; and driving through a cluster on the slack). Cold start (no warm
+        # start) whose rollout hits a point: start from the best-scoring of the cheap alternatives
+        # instead of from inside the cluster, and always try the best one of another class than
+        # the result too. (Doing that on every cold start with points in reach fixed 1 of 300
+        # benchmark problems but doubled the p95 iterations at 50 points.) Warm start:
+        # try ONE alternative (best-scoring, of another class than the result) only if the result
+        # is doubtful (failed, capped, on the slack) or slow (travels < detour_trigger of
+        # v_max T_H). The lower objective (eq. 5.13 + slack) wins. If still doubtful, the backup
+        # solver makes ONE more start: at most 3 starts per frame, each <= max_resolves re-solves.
+        alts, first = None, None
+        cold = bool(len(cand)) and not warm
+        cold_blocked = cold and obstacle_violation(guess[1][:2].T, cand, cfg.obstacle_radius).max() > 0
+        if cold_blocked and cfg.detour_trigger > 0:
+            alts = self._alternatives(lanes, lane_p, blocking_points(cand, path0, cfg.obstacle_radius), cand)
+            first, guess = alts[0][1], alts[0][2]
         self.last_attempts = 1
-        best = self._attempt(cfg.solver, lane_p, cand, guess, lam)
+        best = self._attempt(cfg.solver, lane_p, cand, self._with_slack(guess, cand), lam)
         iterations = best["iterations"]
-        # Multi-start against two local minima of the non-convex OCP: stopping in front of an
-        # obstacle (plan travels less than detour_trigger of v_max T_H) and driving through it on
-        # the slack (from a guess that crosses the cluster). Then also solve from swerve-left /
-        # right and standing-still guesses and keep the lowest objective (eq. 5.13 + slack).
-        # A failed or capped first attempt (e.g. a cold guess through a cluster) also triggers it.
-        # If the best is still failed / capped / on the slack, the backup solver (IPOPT, more
-        # robust than fatrop on the slackened problem) repeats the warm guess and the multi-start.
+        alt = None
         if len(cand) and cfg.detour_trigger > 0:
-            travel = float(np.hypot(*best["states"][-1, :2])) if best["ok"] else 0.0
+            travel = float(np.hypot(*best["states"][:2, -1])) if best["ok"] else 0.0
             slow = travel < cfg.detour_trigger * cfg.v_max * cfg.horizon * cfg.dt
-            if slow and not _doubtful(best) and self._detour_cooldown > 0:
-                self._detour_cooldown -= 1  # the last swerve attempts lost to the warm start
-            elif _doubtful(best) or slow:
-                # standing still only helps a first result that is doubtful, not merely slow
-                first = best
-                guesses = self._detour_guesses()[: None if _doubtful(best) else 2]
-                best, its = self._best_of(cfg.solver, lane_p, cand, guesses, best, t0)
+            if slow and not cold and not _doubtful(best) and self._detour_cooldown > 0:
+                self._detour_cooldown -= 1  # the last alternative start lost to the warm start
+            elif cold_blocked or _doubtful(best) or slow:
+                ref_path = best["states"][:2, 1:].T if best["ok"] else path0
+                if alts is None:
+                    alts = self._alternatives(lanes, lane_p, blocking_points(cand, np.vstack([path0, ref_path]), cfg.obstacle_radius), cand)
+                taken = plan_class(ref_path, blocking_points(cand, ref_path, cfg.obstacle_radius), lanes, cfg) if best["ok"] else None
+                others = [g for _, cls, g in alts if cls != taken and cls != first] or [alts[0][2]]
+                alt = others[0]
+                prior = best
+                best, its = self._best_of(cfg.solver, lane_p, cand, [alt], best, t0)
                 iterations += its
-                self._detour_cooldown = cfg.detour_cooldown if best is first else 0
+                self._detour_cooldown = cfg.detour_cooldown if best is prior else 0
         if _doubtful(best) and cfg.backup_solver and cfg.backup_solver != cfg.solver:
-            starts = [guess, *self._detour_guesses()] if len(cand) else [guess]
-            best, its = self._best_of(cfg.backup_solver, lane_p, cand, starts, best, t0)
+            best, its = self._best_of(cfg.backup_solver, lane_p, cand, [alt or guess], best, t0)
             iterations += its
         if not best["ok"]:
             self._prev = None
             self.last_failure = "solver did not converge"
             return self._safe(SolveStatus.FAILED, last_cmd, t0, iterations=iterations)
-        U, X, S = best["uxs"]
-        self._prev = (U, X, S, best["lam"])
+        self._prev = (*best["uxs"], best["lam"])
+        return self._result(best, iterations, t0)
+
+    def _result(self, best: dict, iterations: int, t0: float) -> ControlResult:
+        U = best["uxs"][0]
         return ControlResult(
             v=float(U[0, 0]),
             w=float(U[1, 0]),
@@ -241,7 +351,7 @@ class NmpcController:
             iterations=iterations,
             solve_ms=(time.perf_counter() - t0) * 1e3,
             objective=best["f"],
-            predicted=states_to_poses(best["states"]),
+            predicted=states_to_poses(best["states"].T),
             controls=U.T.copy(),
             source="nmpc",
         )
@@ -254,7 +364,7 @@ class NmpcController:
             if self.cfg.time_budget > 0 and time.perf_counter() - t0 > self.cfg.time_budget:
                 break
             self.last_attempts += 1
-            alt = self._attempt(solver, lane_p, cand, g, None)
+            alt = self._attempt(solver, lane_p, cand, self._with_slack(g, cand), None)
             iterations += alt["iterations"]
             if alt["ok"] and (not best["ok"] or alt["f"] < best["f"] - 1e-9):
                 best = alt
@@ -290,8 +400,9 @@ class NmpcController:
             U = np.vstack([np.clip(U[0], cfg.v_min, cfg.v_max), np.clip(U[1], -cfg.w_max, cfg.w_max)])
             # Predicted trajectory = the discrete model driven by the returned controls (equal to
             # the multiple-shooting states at convergence; consistent even for a capped iterate).
-            states = simulate(IDENTITY_STATE, U.T, cfg.dt)
-            new_path = states[1:, :2]
+            states, f_u = self._rollout(U, lane_p)
+            states = np.asarray(states)  # (4, N+1)
+            new_path = states[:2, 1:].T
             lam_dyn = np.asarray(sol["lam_g"]).ravel()[: NX * n] if prob.dual_warm_start else None
             # Accept when no point outside the screened set is violated beyond what the slack
             # already admits (points already within R are handled by the slack, not re-solved).
@@ -303,7 +414,7 @@ class NmpcController:
         # Reported objective: eq. 5.13 of the returned controls and their rollout (the numpy twin
         # of the OCP cost) plus the slack penalty actually needed; the solver's f differs by ~mu.
         slack = float(np.sum(_slack_needed(new_path, cand, cfg.obstacle_radius)))
-        f = obj.objective(states.T, U, lane_p[4:6], obj.Lanes(*lane_p[:4]), weights_of(cfg)) + cfg.slack_weight * slack
+        f = float(f_u) + cfg.slack_weight * slack
         return {"ok": True, "iterations": iterations, "uxs": (U, X, S), "lam": lam_dyn, "f": float(f), "slack": slack,
                 "states": states, "status": status}
 

@@ -203,3 +203,19 @@ def _build_fatrop(cfg: NmpcConfig, K: int) -> Problem:
         return U, st[:, :4].T.copy(), st[:, 4].copy()
 
     return Problem(solver, np.array(lbx), np.array(ubx), np.array(lbg), np.array(ubg), pack, unpack, False)
+
+
+# ------------------------------------------------------------------------------ evaluation
+
+
+def rollout_cost_function(cfg: NmpcConfig) -> ca.Function:
+    """``(U (2, N), p_lane (6,)) -> (X (4, N+1), f)``: the discrete model driven by U from
+    x_0 = (0, 0, 1, 0) and eq. 5.13 of that rollout (no slack). One casadi call instead of a
+    Python loop over steps: the per-solve bookkeeping costs ~20 us instead of ~2 ms."""
+    n = cfg.horizon
+    U = ca.SX.sym("U", NU, n)
+    p = ca.SX.sym("p", N_LANE_PARAMS)
+    Xf = rk4_function(cfg.dt).mapaccum("rollout", n)(ca.DM(IDENTITY_STATE), U)
+    X = ca.horzcat(ca.DM(IDENTITY_STATE), Xf)
+    f = obj.objective(X, U, (p[4], p[5]), obj.Lanes(p[0], p[1], p[2], p[3]), weights_of(cfg))
+    return ca.Function("rollout_cost", [U, p], [X, f], ["U", "p"], ["X", "f"])

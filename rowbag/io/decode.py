@@ -136,6 +136,24 @@ def pointcloud2_to_cloud(msg: Any) -> Cloud:
     return Cloud(stamp=stamp_of(msg), frame_id=msg.header.frame_id, xyz=xyz_out, rgb=rgb, intensity=intensity)
 
 
+def pointcloud2_to_xyz_cloud(msg: Any) -> Cloud:
+    """sensor_msgs/PointCloud2 → Cloud of x, y, z only, **non-finite points kept**, no copy.
+
+    ``xyz`` is an (H·W, 3) float32 view of the message buffer (a stacked copy for unusual
+    layouts), read-only, NaN where an organized cloud has no return; no rgb / intensity. For
+    consumers that drop non-finite points themselves — the row detector's crop does — this skips
+    the finiteness pass and the gather copy of ``pointcloud2_to_cloud`` (several ms at 640x480).
+    """
+    names = {f.name for f in msg.fields}
+    if not {"x", "y", "z"} <= names:
+        raise ValueError(f"PointCloud2 has no x, y, z fields (fields: {sorted(names)})")
+    xyz = xyz_view(msg).reshape(-1, 3)
+    if xyz.dtype != np.float32:  # float64 fields: one converting copy
+        xyz = xyz.astype(np.float32)
+    xyz.flags.writeable = False
+    return Cloud(stamp=stamp_of(msg), frame_id=msg.header.frame_id, xyz=xyz)
+
+
 # -------------------------------------------------------------------------------------- images
 
 

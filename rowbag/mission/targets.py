@@ -11,7 +11,6 @@ import numpy as np
 
 from rowbag.config import TargetsConfig
 from rowbag.errors import ConfigError
-from rowbag.o3d import o3d
 from rowbag.perceive.depth import depth_to_points
 from rowbag.types import CameraIntrinsics, ColorImage, DepthImage, Pose2D, TargetDetection
 
@@ -32,6 +31,8 @@ def colour_mask(rgb: np.ndarray, lower: list[int], upper: list[int]) -> np.ndarr
 
 def dbscan_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarray:
     """open3d DBSCAN cluster label per point (-1 = noise)."""
+    from rowbag.o3d import o3d  # imported on first use: ~1-2 s, not needed by cloud-only replays
+
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points.astype(np.float64)))
     return np.asarray(pcd.cluster_dbscan(eps=eps, min_points=min_points, print_progress=False))
 
@@ -117,6 +118,8 @@ class TargetDetector:
         cam = depth_to_points(depth, intr, mask=mask, max_depth=cfg.max_depth)
         if cam.shape[0] < cfg.min_cluster_points:
             return None
+        from rowbag.o3d import o3d  # on first use (see dbscan_labels)
+
         rot = np.asarray(cam_to_base[:3, :3], np.float64)
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cam.astype(np.float64)))
         reduced = np.asarray(pcd.voxel_down_sample(cfg.voxel_size).points)  # camera frame

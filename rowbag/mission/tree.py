@@ -465,6 +465,11 @@ class Mission:
     def state(self) -> str:
         return self.mem.output.state if self.mem.output is not None else "waiting"
 
+    @property
+    def finished(self) -> bool:
+        """The mission is over (end of row, cancelled or failed): the tree idles from now on."""
+        return self.mem.outcome != ""
+
     def request_start(self) -> None:
         """The start topic fired (latched until the mission starts)."""
         self._bb.start = True

@@ -112,10 +112,10 @@ def _distinct_outside(q: np.ndarray, ux: np.ndarray, uy: np.ndarray, uz: np.ndar
     n = int(keys.size and 1 + np.count_nonzero(keys[1:] != keys[:-1]))
     far = np.flatnonzero(~near)
     if far.size:  # beyond the packed range (or non-finite): exact floor and 64-bit keys
-        f = q[far].astype(np.float64)
-        f = f[np.isfinite(f).all(axis=1)]
+        f = np.take(q, far, axis=0)
+        f = f[np.isfinite(f).all(axis=1)]  # NaN rows of organized clouds end here
         if f.shape[0]:
-            fk = np.floor(f).astype(np.int64) & 0x1FFFFF
+            fk = np.floor(f).astype(np.int64) & 0x1FFFFF  # float32 floor is exact
             k64 = np.sort((fk[:, 0] << 42) | (fk[:, 1] << 21) | fk[:, 2])
             n += int(1 + np.count_nonzero(k64[1:] != k64[:-1]))
     return n

@@ -33,6 +33,9 @@ class Driver(Protocol):
 
     def on_tick(self, t: float) -> Twist | None: ...
 
+    # Optional: ``finished -> bool``, true once the driver will only ever command v = w = 0
+    # (the simulator then ends the run early).
+
 
 def closest_arc_length(path: np.ndarray, xy: np.ndarray) -> float:
     """Arc length of the point of ``path`` (K, 2) closest to ``xy``."""
@@ -120,3 +123,8 @@ class RowbagDriver:
 
     def on_tick(self, t: float) -> Twist | None:
         return None
+
+    @property
+    def finished(self) -> bool:
+        """The mission is over (end of row, cancelled or failed): only v = w = 0 follows."""
+        return self.navigator.mission_finished

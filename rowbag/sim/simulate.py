@@ -267,11 +267,21 @@ def world_for(opts: SimOptions, cfg: Config) -> World:
                        decoys=opts.decoys, obstacles=opts.obstacles)
 
 
+DriverFactory = Callable[[SimOptions, Config, World, Rover, np.random.Generator], Driver]
+
+# Simulated seconds a run goes on after its driver reports ``finished`` (the rover coasts to a
+# stop and the log shows the standstill), before the run ends early.
+FINISHED_GRACE_S = 2.0
+
+
 def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[[float], None] | None = None,
-             world: World | None = None) -> SimResult:
+             world: World | None = None, driver_factory: DriverFactory | None = None) -> SimResult:
     """Run one simulation; writes ``out`` (MCAP) and ``out`` with suffix ``.truth.json``.
 
     ``world`` may be passed when already built with :func:`world_for` for the same options.
+    ``driver_factory`` replaces :func:`make_driver` (same arguments), e.g. for a peer baseline.
+    The run ends ``FINISHED_GRACE_S`` after the driver's optional ``finished`` property turns
+    true (the rowbag driver: its mission is over), else after ``opts.duration``.
     """
     opts.validate()
     sc = cfg.sim
@@ -287,13 +297,14 @@ def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[
     gps = Gps(sc, world, rng_gps)
     lidar = Vlp16(sc, world, rng_lidar) if opts.sensor == "vlp16" else None
     camera = RgbdCamera(CAMERAS[opts.sensor], sc, world, rng_cam, opts.decimation) if lidar is None else None
-    driver = make_driver(opts, cfg, world, rover, rng_drv)
+    driver = (driver_factory or make_driver)(opts, cfg, world, rover, rng_drv)
     collisions = CollisionMonitor(world, footprint_points(spec))
     sensor_rate = opts.sensor_rate or (sc.lidar_rate if lidar else sc.camera_rate)
     sched = Schedule({"odom": sc.odom_rate, "gps": sc.gps_rate, "sensor": sensor_rate, "control": sc.control_rate,
                       "truth": sc.control_rate, "physics": sc.physics_rate})
     epoch = sc.epoch
     end_ns = int(round(opts.duration * 1e9))
+    finishing = False  # the driver reported finished; end_ns moved to the grace time
     counts: Counter[str] = Counter()
     cmd = Twist(epoch, 0.0, 0.0)
     poses: list[list[float]] = []
@@ -345,6 +356,9 @@ def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[
                 if progress is not None:
                     progress(t_ns * 1e-9)
             sched.due("physics", t_ns)
+            if not finishing and getattr(driver, "finished", False):
+                finishing = True
+                end_ns = min(end_ns, t_ns + int(round(FINISHED_GRACE_S * 1e9)))
             nxt = min(sched.earliest(), end_ns + 1)
             dt = (nxt - t_ns) * 1e-9
             if dt > 0 and nxt <= end_ns:
@@ -356,7 +370,8 @@ def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[
     truth = _truth(opts, cfg, world, start, poses, gps_log, collisions.finish(), events, dict(sorted(counts.items())))
     truth_path.write_text(dump_truth(truth))
     degraded = float(np.mean([g[2] for g in gps_log])) if gps_log else 0.0
-    return SimResult(out, truth_path, dict(sorted(counts.items())), opts.duration, len(truth["collisions"]), degraded, events)
+    sim_seconds = end_ns * 1e-9
+    return SimResult(out, truth_path, dict(sorted(counts.items())), sim_seconds, len(truth["collisions"]), degraded, events)
 
 
 def sim_config_hash(cfg: Config) -> str:
