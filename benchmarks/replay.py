@@ -11,8 +11,9 @@ Per bag, every figure is the median over ``--repeat`` replays measured in the sa
 per-frame breakdown (``per_frame_ms``, means) comes from the replay itself (navigator time per
 frame, frames.csv; stage medians in ``stage_median_ms``) plus one extra pass over the same bag that only reads (MCAP chunks, zstd, CDR)
 and decodes the clouds; ``outputs_and_loop`` is what remains (frames.csv, events.jsonl,
-replay.mcap, TF lookups, Python overhead). ``cpu_realtime_factor`` divides by process CPU time,
-which a loaded machine (see ``load_average``) inflates less than wall time.
+replay.mcap, TF lookups, Python overhead). ``cpu_realtime_factor_incl_setup`` divides by the
+process CPU time of the whole ``replay_bag`` call (NMPC build and imports included), which a
+loaded machine (see ``load_average``) inflates less than wall time.
 """
 
 from __future__ import annotations
@@ -110,7 +111,7 @@ def child(bag: str, out: str, breakdown: bool) -> None:
         "frames": frames, "bag_s": s["bag"]["duration_s"],
         "realtime_factor": s["timing"]["realtime_factor"], "loop_wall_s": s["timing"]["wall_s"],
         "total_wall_s": round(total, 3), "cpu_s": round(cpu, 3),
-        "cpu_realtime_factor": round(replayed / cpu, 3) if cpu > 0 else None,
+        "cpu_realtime_factor_incl_setup": round(replayed / cpu, 3) if cpu > 0 else None,
         "stage_median_ms": s["timing"]["stage_median_ms"],
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
     }

@@ -103,7 +103,7 @@ TARGET_ROW_LENGTH = 16.0  # m; rows with 3-5 fruit boxes need room (boxes from 4
 REDUCED_TARGET_ROW_LENGTH = 12.0  # m; 3 boxes 2.5 m apart
 
 
-def build_matrix(seeds: int = 5, row_length: float = FULL_ROW_LENGTH, reduced: bool = False,
+def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool = False,
                  worlds: Iterable[str] = WORLDS, controllers: Iterable[str] = CONTROLLERS,
                  target_runs: bool = True) -> list[Case]:
     """The navigation matrix plus the target-approach runs, in a fixed order.
@@ -114,6 +114,8 @@ def build_matrix(seeds: int = 5, row_length: float = FULL_ROW_LENGTH, reduced: b
     """
     if reduced:
         seeds = 1
+    if row_length is None:
+        row_length = REDUCED_ROW_LENGTH if reduced else FULL_ROW_LENGTH
     controllers = [c for c in CONTROLLERS if c in set(controllers)]
     cases: list[Case] = []
     for world in [w for w in WORLDS if w in set(worlds)]:
@@ -580,7 +582,9 @@ def score_run(case: Case, truth: dict[str, Any], cfg: Config) -> dict[str, Any]:
     t = np.asarray(p["t"], float) - float(truth["start_time"])
     xy = np.column_stack([p["x"], p["y"]]).astype(float)
     length = min(float(np.sum(np.hypot(*np.diff(centre, axis=0).T))), case.row_length)
-    offset = evaluate_lane_offset(case.lane, float(lane["width"]))  # same desired path as `rowbag evaluate`
+    # the controller's lane (eq. 5.4/5.5) on the free width between the canopy walls, the
+    # width the row detector tracks: same desired path as `rowbag evaluate` with that width
+    offset = evaluate_lane_offset(case.lane, free_width(float(lane["width"]), cfg), cfg.rows.safety_margin)
     tm = track_metrics(t, xy, np.asarray(p["yaw"], float), centre, offset, length, cfg.evaluate.min_speed,
                        v=np.asarray(p["v"], float), w=np.asarray(p["w"], float))
     record: dict[str, Any] = {"case": case_dict(case), "metrics": asdict(tm), "row_length": length,
@@ -595,13 +599,19 @@ def score_run(case: Case, truth: dict[str, Any], cfg: Config) -> dict[str, Any]:
     return record
 
 
+def free_width(row_spacing: float, cfg: Config) -> float:
+    """Border-to-border free width of a simulated lane: row spacing minus one canopy thickness
+    (half a wall on each side)."""
+    return row_spacing - cfg.sim.foliage_thickness
+
+
 def _gps_evaluate(mcap: Path, truth: dict[str, Any], cfg: Config) -> dict[str, Any] | None:
     """``rowbag evaluate`` on the log's GPS against the truth lane (straight lanes only)."""
     from rowbag.evaluate import RowSpec, evaluate_bag
 
     lane = _drive_lane(truth)
     (e1, n1), (e2, n2) = lane["utm"][0], lane["utm"][-1]
-    ecfg = cfg.replace(evaluate={"row_width": float(lane["width"])})
+    ecfg = cfg.replace(evaluate={"row_width": free_width(float(lane["width"]), cfg)})
     run, _, _ = evaluate_bag(mcap, RowSpec(utm_row=f"{e1},{n1},{e2},{n2}"), ecfg)
     return run["metrics"]
 

@@ -1,26 +1,109 @@
 """The ``rowbag`` command line: a thin layer over the stages.
 
-Each command lives in ``rowbag/commands/<name>.py`` and registers itself on the Typer app; this
-module only assembles them and turns rowbag's exceptions into one-line errors and exit codes
-(0 ok, 1 failure, 2 usage / input problem). Set ``ROWBAG_DEBUG=1`` for full tracebacks.
+Each command lives in ``rowbag/commands/<name>.py`` and registers itself on the Typer app; shared
+options are in ``rowbag/commands/options.py``. This module assembles the commands and, in
+``RowbagGroup``, turns rowbag's exceptions into one ``rowbag: error: ...`` line on stderr and an
+exit code (0 ok, 1 failure, 2 usage / input problem) — for ``python -m rowbag`` and Typer's
+CliRunner alike. Counted warnings (``rowbag.io.warn``) go to stderr as ``rowbag: warning: ...``.
+Set ``ROWBAG_DEBUG=1`` for full tracebacks.
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 import os
 import sys
+from collections.abc import Sequence
+from typing import Any
 
 import typer
+from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError  # typer vendors click; no public alias
+from typer.core import TyperGroup
+from typer.exceptions import TyperException
 
 from rowbag import __version__
 from rowbag.errors import RowbagError
 
-COMMANDS = ["config", "evaluate", "info", "replay", "viz", "simulate", "regress", "bench"]
+COMMANDS = ["info", "replay", "evaluate", "viz", "regress", "simulate", "bench", "config"]  # order shown in --help
+
+
+def error(message: str) -> None:
+    """Print a one-line error on stderr."""
+    typer.echo(f"rowbag: error: {message}", err=True)
+
+
+def first_line(text: str) -> str:
+    """The first non-empty line of ``text`` (errors are one line)."""
+    lines = text.strip().splitlines()
+    return lines[0] if lines else ""
+
+
+class _StderrHandler(logging.Handler):
+    """Log records as lines on the *current* stderr (CliRunner swaps it per invocation)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        typer.echo(self.format(record), err=True)
+
+
+class RowbagGroup(TyperGroup):
+    """The command group; running a command maps exceptions to one line and an exit code."""
+
+    def main(self, args: Sequence[str] | None = None, prog_name: str | None = None, complete_var: str | None = None,
+             standalone_mode: bool = True, **extra: Any) -> Any:
+        """Typer's main, but a usage error is one ``rowbag: error:`` line (plus a hint), exit 2."""
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except NoArgsIsHelpError as exc:
+            exc.show()
+            sys.exit(exc.exit_code)
+        except ClickException as exc:
+            hint = f" (see '{exc.ctx.command_path} -h')" if isinstance(exc, UsageError) and exc.ctx else ""
+            error(first_line(exc.format_message()) + hint)
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            error("aborted")
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+    def invoke(self, ctx: Any) -> Any:
+        debug = bool(os.environ.get("ROWBAG_DEBUG"))
+        log = logging.getLogger("rowbag")
+        handler = _StderrHandler(logging.WARNING)
+        log.addHandler(handler)
+        try:
+            return super().invoke(ctx)
+        except (typer.Exit, typer.Abort, TyperException):  # usage errors: main() prints them, exit 2
+            raise
+        except RowbagError as exc:
+            if debug:
+                raise
+            error(first_line(str(exc)) or type(exc).__name__)
+            raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt:
+            error("interrupted")
+            raise typer.Exit(130) from None
+        except OSError as exc:  # e.g. an unwritable output directory: not a bug, not bad bag input
+            if debug:
+                raise
+            error(first_line(f"{exc.strerror or exc}" + (f": {exc.filename}" if exc.filename else "")))
+            raise typer.Exit(1) from None
+        except Exception as exc:  # noqa: BLE001 - the CLI never shows a traceback
+            if debug:
+                raise
+            error(first_line(f"internal error: {type(exc).__name__}: {exc}") + " (set ROWBAG_DEBUG=1 for a traceback)")
+            raise typer.Exit(1) from None
+        finally:
+            log.removeHandler(handler)
+
 
 app = typer.Typer(
     name="rowbag",
+    cls=RowbagGroup,
     help="Offline open-loop replay of GPS-free vineyard row navigation on MCAP / ROS 2 / ROS 1 field logs.",
+    epilog="Exit codes: 0 ok, 1 failure, 2 usage or input error. ROWBAG_DEBUG=1 shows tracebacks.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -36,7 +119,7 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
 ) -> None:
     """rowbag — replay, evaluate and visualise vineyard row navigation on field logs."""
 
@@ -45,27 +128,9 @@ for _name in COMMANDS:
     importlib.import_module(f"rowbag.commands.{_name}").register(app)
 
 
-def error(message: str) -> None:
-    """Print a one-line error on stderr."""
-    typer.echo(f"rowbag: error: {message}", err=True)
-
-
 def main() -> None:
-    try:
-        app()
-    except RowbagError as exc:
-        if os.environ.get("ROWBAG_DEBUG"):
-            raise
-        error(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
-        sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
-        error("interrupted")
-        sys.exit(130)
-    except Exception as exc:  # noqa: BLE001 - the CLI never shows a traceback
-        if os.environ.get("ROWBAG_DEBUG"):
-            raise
-        error(f"internal error: {type(exc).__name__}: {exc}".splitlines()[0] + " (set ROWBAG_DEBUG=1 for a traceback)")
-        sys.exit(1)
+    """Entry point of the ``rowbag`` script and ``python -m rowbag``."""
+    app(prog_name="rowbag")
 
 
 if __name__ == "__main__":  # pragma: no cover

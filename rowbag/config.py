@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,7 +58,17 @@ class RowsConfig:
     voxel_size: float = 0.05  # m; thesis: "a specified resolution (e.g., 5 cm)"; also grid cell
     max_range: float = 5.0  # m; crop points farther than this (x) — camera depth loses precision
     max_lateral: float = 4.0  # m; crop |y| beyond this (neighbouring rows)
-    min_height: float = 0.20  # m above base_link ground plane; tolerates a tilted rover
+    # m above base_link ground plane; tolerates a tilted rover. 0.45 rather than the 0.2 that only
+    # removes the ground: tall grass (~0.35 m, traversable) above 0.2 m became obstacles in the
+    # lane and the NMPC stopped or swerved in front of it (closed loop, rowbag bench). The thesis'
+    # own remedy ("a minimum height threshold"); obstacles lower than this are not seen.
+    min_height: float = 0.45
+    # m; only voxels at least this high are crop (grid, contours, borders, width); the lower ones
+    # (from min_height) are obstacles only. Tall grass (~0.35 m) and fruit boxes (0.30 m) in the
+    # lane are not rows: with a single band they became border points (lane "too narrow", lines
+    # pulled in) and the rover swerved. Vine canopies start at ~0.5 m. Set = min_height for the
+    # thesis' single band (low crops).
+    crop_min_height: float = 0.45
     max_height: float = 1.80  # m; "sky" crop — keeps the pergola canopy out of the grid
     min_x: float = 0.0  # m; points behind the rover are ignored
     outlier_neighbors: int = 16  # statistical outlier removal: neighbours considered (open3d)
@@ -85,6 +96,11 @@ class RowsConfig:
     max_line_angle_deg: float = 55.0  # misaligned when a border is steeper than this from x
     max_obstacles: int = 50  # bound on obstacle points handed to the NMPC
     obstacle_margin: float = 0.05  # m; occupied points this far inside the lane lines are obstacles
+    # Obstacle cells must survive a morphological opening of the occupancy grid with a square of
+    # this many cells (1 = off). 2 drops most tall-grass blades (traversable, 1-3 cm) that make
+    # the NMPC swerve on camera clouds, but also the one-cell-thin rings a VLP-16 leaves on a box
+    # face, so it is off by default; dense grass patches survive it anyway.
+    obstacle_open: int = 1
 
 
 @dataclass
@@ -104,10 +120,13 @@ class NmpcConfig:
     # (tests/test_nmpc.py): C_lane is 1 on the lane lines and C_align is 1 at 45 deg, so
     # K_lane = K_orientation = 1 per step; K_travel = 10 per metre makes full speed optimal and
     # makes detouring around an obstacle (C_lane ~0.25 for ~10 steps) cheaper than stopping.
+    # Closed loop (simulated straight 20 m row, D435, no grass): K_ang 0.5 → 2 takes omega_std
+    # from 0.045 to 0.037 rad/s (MAE 0.025 m either way). Raising K_orientation / K_lane to 4 damps
+    # more (0.013 m, 0.018 rad/s) but slows convergence from a 0.2 m offset (8 s → ~16 s).
     k_lane: float = 1.0  # K_lane, eq. 5.16
     k_orientation: float = 1.0  # K_orientation, eq. 5.16
     k_lin: float = 1.0  # K_lin, diagonal of R in eq. 5.13 (per (m/s)^2 of change per step)
-    k_ang: float = 0.5  # K_ang, diagonal of R (per (rad/s)^2 of change per step)
+    k_ang: float = 2.0  # K_ang, diagonal of R (per (rad/s)^2 of change per step)
     k_travel: float = 10.0  # K_travel, eq. 5.15 (per metre travelled along the mid line)
     obstacle_radius: float = 0.35  # R in eq. 5.12 (m): rover half-width plus clearance
     # Eq. 5.12 is softened with one slack s_k >= 0 per step shared by all obstacles
@@ -207,8 +226,11 @@ class MissionConfig:
 
     pause_s: float = 3.0  # pause beside a reached target
     reach_offset: float = 0.0  # m; reached when x_rover >= x_target + reach_offset (row frame)
-    end_of_row_distance: float = 1.5  # m travelled without a usable row → end of row
-    end_of_row_time: float = 5.0  # s without a usable row → end of row
+    # m travelled without any row in view → end of row. A camera loses the rows ~2 m before their
+    # end (its FOV starts ~1 m ahead and the empty test needs a few metres of canopy), so 1.5 m
+    # stopped the rover inside the row; 2.5 m takes the body past the last vine.
+    end_of_row_distance: float = 2.5
+    end_of_row_time: float = 8.0  # s without a row in view → end of row (2.5 m at 0.4 m/s + margin)
     start_on_topic: bool = False  # wait for the start topic even when the bag has none
     fallback_after_s: float = 0.2  # s; rows misaligned / too narrow this long start the fallback;
     # shorter blips hold the rover still (v = w = 0) instead of reversing it
@@ -225,9 +247,15 @@ class EvaluateConfig:
     """Metrics from the GPS track (thesis 6.2, 6.4) and commanded-vs-actual statistics."""
 
     lane: str = "center"  # "center" | "right" | "left"; desired path (thesis 6.4, eq. 5.5/5.6)
-    row_width: float = 0.0  # m; needed for right/left lanes (0 = from config rows.width_init)
+    # m; border-to-border width of the free space (what rows.width tracks), needed for right/left
+    # lanes (0 = rows.width_init); the lane centre is (row_width/2 - rows.safety_margin)/2 off
+    # the row centre, the controller's lane of eq. 5.4/5.5 (rowbag.geo.lane_offset)
+    row_width: float = 0.0
     min_fix_status: int = 0  # reject fixes with status below this (-1 no fix)
     min_speed: float = 0.05  # m/s; clearance starts/ends when the rover moves faster than this
+    # s; without odometry the speed for that test is taken over a chord of this span (fix-to-fix
+    # GPS noise reads as ~0.1 m/s at standstill; over 1 s as ~0.02 m/s)
+    speed_span: float = 1.0
     heading_step: float = 0.5  # m along the row over which the GPS heading is taken (fix noise)
     max_lag: float = 2.0  # s; largest command→motion delay searched by cross-correlation
     max_align_gap: float = 0.5  # s; recorded cmd/odometry older than this is "missing" at a frame
@@ -412,9 +440,19 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
         key = prefix + name
         if dataclasses.is_dataclass(hint):
             kwargs[name] = _build(hint, value, key + ".")
-        else:
-            kwargs[name] = _coerce(hint, value, key)
+            continue
+        kwargs[name] = _coerce(hint, value, key)
+        default = fields[name].default_factory() if fields[name].default_factory is not dataclasses.MISSING else fields[name].default
+        # Every list parameter is a fixed-size vector (xyz, rpy, HSV): keep the default's length.
+        if isinstance(default, list) and len(kwargs[name]) != len(default):
+            raise ConfigError(f"config key '{key}' must have {len(default)} values, got {len(kwargs[name])}")
+        # Counts, sizes and iteration caps are never negative (the one signed integer is a status).
+        if hint is int and kwargs[name] < _INT_MIN.get(key, 0):
+            raise ConfigError(f"config key '{key}' must be >= {_INT_MIN.get(key, 0)}, got {kwargs[name]}")
     return cls(**kwargs)
+
+
+_INT_MIN = {"evaluate.min_fix_status": -1}
 
 
 def _coerce(hint: Any, value: Any, key: str) -> Any:
@@ -435,6 +473,8 @@ def _coerce(hint: Any, value: Any, key: str) -> Any:
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"config key '{key}' must be a number")
+        if not math.isfinite(value):
+            raise ConfigError(f"config key '{key}' must be a finite number, got {value}")
         return float(value)
     if hint is str:
         if not isinstance(value, str):
@@ -480,6 +520,8 @@ def config_schema() -> dict[str, Any]:
         if origin is list:
             (item,) = typing.get_args(hint)
             out: dict[str, Any] = {"type": "array", "items": for_type(item, None, None)}
+            if isinstance(default, list):
+                out["minItems"] = out["maxItems"] = len(default)
         else:
             out = {
                 bool: {"type": "boolean"},

@@ -32,6 +32,7 @@ from rowbag.geo import (
     zone_for,
 )
 from rowbag.metrics import (
+    chord_speed,
     clearance_window,
     cumulative_average,
     heading_rate,
@@ -41,7 +42,6 @@ from rowbag.metrics import (
     mean_std,
     mse,
     std,
-    track_speed,
     tracking_stats,
 )
 
@@ -120,6 +120,15 @@ def gps_track(fixes: list[Any], t0: float, min_status: int, max_sigma: float = 0
                     len(ok_status) - len(precise))
 
 
+def moving_speed(t: np.ndarray, en: np.ndarray, odom: Series | None, span: float) -> np.ndarray:
+    """Speed per fix for the clearance window: the odometry's |v| at the fix stamps when the
+    odometry covers them, else the GPS track's speed over a ``span``-second chord (standstill
+    GPS noise must not read as motion)."""
+    if odom is not None and odom.t.size >= 2 and odom.t[0] <= t[0] and odom.t[-1] >= t[-1]:
+        return np.abs(np.interp(t, odom.t, odom.v))
+    return chord_speed(t, en, span)
+
+
 def evaluate_track(
     t: np.ndarray, en: np.ndarray, row: RowLine, offset: float, odom: Series | None, cfg: Config
 ) -> dict[str, Any]:
@@ -129,7 +138,7 @@ def evaluate_track(
     ev = cfg.evaluate
     along, lateral = row.project(en)
     error = lateral - offset
-    speed = track_speed(t, en)
+    speed = moving_speed(t, en, odom, ev.speed_span)
     window = clearance_window(t, along, row.length, speed, ev.min_speed)
     series = {"t": t, "along": along, "lateral": lateral, "error": error, "en": en, "in_window": np.zeros(t.size, bool)}
     if window is None:
@@ -235,7 +244,7 @@ def evaluate_bag(
                          f"({track.total} read, {track.rejected_status} without a valid fix)")
     zone = zone or zone_for(float(track.lat[0]), float(track.lon[0]))
     row = spec.resolve(zone)
-    offset = lane_offset(cfg.evaluate.lane, effective_row_width(cfg))
+    offset = lane_offset(cfg.evaluate.lane, effective_row_width(cfg), cfg.rows.safety_margin)
     en = latlon_to_utm(track.lat, track.lon, zone)
     result = evaluate_track(track.t, en, row, offset, odom, cfg)
     run = {
@@ -272,7 +281,7 @@ def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
 def build_report(runs: list[dict[str, Any]], row: RowLine, cfg: Config) -> dict[str, Any]:
     """The report.json document (schemas/report.schema.json)."""
     width = effective_row_width(cfg)
-    desired = desired_path(row, cfg.evaluate.lane, width)
+    desired = desired_path(row, cfg.evaluate.lane, width, cfg.rows.safety_margin)
     doc = {
         "schema_version": SCHEMA_VERSION,
         "rowbag_version": __version__,
@@ -280,7 +289,7 @@ def build_report(runs: list[dict[str, Any]], row: RowLine, cfg: Config) -> dict[
         "row": {"zone": row.zone.label, "start": list(row.start), "end": list(row.end), "length_m": row.length,
                 "bearing_deg": (90.0 - math.degrees(row.heading)) % 360.0},
         "desired": {"lane": cfg.evaluate.lane, "row_width_m": width,
-                    "offset_m": lane_offset(cfg.evaluate.lane, width),
+                    "offset_m": lane_offset(cfg.evaluate.lane, width, cfg.rows.safety_margin),
                     "start": list(desired.start), "end": list(desired.end)},
         "runs": runs,
         "aggregate": aggregate(runs),
@@ -368,7 +377,7 @@ def evaluate_bags(
     write_json(outdir / "report.json", report)
     (outdir / "report.md").write_text(report_markdown(report))
     if plots:
-        desired = desired_path(row, cfg.evaluate.lane, effective_row_width(cfg))
+        desired = desired_path(row, cfg.evaluate.lane, effective_row_width(cfg), cfg.rows.safety_margin)
         plot_track(outdir / "track_utm.png", row, desired, all_series)
         plot_lateral_error(outdir / "lateral_error.png", all_series, row.length)
         if any(s.get("frames") or s.get("odom") is not None or s.get("recorded_cmd") is not None for _, s in all_series):

@@ -131,12 +131,12 @@ class RowLine:
         )
 
 
-def lane_offset(lane: str, row_width: float) -> float:
+def lane_offset(lane: str, row_width: float, margin: float = 0.0) -> float:
     """Lateral offset (left positive) of the desired path from the row centre line.
 
-    The thesis' right lane (eq. 5.5) keeps the half-space between the centre line and the right
-    border, so its centre lies a quarter of the row width right of the row centre; left mirrors it
-    (eq. 5.6).
+    The controller's right lane (eq. 5.4 + 5.5) lies between the row centre line and the right
+    border moved in by the safety margin R_m, so its centre is ``(W/2 - R_m)/2`` right of the row
+    centre (W = border-to-border width of the free space); left mirrors it (eq. 5.6).
     """
     if lane not in LANES:
         raise InputError(f"lane must be one of {', '.join(LANES)}, got '{lane}'")
@@ -144,12 +144,15 @@ def lane_offset(lane: str, row_width: float) -> float:
         return 0.0
     if not (math.isfinite(row_width) and row_width > 0):
         raise InputError(f"the {lane} lane needs a positive row width, got {row_width}")
-    return (-0.25 if lane == "right" else 0.25) * row_width
+    if not (math.isfinite(margin) and 0.0 <= margin < row_width / 2):
+        raise InputError(f"the {lane} lane needs a safety margin in [0, row width / 2), got {margin}")
+    half = (row_width / 2.0 - margin) / 2.0
+    return -half if lane == "right" else half
 
 
-def desired_path(row: RowLine, lane: str, row_width: float) -> RowLine:
-    """Row centre line, or the centre of the right/left lane."""
-    return row.offset(lane_offset(lane, row_width))
+def desired_path(row: RowLine, lane: str, row_width: float, margin: float = 0.0) -> RowLine:
+    """Row centre line, or the centre of the right/left lane (see ``lane_offset``)."""
+    return row.offset(lane_offset(lane, row_width, margin))
 
 
 def _numbers(text: str, count: int, what: str) -> list[float]:

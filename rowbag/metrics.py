@@ -77,6 +77,24 @@ def track_speed(t: np.ndarray, en: np.ndarray) -> np.ndarray:
     return np.hypot(ve, vn)
 
 
+def chord_speed(t: np.ndarray, en: np.ndarray, span: float) -> np.ndarray:
+    """Speed (m/s) per sample over the chord between the track's (interpolated) positions
+    ``span`` seconds apart, centred on the sample (clipped at the track's ends).
+
+    Fix-to-fix differences turn centimetre GPS noise into a speed well above a standstill
+    threshold (1.5 cm at 5 Hz reads as ~0.1 m/s); over a 1 s chord the same noise is ~0.02 m/s.
+    """
+    t = np.asarray(t, float)
+    if t.size < 2:
+        return np.zeros(t.size)
+    lo = np.clip(t - span / 2.0, t[0], t[-1])
+    hi = np.clip(t + span / 2.0, t[0], t[-1])
+    de = np.interp(hi, t, en[:, 0]) - np.interp(lo, t, en[:, 0])
+    dn = np.interp(hi, t, en[:, 1]) - np.interp(lo, t, en[:, 1])
+    dt = hi - lo
+    return np.where(dt > 0, np.hypot(de, dn) / np.where(dt > 0, dt, 1.0), 0.0)
+
+
 def heading_relative_to_row(along: np.ndarray, lateral: np.ndarray, min_step: float) -> np.ndarray:
     """Heading γ of the track relative to the row (rad, left positive), one value per sample.
 

@@ -70,3 +70,25 @@ def test_cli_config_dump_is_loadable(tmp_path) -> None:
     result = CliRunner().invoke(app, ["config"])
     assert result.exit_code == 0
     assert Config.from_dict(yaml.safe_load(result.stdout)) == Config()
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("frames:\n  sensor_rpy: [1, 2]\n", "'frames.sensor_rpy' must have 3 values"),
+        ("rows:\n  max_range: .nan\n", "'rows.max_range' must be a finite number"),
+        ("rows:\n  morph_close: -1\n", "'rows.morph_close' must be >= 0"),
+        ("targets:\n  hsv_lower: [1, 2, 3, 4]\n", "'targets.hsv_lower' must have 3 values"),
+    ],
+)
+def test_out_of_range_values_are_rejected(tmp_path, text, message) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_config(path)
+
+
+def test_signed_status_threshold_is_allowed(tmp_path) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text("evaluate:\n  min_fix_status: -1\n")
+    assert load_config(path).evaluate.min_fix_status == -1

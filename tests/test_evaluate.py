@@ -14,7 +14,7 @@ import pytest
 
 from rowbag.config import Config
 from rowbag.evaluate import Series, build_report, evaluate_track, gps_track, report_markdown
-from rowbag.geo import RowLine, UtmZone, utm_to_latlon
+from rowbag.geo import RowLine, UtmZone, lane_offset, utm_to_latlon
 from rowbag.types import GpsFix
 from tests.conftest import validate_against
 
@@ -52,9 +52,11 @@ def test_mae_matches_ground_truth_within_gps_noise():
 
 def test_right_lane_and_odometry_sources():
     cfg = Config().replace(evaluate={"lane": "right", "row_width": 2.5})
-    t, en, truth = drive(-0.625, 0.0)  # exactly on the right lane's centre (plus the sine)
+    centre = lane_offset("right", 2.5, cfg.rows.safety_margin)
+    assert centre == pytest.approx(-0.475)  # (W/2 - R_m)/2 right of the row centre
+    t, en, truth = drive(centre, 0.0)  # exactly on the right lane's centre (plus the sine)
     odom = Series(t, np.full(t.size, 0.39), 0.02 * np.sin(t))
-    out = evaluate_track(t, en, ROW, -0.625, odom, cfg)
+    out = evaluate_track(t, en, ROW, centre, odom, cfg)
     assert out["metrics"]["mae"] < 0.05
     assert out["metrics"]["v_avg"] == pytest.approx(0.39)
     assert out["metrics"]["w_std"] == pytest.approx(0.02 / math.sqrt(2), rel=0.1)

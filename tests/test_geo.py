@@ -66,15 +66,20 @@ def test_project_along_and_lateral_left_positive():
     np.testing.assert_allclose(lat, [0.5, -0.25])  # north of an eastward row is left
 
 
-def test_lanes_quarter_width_offset():
+def test_lanes_follow_the_controllers_lane_lines():
     row = RowLine((0.0, 0.0), (0.0, 10.0), Z32)  # heading north: right is east
     assert lane_offset("center", 0.0) == 0.0
-    right = desired_path(row, "right", 2.5)
+    right = desired_path(row, "right", 2.5)  # no margin: a quarter of the width
     left = desired_path(row, "left", 2.5)
     assert right.start == pytest.approx((0.625, 0.0))
     assert left.end == pytest.approx((-0.625, 10.0))
+    # eq. 5.4/5.5: borders moved in by R_m = 0.3, right lane between them and the centre line
+    assert lane_offset("right", 2.5, 0.3) == pytest.approx(-(1.25 - 0.3) / 2)
+    assert desired_path(row, "left", 2.5, 0.3).start == pytest.approx((-0.475, 0.0))
     with pytest.raises(InputError):
         lane_offset("right", 0.0)
+    with pytest.raises(InputError):
+        lane_offset("right", 2.5, 1.3)  # margin beyond half the width
     with pytest.raises(InputError):
         lane_offset("middle", 2.5)
 

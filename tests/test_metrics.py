@@ -17,6 +17,7 @@ from rowbag.metrics import (
     mean_std,
     mse,
     std,
+    chord_speed,
     track_speed,
     tracking_stats,
     wrap_angle,
@@ -65,6 +66,22 @@ def test_speed_heading_rate_wrap():
     hr = heading_rate(t, wrap_angle(3.0 + 0.2 * t))
     np.testing.assert_allclose(hr, 0.2, atol=1e-9)  # no jump at the +-pi wrap
     assert float(wrap_angle(3 * np.pi)) == pytest.approx(-np.pi)
+
+
+def test_chord_speed_keeps_gps_noise_at_standstill_below_min_speed():
+    """A rover standing 10 s, driving 10 s at 0.4 m/s, standing 10 s, seen by a 5 Hz GPS with
+    1.5 cm noise: fix-to-fix speed flags the standstill as motion, the 1 s chord does not."""
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 30.0, 0.2)
+    x = 0.4 * np.clip(t - 10.0, 0.0, 10.0)
+    en = np.column_stack([x, np.zeros_like(t)]) + rng.normal(0.0, 0.015, (t.size, 2))
+    still = (t < 9.0) | (t > 21.0)
+    assert (track_speed(t, en)[still] > 0.05).mean() > 0.3  # the old test: standstill "moves"
+    v = chord_speed(t, en, 1.0)
+    assert (v[still] > 0.05).mean() < 0.05
+    assert np.median(v[(t > 11.0) & (t < 19.0)]) == pytest.approx(0.4, abs=0.02)
+    window = clearance_window(t, x, 4.0, v, 0.05)
+    assert window is not None and t[window[0]] == pytest.approx(10.0, abs=0.6)
 
 
 def test_tracking_stats_and_lag():

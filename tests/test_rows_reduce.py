@@ -8,7 +8,7 @@ from rowbag.config import RowsConfig
 from rowbag.o3d import o3d
 from rowbag.perceive import reduce
 
-BOX = reduce.VoxelBox.from_config(RowsConfig())
+BOX = reduce.VoxelBox.from_config(RowsConfig(min_height=0.2))  # the geometry the clouds below are drawn for
 
 
 def _cloud(n=20000, seed=0):

@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from rowbag.commands.options import ConfigOption
 from rowbag.config import load_config
 from rowbag.errors import InputError
 
@@ -14,7 +15,7 @@ from rowbag.errors import InputError
 def register(app: typer.Typer) -> None:
     @app.command("bench")
     def bench_cmd(
-        output: Path = typer.Option(..., "--output", "-o", help="Output directory (bench.json, bench.md, runs/)."),
+        output: Path = typer.Option(..., "--out", "--output", "-o", help="Output directory (bench.json, bench.md, runs/)."),
         reduced: bool = typer.Option(False, "--reduced", help="One seed per cell and short rows (the test-suite matrix)."),
         seeds: int = typer.Option(5, "--seeds", min=1, help="Seeds per cell of the full matrix."),
         jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel simulation processes."),
@@ -24,9 +25,9 @@ def register(app: typer.Typer) -> None:
         vines: Optional[Path] = typer.Option(None, "--vines", help="Vine-position CSV for the riseholme world (skipped without it)."),
         targets: bool = typer.Option(True, "--targets/--no-targets", help="Also run the fruit-box approach rows."),
         keep_logs: bool = typer.Option(False, "--keep-logs", help="Keep every run's MCAP and truth sidecar."),
-        config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML file overlaid on the defaults."),
+        config: ConfigOption = None,
     ) -> None:
-        """Closed-loop runs of the thesis' controller and the SegMin baseline; a table in the thesis' format."""
+        """Closed-loop runs of the thesis' controller and the SegMin baseline; tables in the thesis' format (6.5-6.8)."""
         from rowbag import bench
 
         cfg = load_config(config)

@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
-from typing import Optional
 
 import typer
 
+from rowbag.commands.options import ConfigOption
 from rowbag.config import config_schema, load_config
 
 
 def register(app: typer.Typer) -> None:
     @app.command("config")
     def config_cmd(
-        config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML file overlaid on the defaults."),
+        config: ConfigOption = None,
         schema: bool = typer.Option(False, "--schema", help="Print the JSON Schema of the configuration instead."),
     ) -> None:
         """Print the configuration as YAML (the thesis' defaults unless --config is given)."""

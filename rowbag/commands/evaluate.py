@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from rowbag.commands.options import ConfigOption, GpsTopicOption, OdomTopicOption, apply_topic_overrides
 from rowbag.config import load_config
 from rowbag.errors import InputError
 
@@ -14,7 +15,7 @@ from rowbag.errors import InputError
 def register(app: typer.Typer) -> None:
     @app.command("evaluate")
     def evaluate_cmd(
-        bags: list[Path] = typer.Argument(..., help="One or more bags (MCAP, ROS 2 or ROS 1) of runs along the same row."),
+        bags: list[Path] = typer.Argument(..., metavar="BAG", help="Bags (MCAP, ROS 1 .bag, ROS 2 directory) of runs along the same row."),
         out: Path = typer.Option(..., "--out", "-o", help="Output directory (report.json, report.md, *.png)."),
         utm_row: Optional[str] = typer.Option(None, "--utm-row", help="Row centre line start and end in UTM: E1,N1,E2,N2 (m)."),
         row_latlon: Optional[str] = typer.Option(None, "--row-latlon", help="Row centre line in WGS84: lat1,lon1,lat2,lon2."),
@@ -23,25 +24,26 @@ def register(app: typer.Typer) -> None:
         lane: Optional[str] = typer.Option(None, "--lane", help="Desired path: center | right | left (default from config)."),
         row_width: Optional[float] = typer.Option(None, "--row-width", help="Row width (m) for the right/left lane."),
         replay: Optional[list[Path]] = typer.Option(None, "--replay", help="A replay output dir per bag: adds commanded-vs-actual statistics."),
-        config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML configuration file."),
-        gps_topic: Optional[str] = typer.Option(None, "--gps-topic", help="NavSatFix topic (default: auto-detect)."),
-        odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="Odometry topic (default: auto-detect)."),
+        config: ConfigOption = None,
+        gps_topic: GpsTopicOption = None,
+        odom_topic: OdomTopicOption = None,
         no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
     ) -> None:
-        """Clearance time, v_avg, heading, ω std, MAE and MSE (thesis 6.2) of each bag's GPS track."""
+        """Thesis metrics (6.2) of each bag's GPS track against the row: clearance time, v_avg, heading, ω std, MAE, MSE."""
         from rowbag.evaluate import RowSpec, evaluate_bags, report_markdown
-        from rowbag.geo import UtmZone
+        from rowbag.geo import LANES, UtmZone
 
         cfg = load_config(config)
         ev = {}
         if lane is not None:
+            if lane not in LANES:
+                raise InputError(f"--lane must be one of {', '.join(LANES)}, got '{lane}'")
             ev["lane"] = lane
         if row_width is not None:
             if row_width <= 0:
                 raise InputError(f"--row-width must be > 0, got {row_width}")
             ev["row_width"] = row_width
-        topics = {k: v for k, v in (("gps", gps_topic), ("odom", odom_topic)) if v}
-        cfg = cfg.replace(evaluate=ev, topics=topics) if (ev or topics) else cfg
+        cfg = apply_topic_overrides(cfg.replace(evaluate=ev) if ev else cfg, gps=gps_topic, odom=odom_topic)
         for b in bags:
             if not b.exists():
                 raise InputError(f"bag not found: {b}")
@@ -49,4 +51,17 @@ def register(app: typer.Typer) -> None:
         zone = UtmZone.parse(utm_zone) if utm_zone else None
         report = evaluate_bags(list(bags), spec, cfg, out, zone, list(replay) if replay else None, plots=not no_plots)
         typer.echo(report_markdown(report), nl=False)
+        for line in damaged_data_warnings(report):
+            typer.echo(f"rowbag: warning: {line}", err=True)
         typer.echo(f"wrote {out / 'report.json'}, {out / 'report.md'}", err=True)
+
+
+def damaged_data_warnings(report: dict) -> list[str]:
+    """One line per run whose bag had undecodable messages or malformed fixes (left out of the metrics)."""
+    out = []
+    for run in report["runs"]:
+        bad_fixes, failures = run["fixes"]["rejected_other"], run["decode_failures"]
+        if bad_fixes or failures:
+            out.append(f"{run['bag']}: left out {failures} undecodable messages and {bad_fixes} fixes with "
+                       "non-finite coordinates or duplicated stamps")
+    return out

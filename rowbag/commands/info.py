@@ -2,13 +2,24 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
+import math
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import typer
 
+from rowbag.commands.options import (
+    CameraInfoTopicOption,
+    CloudTopicOption,
+    CmdVelTopicOption,
+    ConfigOption,
+    DepthTopicOption,
+    GpsTopicOption,
+    OdomTopicOption,
+    RgbTopicOption,
+    apply_topic_overrides,
+)
 from rowbag.config import load_config
 from rowbag.errors import InputError
 from rowbag.io.decode import navsatfix_to_fix
@@ -19,7 +30,8 @@ GPS_STATUS = {-1: "no_fix", 0: "fix", 1: "sbas_fix", 2: "gbas_fix"}
 
 
 def gps_summary(bag: Bag, topic: str | None) -> dict[str, Any] | None:
-    """Fix-quality summary of a NavSatFix topic: counts per status and the fractions with a fix."""
+    """Fix-quality summary of a NavSatFix topic: counts per status and the fractions with a fix.
+    Unreadable fixes and fixes claiming a fix at a non-finite position are skipped and counted."""
     if topic is None:
         return None
     counts = {name: 0 for name in GPS_STATUS.values()}
@@ -29,6 +41,10 @@ def gps_summary(bag: Bag, topic: str | None) -> dict[str, Any] | None:
             fix = navsatfix_to_fix(m.msg)
         except (ValueError, AttributeError) as exc:
             bag.warnings.warn(f"decode:{topic}", f"{topic}: a NavSatFix could not be read ({exc}); skipped")
+            continue
+        if fix.status >= 0 and not (math.isfinite(fix.latitude) and math.isfinite(fix.longitude)):
+            bag.warnings.warn(f"position:{topic}", f"{topic}: a NavSatFix with a fix status has a non-finite "
+                              "latitude/longitude; skipped")
             continue
         decoded += 1
         counts[GPS_STATUS.get(fix.status, "no_fix" if fix.status < 0 else "gbas_fix")] += 1
@@ -92,6 +108,8 @@ def _print_table(info: dict[str, Any]) -> None:
         c = gps["status_counts"]
         console.print(f"GPS {gps['topic']}: {gps['fix_fraction']:.1%} with fix, {gps['rtk_fraction']:.1%} RTK "
                       f"(no fix {c['no_fix']}, fix {c['fix']}, SBAS {c['sbas_fix']}, GBAS/RTK {c['gbas_fix']})")
+    if info["warnings"]:
+        console.print("[yellow]warnings:[/yellow] " + ", ".join(f"{w['key']} {w['count']}" for w in info["warnings"]))
 
 
 def register(app: typer.Typer) -> None:
@@ -99,23 +117,23 @@ def register(app: typer.Typer) -> None:
     def info_cmd(
         bag_path: Path = typer.Argument(..., metavar="BAG", help="MCAP file, ROS 1 .bag or ROS 2 bag directory."),
         as_json: bool = typer.Option(False, "--json", help="Print JSON (schemas/info.schema.json)."),
-        config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML config; its topics section overrides detection."),
+        config: ConfigOption = None,
         require_roles: list[str] = typer.Option([], "--require", help="Fail (exit 2) unless the bag has a topic of this role; repeatable."),
-        cloud_topic: Optional[str] = typer.Option(None, "--cloud-topic", help="PointCloud2 topic (overrides detection)."),
-        rgb_topic: Optional[str] = typer.Option(None, "--rgb-topic", help="Colour image topic."),
-        depth_topic: Optional[str] = typer.Option(None, "--depth-topic", help="Depth image topic."),
-        camera_info_topic: Optional[str] = typer.Option(None, "--camera-info-topic", help="CameraInfo topic."),
-        gps_topic: Optional[str] = typer.Option(None, "--gps-topic", help="NavSatFix topic."),
-        odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="Odometry topic."),
-        cmd_vel_topic: Optional[str] = typer.Option(None, "--cmd-vel-topic", help="Recorded velocity command topic."),
+        cloud_topic: CloudTopicOption = None,
+        rgb_topic: RgbTopicOption = None,
+        depth_topic: DepthTopicOption = None,
+        camera_info_topic: CameraInfoTopicOption = None,
+        gps_topic: GpsTopicOption = None,
+        odom_topic: OdomTopicOption = None,
+        cmd_vel_topic: CmdVelTopicOption = None,
     ) -> None:
         """Show a bag's format, duration, topics (type, count, rate, detected role) and GPS fix quality."""
         for role in require_roles:
             if role not in ROLE_NAMES:
                 raise InputError(f"--require {role}: unknown role; roles are {', '.join(ROLE_NAMES)}")
-        flags = {"cloud": cloud_topic, "rgb": rgb_topic, "depth": depth_topic, "camera_info": camera_info_topic,
-                 "gps": gps_topic, "odom": odom_topic, "cmd_vel": cmd_vel_topic}
-        overrides = dataclasses.replace(load_config(config).topics, **{k: v for k, v in flags.items() if v})
+        overrides = apply_topic_overrides(load_config(config), cloud=cloud_topic, rgb=rgb_topic, depth=depth_topic,
+                                          camera_info=camera_info_topic, gps=gps_topic, odom=odom_topic,
+                                          cmd_vel=cmd_vel_topic).topics
         with open_bag(bag_path) as bag:
             roles = detect_roles(bag.topics, overrides)
             for role in require_roles:

@@ -7,19 +7,23 @@ from typing import Optional
 
 import typer
 
+from rowbag.commands.options import JobsOption
 from rowbag.errors import ProcessingError
 
 
 def register(app: typer.Typer) -> None:
     @app.command("regress")
     def regress_cmd(
-        directory: Path = typer.Argument(..., help="Directory of bags, each with BAG.expected.json next to it."),
+        directory: Path = typer.Argument(..., metavar="DIR", help="Directory of bags, each with BAG.expected.json next to it."),
         update: bool = typer.Option(False, "--update", help="Rewrite the expected files from this replay (keeps tolerances)."),
         create: bool = typer.Option(False, "--create", help="With --update: also create expectations for bags without one."),
-        jobs: int = typer.Option(0, "--jobs", "-j", help="Parallel processes (0 = CPU count)."),
+        jobs: JobsOption = 0,
         out: Optional[Path] = typer.Option(None, "--out", "-o", help="Keep the replay outputs here (default: a temporary dir)."),
     ) -> None:
-        """Exit 1 when a key figure moved beyond its tolerance or the config hash changed."""
+        """Replay every bag in DIR and compare it with its BAG.expected.json; exit 1 on a regression.
+
+        A regression is a key figure beyond its tolerance, or a changed configuration hash.
+        """
         from rich.console import Console
 
         from rowbag.regress import differences_table, regress

@@ -3,52 +3,53 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
-from rowbag.config import Config, load_config
-from rowbag.errors import InputError, ProcessingError
-
-
-def with_topic_overrides(cfg: Config, **topics: Optional[str]) -> Config:
-    """``cfg`` with the given (non-empty) topic overrides."""
-    given = {k: v for k, v in topics.items() if v}
-    return cfg.replace(topics=given) if given else cfg
-
-
-def check_range(start: Optional[float], end: Optional[float]) -> None:
-    if start is not None and start < 0:
-        raise InputError(f"--start must be >= 0 s, got {start}")
-    if start is not None and end is not None and end <= start:
-        raise InputError(f"--end ({end}) must be after --start ({start})")
+from rowbag.commands.options import (
+    CameraInfoTopicOption,
+    CloudTopicOption,
+    CmdVelTopicOption,
+    ConfigOption,
+    DepthTopicOption,
+    EndOption,
+    GpsTopicOption,
+    JobsOption,
+    OdomTopicOption,
+    RgbTopicOption,
+    StartOption,
+    apply_topic_overrides,
+    check_time_range,
+)
+from rowbag.config import load_config
+from rowbag.errors import ProcessingError
 
 
 def register(app: typer.Typer) -> None:
     @app.command("replay")
     def replay_cmd(
-        bags: list[Path] = typer.Argument(..., help="Bags (MCAP, ROS 2, ROS 1) or directories of bags."),
+        bags: list[Path] = typer.Argument(..., metavar="BAG", help="MCAP files, ROS 1 .bag files, ROS 2 bag directories, or directories of bags."),
         out: Path = typer.Option(..., "--out", "-o", help="Output directory (one sub-directory per bag when several)."),
-        config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML configuration file."),
-        start: Optional[float] = typer.Option(None, "--start", help="Seconds from the bag start."),
-        end: Optional[float] = typer.Option(None, "--end", help="Seconds from the bag start."),
-        jobs: int = typer.Option(0, "--jobs", "-j", help="Parallel processes for several bags (0 = CPU count)."),
-        cloud_topic: Optional[str] = typer.Option(None, "--cloud-topic", help="PointCloud2 topic."),
-        depth_topic: Optional[str] = typer.Option(None, "--depth-topic", help="Depth image topic."),
-        rgb_topic: Optional[str] = typer.Option(None, "--rgb-topic", help="Colour image topic."),
-        camera_info_topic: Optional[str] = typer.Option(None, "--camera-info-topic", help="CameraInfo topic."),
-        odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="Odometry topic."),
-        cmd_vel_topic: Optional[str] = typer.Option(None, "--cmd-vel-topic", help="Recorded velocity command topic."),
-        gps_topic: Optional[str] = typer.Option(None, "--gps-topic", help="NavSatFix topic."),
+        config: ConfigOption = None,
+        start: StartOption = None,
+        end: EndOption = None,
+        jobs: JobsOption = 0,
+        cloud_topic: CloudTopicOption = None,
+        depth_topic: DepthTopicOption = None,
+        rgb_topic: RgbTopicOption = None,
+        camera_info_topic: CameraInfoTopicOption = None,
+        odom_topic: OdomTopicOption = None,
+        cmd_vel_topic: CmdVelTopicOption = None,
+        gps_topic: GpsTopicOption = None,
         no_mcap: bool = typer.Option(False, "--no-mcap", help="Do not write replay.mcap."),
         no_timings: bool = typer.Option(False, "--no-timings", help="Leave frames.csv timing columns empty (byte-identical files)."),
     ) -> None:
-        """Replay bags in open loop: frames.csv, events.jsonl, summary.json, replay.mcap."""
+        """Replay bags in open loop (rows → NMPC → mission): frames.csv, events.jsonl, summary.json, replay.mcap."""
         from rowbag.replay import collect_bags, replay_bag, replay_many
 
-        check_range(start, end)
-        cfg = with_topic_overrides(load_config(config), cloud=cloud_topic, depth=depth_topic, rgb=rgb_topic,
-                                   camera_info=camera_info_topic, odom=odom_topic, cmd_vel=cmd_vel_topic, gps=gps_topic)
+        check_time_range(start, end)
+        cfg = apply_topic_overrides(load_config(config), cloud=cloud_topic, depth=depth_topic, rgb=rgb_topic,
+                                    camera_info=camera_info_topic, odom=odom_topic, cmd_vel=cmd_vel_topic, gps=gps_topic)
         paths = collect_bags(list(bags))
         if len(paths) == 1 and not any(b.is_dir() and not (b / "metadata.yaml").is_file() for b in bags):
             s = replay_bag(paths[0], out, cfg, start=start, end=end, timings=not no_timings, mcap=not no_mcap)
@@ -66,7 +67,10 @@ def register(app: typer.Typer) -> None:
 
 
 def summary_line(name: str, s: dict) -> str:
+    """'run.mcap: 120 frames (97 with both rows), 3.2x real time; warnings: truncated 1' for stderr."""
     ok = s.get("row_status", {}).get("ok", 0)
     rt = (s.get("timing") or {}).get("realtime_factor")
     speed = f", {rt:.1f}x real time" if rt else ""
-    return f"{name}: {s.get('frames', 0)} frames ({ok} with both rows){speed}"
+    warnings = s.get("warnings") or {}
+    counted = "; warnings: " + ", ".join(f"{k} {n}" for k, n in sorted(warnings.items())) if warnings else ""
+    return f"{name}: {s.get('frames', 0)} frames ({ok} with both rows){speed}{counted}"

@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from rowbag.commands.options import ConfigOption
 from rowbag.config import load_config
 from rowbag.errors import InputError
 
@@ -15,11 +16,11 @@ def register(app: typer.Typer) -> None:
     @app.command("simulate")
     def simulate_cmd(
         out: Path = typer.Option(..., "--out", "-o", help="Output MCAP; the truth goes to OUT.truth.json beside it."),
-        world: str = typer.Option("straight", "--world", "-w", help="straight | curved | pergola | riseholme"),
+        world: str = typer.Option("straight", "--world", "-w", help="Vineyard: straight | curved | pergola | riseholme."),
         vines: Optional[Path] = typer.Option(None, "--vines", help="CSV of surveyed vines (Vine ID, Latitude, Longitude, Vine Row); implies --world riseholme."),
-        sensor: str = typer.Option("d435", "--sensor", "-s", help="d435 | d455 (RGB-D camera) | vlp16 (3-D LIDAR)"),
-        driver: str = typer.Option("scripted", "--driver", "-d", help="scripted (pure pursuit on the true lane) | rowbag (closed loop)"),
-        rover: str = typer.Option("jackal", "--rover", help="jackal | husky"),
+        sensor: str = typer.Option("d435", "--sensor", "-s", help="Sensor: d435 | d455 (RGB-D camera) | vlp16 (3-D LIDAR)."),
+        driver: str = typer.Option("scripted", "--driver", "-d", help="Driver: scripted (pure pursuit on the true lane) | rowbag (closed loop)."),
+        rover: str = typer.Option("jackal", "--rover", help="Rover: jackal | husky."),
         duration: float = typer.Option(30.0, "--duration", help="Simulated seconds."),
         seed: int = typer.Option(0, "--seed", help="Seed of the world and every noise source."),
         lane: Optional[int] = typer.Option(None, "--lane", help="Driven lane index (default: the middle lane)."),
@@ -27,12 +28,12 @@ def register(app: typer.Typer) -> None:
         decoys: int = typer.Option(0, "--decoys", help="Blue fruit boxes (not targets)."),
         obstacles: int = typer.Option(0, "--obstacles", help="Obstacles on the lane centre (box, person, ...)."),
         offset: float = typer.Option(0.0, "--offset", help="Scripted driver's lateral offset from the lane centre (m, + left)."),
-        image_mode: str = typer.Option("both", "--image-mode", help="Camera output: cloud | images | both"),
+        image_mode: str = typer.Option("both", "--image-mode", help="Camera output: cloud | images | both."),
         decimation: int = typer.Option(4, "--decimation", help="RealSense decimation filter on the 640x360 stream."),
         cloud_stride: int = typer.Option(1, "--cloud-stride", help="Extra pixel stride of the camera point cloud."),
         rate: Optional[float] = typer.Option(None, "--rate", help="Main sensor rate in Hz (default: sim.camera_rate / sim.lidar_rate)."),
         compressed: bool = typer.Option(False, "--compressed", help="Colour images as JPEG CompressedImage."),
-        config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML configuration file (section sim: ...)."),
+        config: ConfigOption = None,
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     ) -> None:
         """Simulate a rover in a vineyard and write a field log with standard ROS 2 messages."""

@@ -15,10 +15,14 @@ topic. Types with no usable definition are *unknown*: listed, never decoded.
 
 A truncated MCAP (no summary/footer, e.g. a recorder killed mid-write) is read by a linear scan
 of the records that are intact, in file order (log-time order within each chunk), with a warning.
+In an indexed MCAP every chunk read is CRC-checked: a damaged chunk is skipped with a counted
+warning and reading goes on with the next. (zstd and lz4 chunks carry no checksum of their own:
+without the CRC, a flipped byte decompresses silently into wrong point coordinates.)
 """
 
 from __future__ import annotations
 
+import heapq
 import os
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator
@@ -29,7 +33,8 @@ from typing import Any
 
 import yaml
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, Message, Schema
+from mcap.data_stream import ReadDataStream
+from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag1 import Reader as Reader1
@@ -234,10 +239,11 @@ class McapBag(Bag):
         super().__init__(path, "mcap-ros2")
         self._file = open(path, "rb")  # noqa: SIM115 - closed in close()
         try:
-            self._reader = SeekingReader(self._file, validate_crcs=True, record_size_limit=max(path.stat().st_size, 1024))
+            self._reader = SeekingReader(self._file, record_size_limit=max(path.stat().st_size, 1024))  # summary only
             summary = self._summary()
             # Without chunk indexes the mcap library would sort the whole file in memory: scan instead.
             self._linear = summary is None or summary.statistics is None or not summary.chunk_indexes
+            self._chunk_indexes: list[ChunkIndex] = [] if self._linear else list(summary.chunk_indexes)
             if summary is None or summary.statistics is None:
                 self._scan_index()
             else:
@@ -335,9 +341,7 @@ class McapBag(Bag):
     def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes]]:
         wanted = set(topics)
         if not self._linear:
-            it = self._reader.iter_messages(topics=sorted(wanted), starting_at=start_ns, ending_before=end_ns,
-                                            log_time_order=True)
-            yield from self._guarded(((c.topic, m.log_time, m.data) for _s, c, m in it))
+            yield from self._indexed(wanted, start_ns, end_ns)
             return
         for rec in self._linear_records():
             if not isinstance(rec, Message) or rec.channel_id not in self._channels:
@@ -345,6 +349,38 @@ class McapBag(Bag):
             topic = self._channels[rec.channel_id].topic
             if topic in wanted and (start_ns is None or rec.log_time >= start_ns) and (end_ns is None or rec.log_time < end_ns):
                 yield topic, rec.log_time, rec.data
+
+    def _indexed(self, wanted: set[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes]]:
+        """Messages of the indexed chunks in log-time order (ties: file order), by a heap merge
+        that holds at most the chunks overlapping in time; damaged chunks are skipped."""
+        ids = {cid for cid, ch in self._channels.items() if ch.topic in wanted}
+        heap: list[tuple[int, int, int, Any]] = []  # (log time, chunk offset, index in chunk or -1, record)
+        for ci in self._chunk_indexes:
+            if (start_ns is not None and ci.message_end_time < start_ns) or (end_ns is not None and ci.message_start_time >= end_ns):
+                continue
+            if ci.message_index_offsets and ids.isdisjoint(ci.message_index_offsets):
+                continue
+            heap.append((ci.message_start_time, ci.chunk_start_offset, -1, ci))
+        heapq.heapify(heap)
+        while heap:
+            _t, offset, _i, item = heapq.heappop(heap)
+            if isinstance(item, Message):
+                yield self._channels[item.channel_id].topic, item.log_time, item.data
+                continue
+            for i, rec in enumerate(self._chunk_records(item)):
+                if (isinstance(rec, Message) and rec.channel_id in ids and (start_ns is None or rec.log_time >= start_ns)
+                        and (end_ns is None or rec.log_time < end_ns)):
+                    heapq.heappush(heap, (rec.log_time, offset, i, rec))
+
+    def _chunk_records(self, index: ChunkIndex) -> list[Any]:
+        """The records of one chunk, CRC-checked; [] with a counted warning when it is damaged."""
+        try:
+            self._file.seek(index.chunk_start_offset + 1 + 8)  # skip opcode and record length
+            return breakup_chunk(Chunk.read(ReadDataStream(self._file)), validate_crc=True)
+        except Exception as exc:  # noqa: BLE001 - CRC mismatch, decompression or parse failure
+            self.warnings.warn("corrupt", f"{self.path}: skipped a damaged chunk at byte {index.chunk_start_offset} "
+                               f"({type(exc).__name__}: {exc})".splitlines()[0])
+            return []
 
     def close(self) -> None:
         self._file.close()

@@ -154,14 +154,19 @@ def _run_around(mask: np.ndarray, at: int) -> tuple[int, int]:
 
 
 def _side_of_single(xy: np.ndarray, memory: SideMemory) -> tuple[str, str]:
-    """Side of a lone cluster: the side seen alone last frame, else the nearer previous line,
-    else the sign of the cluster's main trend line at the rover (x = 0)."""
-    if memory.last_side in (LEFT, RIGHT):
-        return memory.last_side, "memory"
+    """Side of a lone cluster: the nearer of the previous frame's two border lines (geometry:
+    the rover moves centimetres between frames), else the side seen alone last frame, else the
+    sign of the cluster's main trend line at the rover (x = 0).
+
+    The side-seen-alone rule came first before: when the rover turned towards one row and the
+    camera lost the other, the next lone cluster (the other row) inherited the wrong side, the
+    lines flipped across the rover and it turned into the row (right-lane starts)."""
     if memory.last_left is not None and memory.last_right is not None:
         dl = np.median(np.abs(xy[:, 1] - memory.last_left.y(xy[:, 0])))
         dr = np.median(np.abs(xy[:, 1] - memory.last_right.y(xy[:, 0])))
         return (LEFT if dl <= dr else RIGHT), "memory"
+    if memory.last_side in (LEFT, RIGHT):
+        return memory.last_side, "memory"
     if np.ptp(xy[:, 0]) > 1e-6:
         a, b = np.polyfit(xy[:, 0].astype(np.float64), xy[:, 1].astype(np.float64), 1)
     else:

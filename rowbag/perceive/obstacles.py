@@ -2,9 +2,23 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
+from rowbag.perceive.grid import occupancy_grid
 from rowbag.types import Line
+
+
+def solid_cells(index: np.ndarray, shape: tuple[int, int, int], size: int) -> np.ndarray:
+    """Mask of the voxels (linear ``index`` in a box of ``shape``) whose grid cell survives a
+    morphological opening with a ``size`` x ``size`` square: parts of bodies at least that wide,
+    not scattered blades or single noisy voxels. ``size`` <= 1 keeps every voxel."""
+    if size <= 1 or index.size == 0:
+        return np.ones(index.shape, bool)
+    occ = occupancy_grid(index, shape)
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (size, size))
+    opened = cv2.morphologyEx(occ, cv2.MORPH_OPEN, kernel)
+    return opened.ravel()[index // shape[2]].astype(bool)
 
 
 def inside_lane(xy: np.ndarray, left: Line, right: Line, margin: float) -> np.ndarray:

@@ -109,12 +109,14 @@ class RowDetector:
             return RowResult(stamp, RowStatus.EMPTY, width=width, debug=dbg)
         if reduce.is_empty(index.size, n_reference, cfg):
             return RowResult(stamp, RowStatus.EMPTY, width=width, n_points=int(index.size), debug=dbg)
-        left_pts, right_pts = self._borders(index, xy, (float(t[0, 3]), float(t[1, 3])), clock, dbg)
+        crop = self._crop_mask(index)
+        left_pts, right_pts = self._borders(index[crop], xy[crop], (float(t[0, 3]), float(t[1, 3])), clock, dbg)
         result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
         clock.lap("lines")
         if result.status.usable and result.left is not None and result.right is not None:
+            solid = obstacles.solid_cells(index, box.shape, cfg.obstacle_open)
             result.obstacles = obstacles.lane_obstacles(
-                xy, result.left, result.right, cfg.obstacle_margin, cfg.max_obstacles
+                xy[solid], result.left, result.right, cfg.obstacle_margin, cfg.max_obstacles
             )
         clock.lap("obstacles")
         return result
@@ -136,6 +138,14 @@ class RowDetector:
         if dbg is not None and vox.z is not None:
             dbg.kept_points = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32)
         return vox.index[keep], vox.xy[keep], vox.n_reference
+
+    def _crop_mask(self, index: np.ndarray) -> np.ndarray:
+        """Voxels at or above ``rows.crop_min_height`` (voxel centre): the crop rows; the lower
+        band (grass, boxes) only feeds the obstacles."""
+        box = self.box
+        iz = index % box.shape[2]
+        z = box.origin[2] + (iz + 0.5) * box.resolution
+        return z >= self.cfg.crop_min_height
 
     def _borders(
         self, index: np.ndarray, xy: np.ndarray, sensor_xy: tuple[float, float], clock: _Clock, dbg: RowDebug | None
