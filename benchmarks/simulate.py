@@ -13,6 +13,7 @@ Medians over ``--repeats``; ``realtime_factor`` > 1 means faster than real time.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import tempfile
@@ -32,7 +33,7 @@ CASES = {
 
 def run_case(opts: SimOptions, sim: dict, duration: float, repeats: int, tmp: Path) -> dict:
     cfg = Config(sim=SimConfig(**sim))
-    opts = SimOptions(**{**opts.__dict__, "duration": duration})
+    opts = dataclasses.replace(opts, duration=duration)
     walls, size = [], 0
     for i in range(repeats):
         out = tmp / f"run{i}.mcap"

@@ -26,7 +26,8 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from rowbag import metrics
+from rowbag.geometry import pose_matrix, wrap_angle
+from rowbag import __version__, metrics
 from rowbag.config import Config
 
 WORLDS = ("straight", "curved", "pergola", "riseholme")
@@ -205,7 +206,7 @@ def track_metrics(t: np.ndarray, xy: np.ndarray, yaw: np.ndarray, centre_line: n
         return TrackMetrics(None, None, None, None, None, None, None, None, completed, progress)
     i, j = win
     sl = slice(i, j + 1)
-    gamma = np.asarray(metrics.wrap_angle(np.asarray(yaw, float)[sl] - tangent[sl]), float)
+    gamma = np.asarray(wrap_angle(np.asarray(yaw, float)[sl] - tangent[sl]), float)
     w = metrics.heading_rate(t[sl], np.asarray(yaw, float)[sl]) if w is None else np.asarray(w, float)[sl]
     err = lateral[sl] - desired_offset
     cum = metrics.cumulative_average(gamma)
@@ -438,7 +439,7 @@ def run_bench(cases: list[Case], outdir: Path, cfg: Config, jobs: int = 1, vines
     targets = aggregate_targets(records)
     check_list = checks(rows, targets)
     doc = {
-        "rowbag_version": _version(),
+        "rowbag_version": __version__,
         "config_hash": cfg.hash(),
         "runs": len(records),
         "table": rows,
@@ -451,12 +452,6 @@ def run_bench(cases: list[Case], outdir: Path, cfg: Config, jobs: int = 1, vines
     (outdir / "bench.json").write_text(json.dumps(_clean(doc), indent=1, sort_keys=False) + "\n")
     (outdir / "bench.md").write_text(md)
     return {**doc, "markdown": md}
-
-
-def _version() -> str:
-    from rowbag import __version__
-
-    return __version__
 
 
 def _progress(items: Iterable, enabled: bool, total: int) -> Iterable:
@@ -544,10 +539,8 @@ def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, ke
         seed=case.seed, targets=case.n_boxes, image_mode="both" if needs_images else "cloud",
     )
     out = runs_dir / f"{case.name}.mcap"
-    if case.controller == "segmin":
-        result = sim_mod.simulate(opts, cfg, out, driver_factory=_segmin_factory(cfg))
-    else:
-        result = sim_mod.simulate(opts, cfg, out)
+    factory = _segmin_factory(cfg) if case.controller == "segmin" else None
+    result = sim_mod.simulate(opts, cfg, out, driver_factory=factory)
     truth = json.loads(result.truth.read_text())
     record = score_run(case, truth, cfg)
     record["sim"] = {"duration_s": result.sim_seconds, "messages": sum(result.messages.values()),
@@ -620,7 +613,7 @@ def min_clearance(case: Case, truth: dict[str, Any], cfg: Config, vines_csv: Pat
     """Smallest distance (m) between the rover body and any solid mesh (trunks, poles, boxes,
     obstacles) over the run; the world is rebuilt from its seed (worlds are deterministic)."""
     from rowbag.o3d import o3d
-    from rowbag.sim.rover import ROVERS, footprint_points, pose_matrix
+    from rowbag.sim.rover import ROVERS, footprint_points
     from rowbag.sim.world import build_world
 
     world = build_world(case.world, cfg.sim, case.seed, vines_csv=vines_csv if case.world == "riseholme" else None,

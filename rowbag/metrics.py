@@ -10,10 +10,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Angles wrapped into [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
-
 
 def _finite(x: np.ndarray) -> np.ndarray:
     x = np.asarray(x, float)

@@ -61,12 +61,22 @@ class FrameResult:
     timings_ms: dict[str, float] = field(default_factory=dict)
 
 
-def _default_stages(cfg: Config) -> tuple[RowDetecting, RowController, RecoveryController]:
+def _default_stages(
+    cfg: Config,
+    rows: RowDetecting | None = None,
+    nmpc: RowController | None = None,
+    fallback: RecoveryController | None = None,
+) -> tuple[RowDetecting, RowController, RecoveryController]:
+    """The injected stages, the real ones built only where none is given."""
     from rowbag.control.fallback import FallbackController
     from rowbag.control.nmpc import NmpcController
     from rowbag.perceive.rows import RowDetector
 
-    return RowDetector(cfg.rows), NmpcController(cfg.nmpc), FallbackController(cfg.fallback)
+    return (
+        rows if rows is not None else RowDetector(cfg.rows),
+        nmpc if nmpc is not None else NmpcController(cfg.nmpc),
+        fallback if fallback is not None else FallbackController(cfg.fallback),
+    )
 
 
 class Navigator:
@@ -85,11 +95,7 @@ class Navigator:
         """``wait_for_start``: wait for ``on_start`` (set it when the bag has a start topic);
         default ``cfg.mission.start_on_topic``. The stages default to the real ones."""
         self.cfg = cfg
-        if row_detector is None or nmpc is None or fallback is None:
-            d_rows, d_nmpc, d_fallback = _default_stages(cfg)
-            row_detector = row_detector or d_rows
-            nmpc = nmpc or d_nmpc
-            fallback = fallback or d_fallback
+        row_detector, nmpc, fallback = _default_stages(cfg, row_detector, nmpc, fallback)
         self.row_detector = row_detector
         self.odom = OdomBuffer(odom_buffer_len)
         self.detector = TargetDetector(cfg.targets)

@@ -104,14 +104,13 @@ class Replayer:
         if self.use_depth_cloud and not (self.roles.depth and self.roles.camera_info):
             raise InputError(no_cloud_message(bag.path, bag))
         if navigator is None:
-            from rowbag.pipeline import Navigator, _default_stages
+            from rowbag.perceive.rows import RowDetector
+            from rowbag.pipeline import Navigator
 
-            rows, nmpc, fallback = _default_stages(cfg)
             navigator = Navigator(cfg, wait_for_start=bool(self.roles.start) or cfg.mission.start_on_topic,
-                                  row_detector=_DebugRows(rows) if debug else rows, nmpc=nmpc, fallback=fallback)
+                                  row_detector=_DebugRows(RowDetector(cfg.rows)) if debug else None)
         self.nav = navigator
         self.tf = TfTree()
-        self.frames_seen = 0
         self._paired: tuple[float, float] = (math.nan, math.nan)  # stamps of the last RGB-D pair used
         self.cloud_source = "depth" if self.use_depth_cloud else "pointcloud2"
         self.finite_clouds = debug if finite_clouds is None else finite_clouds
@@ -230,7 +229,6 @@ class Replayer:
             cloud = Cloud(cloud.stamp, cloud.frame_id, cloud.xyz * np.float32(self.cfg.frames.cloud_scale), cloud.rgb, cloud.intensity)
         result = self.nav.on_cloud(cloud, s2b)
         c, o = cmd.get(now, gap), odom.get(now, gap)
-        self.frames_seen += 1
         return ReplayFrame(
             result=result, log_time=now,
             rec_cmd=(c.v, c.w) if c is not None else (math.nan, math.nan),

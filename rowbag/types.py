@@ -178,6 +178,11 @@ class RowResult:
     n_points: int = 0  # points kept after reduction
     debug: RowDebug | None = None
 
+    @property
+    def has_lanes(self) -> bool:
+        """Usable status with both lane lines: what the NMPC can drive on."""
+        return self.status.usable and self.lane_left is not None and self.lane_right is not None
+
 
 # --------------------------------------------------------------------------------------- control
 

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from rowbag.outputs.replay_mcap import line_points, target_of
 from rowbag.types import Pose2D
 
 TIMELINE = "bag_time"
@@ -78,8 +79,7 @@ class RerunRecorder:
             if line is None:
                 log(f"world/{name}", rr.Clear(recursive=False))
             else:
-                x = np.array([0.0, self.line_length])
-                strip = np.column_stack([x, line.a * x + line.b, np.zeros(2)])
+                strip = np.column_stack([line_points(line, self.line_length), np.zeros(2)])
                 log(f"world/{name}", rr.LineStrips3D([strip], colors=[_LINE_COLORS[name]], radii=0.02))
         obs = np.asarray(res.row.obstacles, np.float32).reshape(-1, 2)
         log("world/obstacles", rr.Points3D(np.column_stack([obs, np.zeros(len(obs), np.float32)]),
@@ -97,8 +97,6 @@ class RerunRecorder:
             log(f"timings/{stage}", rr.Scalars(float(ms)))
 
     def _log_targets(self, events: list[Any], pose: Pose2D | None) -> None:
-        from rowbag.outputs.replay_mcap import target_of
-
         for ev in events:
             self.stream.log("events", rr.TextLog(f"{ev.kind} {dict(ev.data)}", level="INFO"))
             tid, pos = target_of(ev)
@@ -143,6 +141,7 @@ def viz_bag(path: Path, out: Path | None, cfg: Any, *, start: float | None = Non
             spawn: bool = False, progress: bool = True) -> int:
     """Write the Rerun recording of ``path``; returns the number of frames logged."""
     from rowbag.errors import InputError
+    from rowbag.evaluate import gps_track
     from rowbag.geo import latlon_to_utm, zone_for
     from rowbag.io.decode import navsatfix_to_fix
     from rowbag.io.reader import open_bag
@@ -160,11 +159,15 @@ def viz_bag(path: Path, out: Path | None, cfg: Any, *, start: float | None = Non
                 n += 1
                 advance()
         if rep.roles.gps:
-            fixes = [navsatfix_to_fix(bm.msg) for bm in bag.messages(topics=[rep.roles.gps], start=start, end=end)]
-            fixes = [f for f in fixes if f.status >= cfg.evaluate.min_fix_status and math.isfinite(f.latitude)]
-            if fixes:
-                zone = zone_for(fixes[0].latitude, fixes[0].longitude)
-                en = latlon_to_utm(np.array([f.latitude for f in fixes]), np.array([f.longitude for f in fixes]), zone)
-                rec.log_gps(np.array([f.stamp for f in fixes]), en, zone.label)
+            fixes = []
+            for bm in bag.messages(topics=[rep.roles.gps], start=start, end=end):
+                try:
+                    fixes.append(navsatfix_to_fix(bm.msg))
+                except (ValueError, AttributeError, TypeError) as exc:  # counted, as in evaluate
+                    bag.warnings.warn(f"decode:{bm.topic}", f"{bm.topic}: skipped an undecodable NavSatFix ({exc})")
+            track = gps_track(fixes, 0.0, cfg.evaluate.min_fix_status, cfg.evaluate.max_fix_sigma)  # t: absolute stamps
+            if track.t.size:
+                zone = zone_for(float(track.lat[0]), float(track.lon[0]))
+                rec.log_gps(track.t, latlon_to_utm(track.lat, track.lon, zone), zone.label)
     rec.close()
     return n

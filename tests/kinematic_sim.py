@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -32,12 +33,15 @@ class WorldLine:
         return Line(a, py - a * px)
 
 
-def straight_lane(width: float, centre_y: float = 0.0) -> "LaneModel":
+LaneModel = Callable[[np.ndarray], tuple[WorldLine, WorldLine]]  # rover pose (x, y, yaw) -> lane lines
+
+
+def straight_lane(width: float, centre_y: float = 0.0) -> LaneModel:
     """A lane along world +x: left line y = centre + w/2, right y = centre - w/2."""
     return lambda pose: (WorldLine((0.0, centre_y + width / 2), 0.0), WorldLine((0.0, centre_y - width / 2), 0.0))
 
 
-def arc_lane(radius: float, width: float) -> "LaneModel":
+def arc_lane(radius: float, width: float) -> LaneModel:
     """A left-turning circular lane: centre line = circle of ``radius`` around (0, radius), starting
     at the origin heading +x. Each step the lane lines are the tangents at the rover's closest
     point (what a straight-line row fit sees), i.e. they are updated every step."""

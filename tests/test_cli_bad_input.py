@@ -20,7 +20,7 @@ from rowbag.geo import latlon_to_utm
 from rowbag.io import messages as M
 from rowbag.io.mcap_writer import McapWriter
 from rowbag.types import Pose2D
-from tests.bags import T0, camera_tf, rover_messages, write_mcap
+from tests.bags import T0, camera_tf, write_mcap
 from tests.test_evaluate import ROW, drive
 
 ERROR = "rowbag: error:"

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from rowbag.config import FallbackConfig
-from rowbag.control.fallback import FallbackController, lane_centre_pose, wrap_angle
+from rowbag.control.fallback import FallbackController, lane_centre_pose
+from rowbag.geometry import wrap_angle
 from rowbag.control.unicycle import rk4_step, state_from_pose, yaw_of
 from rowbag.types import Line, Pose2D
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from rowbag.config import FramesConfig
-from rowbag.io.tf import TfTree, fallback_sensor_to_base, rpy_matrix, sensor_to_base
+from rowbag.geometry import rpy_matrix
+from rowbag.io.tf import TfTree, fallback_sensor_to_base, sensor_to_base
 from rowbag.types import Transform
 from tests.bags import camera_tf
 

@@ -20,8 +20,8 @@ from rowbag.metrics import (
     chord_speed,
     track_speed,
     tracking_stats,
-    wrap_angle,
 )
+from rowbag.geometry import wrap_angle
 
 
 def test_mae_mse_known_lateral_error():

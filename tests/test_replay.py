@@ -175,7 +175,6 @@ def test_depth_images_only_bag_and_targets(tmp_path):
 
 
 def test_malformed_cloud_is_counted_and_skipped(tmp_path):
-    from rowbag.io import messages as m
     from rowbag.io.mcap_writer import McapWriter
     from rowbag.replay import replay_bag
 

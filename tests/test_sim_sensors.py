@@ -11,7 +11,7 @@ from rowbag.config import SimConfig, TargetsConfig
 from rowbag.geo import UtmZone, latlon_to_utm
 from rowbag.sim.geo_origin import GeoOrigin
 from rowbag.sim.mesh import Kind, MeshParts
-from rowbag.sim.rover import pose_matrix
+from rowbag.geometry import pose_matrix
 from rowbag.sim.sensors import D435, Gps, RgbdCamera, Vlp16, WheelImuOdometry, base_to_world, rgbd_to_cloud
 from rowbag.sim.world import TARGET_RGB, Terrain, World, build_world
 from rowbag.types import Pose2D

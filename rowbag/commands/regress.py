@@ -26,14 +26,14 @@ def register(app: typer.Typer) -> None:
         """
         from rich.console import Console
 
-        from rowbag.regress import differences_table, regress
+        from rowbag.regress import differences_table, expected_path, regress
 
         console = Console()
         if not console.is_terminal:  # CI logs: do not squeeze the table to 80 columns
             console = Console(width=200)
         outcomes, skipped = regress(directory, update=update, create=create and update, jobs=jobs, out=out)
         for b in skipped:
-            console.print(f"{b.name}: no {b.name.rsplit('.', 1)[0]}.expected.json, skipped")
+            console.print(f"{b.name}: no {expected_path(b).name}, skipped")
         if update:
             for o in outcomes:
                 console.print(f"{o.bag.name}: {'ERROR ' + o.error if o.error else 'wrote ' + o.expected_file.name}")

@@ -3,8 +3,8 @@
 A proportional controller on odometry poses. Phase ``approach`` drives (forwards or in reverse,
 whichever faces the goal) to the goal position, turning on the spot first when the heading error
 is large so the rover does not arc into the vines; phase ``align`` rotates in place to the row
-yaw. ``done`` when both tolerances hold; ``failed`` after ``timeout`` seconds. The Navigator
-decides when to start it (row ``misaligned`` / lost) and stops it (``cancel``) when rows are seen.
+yaw. ``done`` when both tolerances hold; ``failed`` after ``timeout`` seconds. The mission tree's
+Fallback leaf (rowbag.mission.tree) starts it (rows misaligned / lost) and stops it (``cancel``) when rows are seen.
 """
 
 from __future__ import annotations
@@ -13,15 +13,11 @@ import math
 
 import numpy as np
 
+from rowbag.geometry import wrap_angle
 from rowbag.config import FallbackConfig
 from rowbag.types import Line, Pose2D
 
 IDLE, APPROACH, ALIGN, DONE, FAILED = "idle", "approach", "align", "done", "failed"
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def lane_centre_pose(lane_left: Line, lane_right: Line, rover_pose: Pose2D) -> Pose2D:

@@ -24,7 +24,7 @@ from rowbag.config import NmpcConfig
 from rowbag.errors import ConfigError
 from rowbag.control import objective as obj
 from rowbag.control.ocp import Problem, build, rollout_cost_function, weights_of
-from rowbag.control.unicycle import IDENTITY_STATE, NX, rk4_function, states_to_poses, to_frame_of
+from rowbag.control.unicycle import NX, rk4_function, states_to_poses, to_frame_of
 from rowbag.types import ControlResult, Line, SolveStatus
 
 __all__ = ["NmpcController", "plan_class", "safe_command", "weights_of", "reach_radius"]
@@ -64,6 +64,13 @@ def validate_inputs(lane_left: Line | None, lane_right: Line | None, obstacles, 
     return None
 
 
+def _nearest_distance(points: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Per point of ``points (K, 2)`` the distance to the nearest of ``others (M, 2)`` (inf: none)."""
+    if len(others) == 0:
+        return np.full(len(points), np.inf)
+    return np.linalg.norm(points[:, None, :] - others[None, :, :], axis=2).min(axis=1)
+
+
 def relevant_obstacles(obstacles: np.ndarray, path_xy: np.ndarray, reach: float, max_count: int) -> np.ndarray:
     """Obstacle points within ``reach`` of the rover, nearest to ``path_xy (K, 2)`` first, at most
     ``max_count``. Ties keep the input order (stable sort), for determinism."""
@@ -71,7 +78,7 @@ def relevant_obstacles(obstacles: np.ndarray, path_xy: np.ndarray, reach: float,
     pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= reach]
     if len(pts) == 0 or max_count <= 0:
         return np.zeros((0, 2))
-    d = np.min(np.linalg.norm(pts[:, None, :] - path_xy[None, :, :], axis=2), axis=1)
+    d = _nearest_distance(pts, path_xy)
     return pts[np.argsort(d, kind="stable")[:max_count]]
 
 
@@ -92,18 +99,13 @@ def screen_per_step(candidates: np.ndarray, paths_xy: np.ndarray, per_step: int)
 
 def _slack_needed(path_xy: np.ndarray, candidates: np.ndarray, radius: float) -> np.ndarray:
     """Per step the smallest s_k that makes eq. 5.12 (softened) hold: max(R^2 - d_min^2, 0)."""
-    if len(candidates) == 0:
-        return np.zeros(len(path_xy))
-    d = np.linalg.norm(path_xy[:, None, :] - candidates[None, :, :], axis=2).min(axis=1)
+    d = _nearest_distance(path_xy, candidates)
     return np.maximum(radius**2 - d * d, 0.0)
 
 
 def obstacle_violation(path_xy: np.ndarray, candidates: np.ndarray, radius: float) -> np.ndarray:
     """Per step max(R - d_min, 0) over ``candidates`` for states ``path_xy (N, 2)``."""
-    if len(candidates) == 0:
-        return np.zeros(len(path_xy))
-    d = np.linalg.norm(path_xy[:, None, :] - candidates[None, :, :], axis=2).min(axis=1)
-    return np.maximum(radius - d, 0.0)
+    return np.maximum(radius - _nearest_distance(path_xy, candidates), 0.0)
 
 
 def lane_coordinates(xy: np.ndarray, lanes: obj.Lanes) -> tuple[np.ndarray, np.ndarray]:
@@ -120,8 +122,7 @@ def blocking_points(candidates: np.ndarray, path_xy: np.ndarray, radius: float, 
     all candidates if none is that close."""
     if len(candidates) == 0:
         return candidates
-    d = np.linalg.norm(candidates[:, None, :] - np.asarray(path_xy)[None, :, :2], axis=2).min(axis=1)
-    near = candidates[d <= radius + margin]
+    near = candidates[_nearest_distance(candidates, np.asarray(path_xy)[:, :2]) <= radius + margin]
     return near if len(near) else candidates
 
 

@@ -10,18 +10,17 @@ the final gather of the finite points into a contiguous (N, 3) float32 array.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import cv2
 import numpy as np
 
+from rowbag.geometry import yaw_from_quaternion
 from rowbag.types import CameraIntrinsics, Cloud, ColorImage, DepthImage, GpsFix, Odometry, Pose2D, Transform, Twist
 
 # sensor_msgs/PointField datatypes
 POINTFIELD_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
-DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
-COLOR_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC1", "8UC3", "8UC4")
+COLOR_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "8UC1": 1, "8UC3": 3, "8UC4": 4}
 
 
 def stamp_of(msg: Any, fallback: float | None = None) -> float:
@@ -105,15 +104,21 @@ def _unpack_rgb(packed: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(v.view(np.uint8).reshape(-1, 4)[:, 2::-1])  # little-endian bytes B, G, R, 0
 
 
+def _field_names(msg: Any) -> set[str]:
+    """The PointField names of a PointCloud2; ValueError unless x, y and z are among them."""
+    names = {f.name for f in msg.fields}
+    if not {"x", "y", "z"} <= names:
+        raise ValueError(f"PointCloud2 has no x, y, z fields (fields: {sorted(names)})")
+    return names
+
+
 def pointcloud2_to_cloud(msg: Any) -> Cloud:
     """sensor_msgs/PointCloud2 → Cloud: finite xyz (N, 3) float32, with rgb / intensity when present.
 
     When every point is finite and x, y, z are packed float32 without padding, ``xyz`` is a
     read-only zero-copy view of the message buffer; otherwise one gather copy.
     """
-    names = {f.name for f in msg.fields}
-    if not {"x", "y", "z"} <= names:
-        raise ValueError(f"PointCloud2 has no x, y, z fields (fields: {sorted(names)})")
+    names = _field_names(msg)
     xyz = xyz_view(msg)  # (h, w, 3)
     finite = np.isfinite(xyz[..., 0]) & np.isfinite(xyz[..., 1]) & np.isfinite(xyz[..., 2])
     if finite.all():
@@ -144,9 +149,7 @@ def pointcloud2_to_xyz_cloud(msg: Any) -> Cloud:
     consumers that drop non-finite points themselves — the row detector's crop does — this skips
     the finiteness pass and the gather copy of ``pointcloud2_to_cloud`` (several ms at 640x480).
     """
-    names = {f.name for f in msg.fields}
-    if not {"x", "y", "z"} <= names:
-        raise ValueError(f"PointCloud2 has no x, y, z fields (fields: {sorted(names)})")
+    _field_names(msg)  # ValueError without x, y, z
     xyz = xyz_view(msg).reshape(-1, 3)
     if xyz.dtype != np.float32:  # float64 fields: one converting copy
         xyz = xyz.astype(np.float32)
@@ -174,9 +177,9 @@ def _image_array(msg: Any, dtype: str, channels: int) -> np.ndarray:
 def image_to_color(msg: Any) -> ColorImage:
     """sensor_msgs/Image (rgb8, bgr8, rgba8, bgra8, mono8; 8UC3 as bgr8) → RGB uint8."""
     enc = msg.encoding
-    channels = {"rgb8": 3, "bgr8": 3, "8UC3": 3, "rgba8": 4, "bgra8": 4, "8UC4": 4, "mono8": 1, "8UC1": 1}.get(enc)
+    channels = COLOR_CHANNELS.get(enc)
     if channels is None:
-        raise ValueError(f"unsupported colour image encoding {enc!r}; expected one of {', '.join(COLOR_ENCODINGS)}")
+        raise ValueError(f"unsupported colour image encoding {enc!r}; expected one of {', '.join(COLOR_CHANNELS)}")
     a = _image_array(msg, "u1", channels)
     if enc == "rgb8":
         rgb = np.ascontiguousarray(a)
@@ -275,11 +278,6 @@ def navsatfix_to_fix(msg: Any) -> GpsFix:
     cov = tuple(float(c) for c in np.asarray(msg.position_covariance).reshape(-1)) if msg.position_covariance_type else ()
     return GpsFix(stamp=stamp_of(msg), latitude=float(msg.latitude), longitude=float(msg.longitude),
                   altitude=float(msg.altitude), status=int(msg.status.status), covariance=cov)
-
-
-def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """Yaw (rotation about z, ZYX convention) of a quaternion, radians in (-pi, pi]."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def odometry_to_odom(msg: Any) -> Odometry:

@@ -1,7 +1,8 @@
 """Builders of ROS 2 message objects (rosbags ``ros2_humble`` classes) from plain values.
 
 Used to write bags (simulator, replay outputs, tests). Stamps are float seconds; arrays are
-numpy. ``MSGTYPES`` maps each builder's message to its ROS 2 type name for ``McapWriter.write``.
+numpy. The upper-case constants (``POINTCLOUD2``, ``ODOMETRY``, ...) are the ROS 2 type names
+to pass to ``McapWriter.write`` with each builder's message.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from rowbag.geometry import yaw_quaternion
+from rowbag.io.decode import POINTFIELD_DTYPES
 from rowbag.io.typestore import ros2_store
 from rowbag.types import CameraIntrinsics, Pose2D, Transform
 
@@ -33,9 +36,6 @@ MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 EMPTY = "std_msgs/msg/Empty"
 BOOL = "std_msgs/msg/Bool"
 
-# PointField datatypes (sensor_msgs/PointField)
-INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
-POINTFIELD_DTYPES = {INT8: "i1", UINT8: "u1", INT16: "i2", UINT16: "u2", INT32: "i4", UINT32: "u4", FLOAT32: "f4", FLOAT64: "f8"}
 _DTYPE_TO_POINTFIELD = {np.dtype(v).str[1:]: k for k, v in POINTFIELD_DTYPES.items()}
 
 
@@ -68,11 +68,6 @@ def _point(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Any:
 
 def _quaternion(x: float = 0.0, y: float = 0.0, z: float = 0.0, w: float = 1.0) -> Any:
     return _T["geometry_msgs/msg/Quaternion"](x=float(x), y=float(y), z=float(z), w=float(w))
-
-
-def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation by ``yaw`` about z."""
-    return (0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2)))
 
 
 def _pose(x: float, y: float, yaw: float, z: float = 0.0) -> Any:
@@ -329,7 +324,7 @@ def marker(
 
 MARKER_TYPES = {"arrow": 0, "cube": 1, "sphere": 2, "cylinder": 3, "line_strip": 4, "line_list": 5, "cube_list": 6,
                 "sphere_list": 7, "points": 8, "text": 9, "mesh": 10, "triangle_list": 11}
-MARKER_DELETEALL = 3
+MARKER_DELETE = 2  # visualization_msgs/Marker action DELETE
 
 
 def marker_array(markers: Sequence[Any]) -> Any:

@@ -125,7 +125,7 @@ class Bag(ABC):
         return self._types[encoding].add(msgtype, schema_encoding, schema_text)
 
     def _set_topics(self, counts: dict[str, tuple[str, int, bool]]) -> None:
-        dur = max(self._end_ns - self._start_ns, 0) / 1e9
+        dur = self.duration
         self.topics = {
             name: TopicInfo(name, msgtype, count, (count - 1) / dur if dur > 0 and count > 1 else 0.0, known)
             for name, (msgtype, count, known) in sorted(counts.items())

@@ -11,6 +11,7 @@ from collections import deque
 
 import numpy as np
 
+from rowbag.geometry import rpy_matrix
 from rowbag.config import FramesConfig
 from rowbag.types import Transform
 
@@ -69,15 +70,6 @@ class TfTree:
         if s_root != t_root:
             return None
         return np.linalg.inv(root_from_target) @ root_from_source
-
-
-def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """3x3 rotation R = Rz(yaw) Ry(pitch) Rx(roll) (ROS fixed-axis roll-pitch-yaw)."""
-    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
 
 
 def fallback_sensor_to_base(frames: FramesConfig) -> np.ndarray:

@@ -21,10 +21,6 @@ class WarningCounter:
             log.warning("rowbag: warning: %s", message)
         self.counts[key] += 1
 
-    @property
-    def total(self) -> int:
-        return sum(self.counts.values())
-
     def summary(self) -> list[dict]:
         """[{"key", "count", "message"}] sorted by key (for JSON reports)."""
         return [{"key": k, "count": self.counts[k], "message": self.first[k]} for k in sorted(self.counts)]

@@ -10,12 +10,8 @@ import bisect
 import math
 from collections import deque
 
+from rowbag.geometry import wrap_angle
 from rowbag.types import Odometry, Pose2D
-
-
-def wrap_angle(a: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def interpolate_pose(p0: Pose2D, p1: Pose2D, f: float) -> Pose2D:
@@ -70,8 +66,7 @@ class OdomBuffer:
     def pose_at(self, stamp: float, max_gap: float = math.inf) -> Pose2D | None:
         """The pose at ``stamp``: interpolated between the bracketing messages; within ``max_gap``
         after the newest message, extrapolated with its velocities; within ``max_gap`` before the
-        oldest, the oldest pose. None when
-        the buffer is empty, the stamp is further than ``max_gap`` from any message, or the
+        oldest, the oldest pose. None when the buffer is empty, the stamp is further than ``max_gap`` from any message, or the
         bracketing messages are more than ``2 * max_gap`` apart."""
         if not self._msgs:
             return None

@@ -178,8 +178,7 @@ class Topics2BB(_Leaf):
             raise RuntimeError("Topics2BB ticked outside Mission.tick")
         self.bb.stamp, self.bb.row, self.bb.pose = inp.stamp, inp.row, inp.pose
         row, pose = inp.row, inp.pose
-        has_lines = row.status.usable and row.lane_left is not None and row.lane_right is not None
-        mem.row_ok = has_lines and mem.heading_ok(pose)
+        mem.row_ok = row.has_lanes and mem.heading_ok(pose)
         if pose is not None and mem.row_ok:
             mem.last_good_goal = lane_centre_pose(row.lane_left, row.lane_right, pose)
             if mem.started and mem.row_frame is None:
@@ -206,7 +205,7 @@ class WaitForStart(_Leaf):
             mem = self.mem
             mem.started = True
             pose = self.bb.pose
-            if pose is not None and row.status.usable and row.lane_left is not None and row.lane_right is not None:
+            if pose is not None and row.has_lanes:
                 mem.row_frame = RowFrame.at_row_start(pose, row.lane_left, row.lane_right)
             mem.events.emit(self.bb.stamp, "start", trigger="topic" if self.bb.start else "first_usable_frame")
             return Status.SUCCESS

@@ -35,13 +35,11 @@ class EventsJsonlWriter:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._file = open(self.path, "w")  # noqa: SIM115 - closed in close()
-        self.count = 0
         self.kinds: dict[str, int] = {}
 
     def write(self, event: Any, t0: float) -> None:
         rec = event_record(event, t0)
         self._file.write(json.dumps(rec, sort_keys=True, separators=(",", ":")) + "\n")
-        self.count += 1
         self.kinds[rec["kind"]] = self.kinds.get(rec["kind"], 0) + 1
 
     def close(self) -> None:

@@ -109,7 +109,6 @@ class FramesCsvWriter:
         self._file = open(self.path, "w", newline="")  # noqa: SIM115 - closed in close()
         self._csv = csv.writer(self._file, lineterminator="\n")
         self._csv.writerow(FRAME_COLUMNS)
-        self.rows = 0
 
     def write(self, rec: FrameRecord) -> None:
         values = []
@@ -117,7 +116,6 @@ class FramesCsvWriter:
             v = getattr(rec, col)
             values.append("" if (col in TIMING_COLUMNS and not self.timings) else _fmt(v))
         self._csv.writerow(values)
-        self.rows += 1
 
     def close(self) -> None:
         if not self._file.closed:

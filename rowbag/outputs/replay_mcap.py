@@ -47,7 +47,7 @@ class ReplayMcapWriter:
         for i, name in enumerate(("left", "right", "lane_left", "lane_right")):
             line = getattr(result.row, name)
             if line is None:  # delete a stale line when the border is not seen in this frame
-                markers.append(m.marker(st, self.base_frame, name, i, _LINE, action=2))
+                markers.append(m.marker(st, self.base_frame, name, i, _LINE, action=m.MARKER_DELETE))
             else:
                 markers.append(m.marker(st, self.base_frame, name, i, _LINE, line_points(line, self.line_length),
                                         scale=(0.03, 0.03, 0.03), rgba=_COLORS[name]))

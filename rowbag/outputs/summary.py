@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from rowbag import __version__
-from rowbag.metrics import tracking_stats
+from rowbag.metrics import mean, std, tracking_stats
 from rowbag.outputs.frames_csv import FrameRecord
 
 SCHEMA_VERSION = 1
@@ -70,8 +70,6 @@ class SummaryAccumulator:
 
     def command_stats(self) -> dict[str, float | None]:
         """Mean and std of rowbag's v and ω commands over the frames."""
-        from rowbag.metrics import mean, std
-
         out: dict[str, float | None] = {}
         for q in ("v", "w"):
             c = np.asarray(self._cols[f"{q}_cmd"], float)

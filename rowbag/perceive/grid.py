@@ -15,7 +15,6 @@ import cv2
 import numpy as np
 
 
-
 def occupancy_grid(index: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
     """(nx, ny) uint8 grid, 1 where any kept voxel of the column is (step 1)."""
     nx, ny, nz = shape

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
-from rowbag.perceive.grid import occupancy_grid
+from rowbag.perceive.grid import morphology, occupancy_grid
 from rowbag.types import Line
 
 
@@ -15,9 +14,7 @@ def solid_cells(index: np.ndarray, shape: tuple[int, int, int], size: int) -> np
     not scattered blades or single noisy voxels. ``size`` <= 1 keeps every voxel."""
     if size <= 1 or index.size == 0:
         return np.ones(index.shape, bool)
-    occ = occupancy_grid(index, shape)
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (size, size))
-    opened = cv2.morphologyEx(occ, cv2.MORPH_OPEN, kernel)
+    opened = morphology(occupancy_grid(index, shape), close=1, open_=size)  # opening only
     return opened.ravel()[index // shape[2]].astype(bool)
 
 
@@ -36,12 +33,11 @@ def thin_nearest(points: np.ndarray, max_count: int) -> np.ndarray:
 
     Deterministic; the output is sorted by distance from the rover origin.
     """
+    order = np.argsort(np.hypot(points[:, 0], points[:, 1]), kind="stable")
     if points.shape[0] <= max_count:
-        order = np.argsort(np.hypot(points[:, 0], points[:, 1]), kind="stable")
         return points[order]
     if max_count <= 0:
         return points[:0]
-    order = np.argsort(np.hypot(points[:, 0], points[:, 1]), kind="stable")
     near = (max_count + 1) // 2
     rest = order[near:]
     picks = rest[np.linspace(0, rest.size - 1, max_count - near).round().astype(np.int64)]

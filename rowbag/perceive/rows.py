@@ -32,7 +32,6 @@ class RowState:
 
     width: float  # tracked row width ŵ (eq. 5.1)
     memory: borders.SideMemory = field(default_factory=borders.SideMemory)
-    frames: int = 0  # frames processed since the last reset
 
 
 class _Clock:
@@ -95,7 +94,6 @@ class RowDetector:
         self.last_step_ms = clock.ms
         if result.debug is not None:
             result.debug.step_ms = dict(clock.ms)
-        self.state.frames += 1
         return result
 
     # ------------------------------------------------------------------------------ pipeline

@@ -93,19 +93,6 @@ def body_attitude(terrain: Terrain, x: float, y: float, yaw: float) -> tuple[flo
     return float(terrain.height(x, y)), float(np.arctan(left)), float(-np.arctan(forward))
 
 
-def pose_matrix(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """4x4 of a pose, R = Rz(yaw) Ry(pitch) Rx(roll) (ROS fixed-axis rpy)."""
-    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    m = np.eye(4)
-    m[:3, :3] = [
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ]
-    m[:3, 3] = (x, y, z)
-    return m
-
-
 def footprint_points(spec: RoverSpec, spacing: float = 0.1, heights: tuple[float, ...] = (0.08, 0.2)) -> np.ndarray:
     """(N, 3) sample points filling the rover's body box in base_link (for collision queries)."""
     xs = np.linspace(-spec.length / 2, spec.length / 2, max(int(np.ceil(spec.length / spacing)), 1) + 1)

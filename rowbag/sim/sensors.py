@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rowbag.geometry import pose_matrix, rpy_quaternion
 from rowbag.config import SimConfig
 from rowbag.o3d import o3d
 from rowbag.sim.geo_origin import GeoOrigin
 from rowbag.sim.mesh import REFLECTIVITY
-from rowbag.sim.rover import pose_matrix
 from rowbag.sim.world import World
 from rowbag.types import CameraIntrinsics, Cloud, ColorImage, DepthImage, GpsFix, Odometry, Pose2D, Transform
 
@@ -81,14 +81,6 @@ class OdomFrame:
 
 
 SensorFrame = RgbdFrame | CloudFrame | GpsFrame | OdomFrame
-
-
-def rpy_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return (float(sr * cp * cy - cr * sp * sy), float(cr * sp * cy + sr * cp * sy),
-            float(cr * cp * sy - sr * sp * cy), float(cr * cp * cy + sr * sp * sy))
 
 
 def camera_transforms(cfg: SimConfig) -> list[Transform]:

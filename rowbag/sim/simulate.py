@@ -30,7 +30,8 @@ from rowbag.io import messages as M
 from rowbag.io.mcap_writer import McapWriter
 from rowbag.o3d import o3d
 from rowbag.sim.drivers import DRIVERS, Driver, RowbagDriver, ScriptedDriver
-from rowbag.sim.rover import ROVERS, Rover, body_attitude, footprint_points, pose_matrix
+from rowbag.geometry import pose_matrix
+from rowbag.sim.rover import ROVERS, Rover, body_attitude, footprint_points
 from rowbag.sim.sensors import (
     BASE_FRAME,
     CAMERAS,
@@ -340,13 +341,10 @@ def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[
                 frames.append(GpsFrame(f))
             if sched.due("sensor", t_ns):
                 frames += _sense(opts, camera, lidar, t, base_world, put)
-            for frame in frames:
-                new = driver.on_frame(frame)
-                if new is not None:
-                    cmd = Twist(t, new.v, new.w)
-                    put(TOPIC_CMD, M.TWIST_STAMPED, M.twist_stamped(t, BASE_FRAME, cmd.v, cmd.w), t)
+            commands = [driver.on_frame(frame) for frame in frames]
             if sched.due("control", t_ns):
-                new = driver.on_tick(t)
+                commands.append(driver.on_tick(t))
+            for new in commands:
                 if new is not None:
                     cmd = Twist(t, new.v, new.w)
                     put(TOPIC_CMD, M.TWIST_STAMPED, M.twist_stamped(t, BASE_FRAME, cmd.v, cmd.w), t)
