@@ -16,7 +16,6 @@ row; it belongs to the box whose along-row position is nearest.
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -26,8 +25,9 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from rowbag.geometry import pose_matrix, wrap_angle
 from rowbag import __version__, metrics
+from rowbag.geometry import pose_matrix, wrap_angle
+from rowbag.outputs.summary import json_safe
 from rowbag.config import Config
 
 WORLDS = ("straight", "curved", "pergola", "riseholme")
@@ -449,7 +449,7 @@ def run_bench(cases: list[Case], outdir: Path, cfg: Config, jobs: int = 1, vines
         "wall_s": round(time.perf_counter() - t0, 3),
     }
     md = markdown(rows, targets, check_list)
-    (outdir / "bench.json").write_text(json.dumps(_clean(doc), indent=1, sort_keys=False) + "\n")
+    (outdir / "bench.json").write_text(json.dumps(json_safe(doc), indent=1, sort_keys=False) + "\n")
     (outdir / "bench.md").write_text(md)
     return {**doc, "markdown": md}
 
@@ -465,22 +465,6 @@ def _progress(items: Iterable, enabled: bool, total: int) -> Iterable:
         for item in items:
             yield item
             bar.advance(task)
-
-
-def _clean(x: Any) -> Any:
-    """JSON-safe: NaN/inf → None, numpy scalars → Python, floats rounded to 6 decimals."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        f = float(x)
-        return round(f, 6) if math.isfinite(f) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
 
 
 def _run_case_safe(case: Case, runs_dir: str, cfg_dict: dict, vines_csv: str | None, keep_logs: bool) -> dict[str, Any]:

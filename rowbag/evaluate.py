@@ -44,6 +44,7 @@ from rowbag.metrics import (
     std,
     tracking_stats,
 )
+from rowbag.outputs.summary import json_safe
 
 SCHEMA_VERSION = 1
 METRICS = ("clearance_time_s", "cum_heading_avg", "heading_std", "v_avg", "w_std", "mae", "mse", "max_abs_error")
@@ -294,20 +295,7 @@ def build_report(runs: list[dict[str, Any]], row: RowLine, cfg: Config) -> dict[
         "runs": runs,
         "aggregate": aggregate(runs),
     }
-    return _round(doc)
-
-
-def _round(x: Any, nd: int = 6) -> Any:
-    if isinstance(x, dict):
-        return {k: _round(v, nd) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_round(v, nd) for v in x]
-    if isinstance(x, (float, np.floating)):
-        x = float(x)
-        return round(x, nd) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
+    return json_safe(doc)
 
 
 # Columns of the Markdown table, in the order of the thesis' tables 6.5-6.8.

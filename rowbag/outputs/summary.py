@@ -21,13 +21,20 @@ from rowbag.outputs.frames_csv import FrameRecord
 SCHEMA_VERSION = 1
 
 
-def _round(x: Any, nd: int = 6) -> Any:
+def json_safe(x: Any, nd: int = 6) -> Any:
+    """JSON-safe copy of a report: floats rounded to ``nd`` decimals (NaN/inf → None), numpy
+    scalars → Python (shared by replay summaries, evaluate reports and bench tables)."""
     if isinstance(x, dict):
-        return {k: _round(v, nd) for k, v in x.items()}
+        return {k: json_safe(v, nd) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_round(v, nd) for v in x]
-    if isinstance(x, float):
-        return round(x, nd) if math.isfinite(x) else None
+        return [json_safe(v, nd) for v in x]
+    if isinstance(x, (float, np.floating)):
+        f = float(x)
+        return round(f, nd) if math.isfinite(f) else None
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
     return x
 
 
@@ -116,7 +123,7 @@ def build_summary(
         "command_error": acc.command_error(max_lag_s),
         "timing": acc.timing(wall_s, replayed_duration_s),
     }
-    return _round(doc)
+    return json_safe(doc)
 
 
 def write_json(path: str | Path, doc: dict[str, Any]) -> None:
