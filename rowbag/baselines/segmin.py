@@ -24,12 +24,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from rowbag.config import BaselineConfig
 from rowbag.errors import ConfigError
+from rowbag.mission.targets import colour_mask
 from rowbag.types import CameraIntrinsics, ColorImage, DepthImage, Twist
 
 
@@ -55,12 +55,6 @@ def pixel_heights(depth_m: np.ndarray, intr: CameraIntrinsics, cam_to_base: np.n
     y = (v - intr.cy) / intr.fy * d
     r = cam_to_base[2, :3]
     return (r[0] * x + r[1] * y + r[2] * d + cam_to_base[2, 3]).astype(np.float32)
-
-
-def green_mask(rgb: np.ndarray, lower: list[int], upper: list[int]) -> np.ndarray:
-    """Pixels of an RGB image inside an OpenCV HSV range (H 0-179)."""
-    hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
-    return cv2.inRange(hsv, np.array(lower, np.uint8), np.array(upper, np.uint8)) > 0
 
 
 def crop_mask(
@@ -154,7 +148,7 @@ class SegMinController:
             heights = pixel_heights(depth.depth_m, intr, cam_to_base, cfg.stride)
         green = None
         if cfg.use_color and rgb is not None and rgb.rgb.shape[:2] == depth.depth_m.shape:
-            green = green_mask(rgb.rgb, cfg.hsv_lower, cfg.hsv_upper)
+            green = colour_mask(rgb.rgb, cfg.hsv_lower, cfg.hsv_upper)
         mask = crop_mask(depth.depth_m, cfg, heights, green)
         fraction = float(mask.mean()) if mask.size else 0.0
         hist = column_histogram(mask, cfg.smooth_sigma * mask.shape[1])

@@ -49,7 +49,7 @@ class TfTree:
             return None
         if stamp is None:
             return q[-1]
-        i = bisect.bisect_right([x.stamp for x in q], stamp) - 1
+        i = bisect.bisect_right(q, stamp, key=lambda x: x.stamp) - 1  # no per-lookup stamp list
         return q[max(i, 0)]
 
     def _to_root(self, frame: str, stamp: float | None) -> tuple[str, np.ndarray]:
