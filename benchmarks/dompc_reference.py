@@ -40,7 +40,7 @@ class DompcReference:
         lane, ox, oy = model.tvp["lane"], model.tvp["ox"], model.tvp["oy"]
         x_next = rk4_function(cfg.dt)(x, u)
         lanes = obj.Lanes(lane[0], lane[1], lane[2], lane[3])
-        w = weights_of(cfg)
+        w = weights_of(cfg, n_obstacles > 0)  # the heading cap is off with obstacles (NmpcConfig.k_heading)
 
         mpc = do_mpc.controller.MPC(model)
         mpc.settings.n_horizon = cfg.horizon

@@ -12,7 +12,8 @@ objective comparison is therefore reported overall and split by local-minimum cl
 (rowbag.control.nmpc.plan_class) into "same_homotopy" (both plans in the same class) and
 "different_homotopy". Every problem where ours is > 1 % worse is listed with ours re-solved from
 the reference's solution (NmpcController.solve_from): ~0 there shows the reference's point is a
-local minimum of our OCP too. Timing: ``ours_solver_call_ms_median`` / ``ref_ipopt_call_ms_median``
+local minimum of our OCP too. ``ours_with_memory_ms``: the same problems solved by a second
+controller given the pose (NmpcController obstacle memory; its own warm start). Timing: ``ours_solver_call_ms_median`` / ``ref_ipopt_call_ms_median``
 (0 obstacles) are the time inside the solver call, the rest of ``*_ms`` is Python around it.
 Load averages at start and end are printed: the machine is shared, timings vary with load.
 
@@ -38,8 +39,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rowbag.config import NmpcConfig  # noqa: E402
 from rowbag.control import objective as obj  # noqa: E402
-from rowbag.control.nmpc import NmpcController, plan_class, weights_of  # noqa: E402
+from rowbag.control.nmpc import NmpcController, plan_class, reach_radius, weights_of  # noqa: E402
 from rowbag.control.unicycle import IDENTITY_STATE, rk4_step, simulate, state_from_pose, yaw_of  # noqa: E402
+from rowbag.types import Pose2D  # noqa: E402
 from tests.kinematic_sim import WorldLine, box_points, to_rover  # noqa: E402
 
 COUNTS = (0, 20, 50)
@@ -68,7 +70,8 @@ def evaluate(controls: np.ndarray, lane, last_cmd, obstacles: np.ndarray, cfg: N
     if len(controls) == 0:  # a failed solve (safe command): nothing to score
         return float("nan"), float("nan"), 0
     X = simulate(IDENTITY_STATE, controls, cfg.dt)
-    f = obj.objective(X.T, np.asarray(controls).T, last_cmd, obj.Lanes(*lane), weights_of(cfg))
+    in_reach = bool(len(obstacles)) and bool(np.any(np.hypot(obstacles[:, 0], obstacles[:, 1]) <= reach_radius(cfg)))
+    f = obj.objective(X.T, np.asarray(controls).T, last_cmd, obj.Lanes(*lane), weights_of(cfg, in_reach))
     if len(obstacles) == 0:
         return float(f), 0.0, 0
     d = np.linalg.norm(X[1:, None, :2] - obstacles[None], axis=2)
@@ -107,6 +110,8 @@ def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "")
     ours = NmpcController(cfg)
     ours.warm_up()
     probe = NmpcController(cfg)  # solve_from() cross-checks, separate from ours' warm start
+    with_memory = NmpcController(cfg)  # same problems with the odometry pose: obstacle memory cost
+    with_memory.warm_up()
     refs = {}
     if reference:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -119,7 +124,7 @@ def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "")
                             "episodes_per_count": episodes, "steps": steps}, "by_obstacles": {}}
     all_ours, all_ref = [], []
     for m in COUNTS:
-        rec = {"worse": [], "ours_side": [], "ref_side": [], "ours_call_ms": [], "ref_ipopt_ms": [], "ours_multistart": 0, "ours_it": [], "ref_it": [], "ours_ms": [], "ref_ms": [], "ours_f": [], "ref_f": [], "ours_viol": [], "ref_viol": [],
+        rec = {"worse": [], "ours_side": [], "ref_side": [], "ours_call_ms": [], "ref_ipopt_ms": [], "ours_multistart": 0, "ours_it": [], "ref_it": [], "ours_ms": [], "ref_ms": [], "ours_f": [], "ref_f": [], "ours_viol": [], "ref_viol": [], "memory_ms": [],
                "ours_status": {}, "ref_fail": 0}
         for _ in range(episodes):
             width = rng.uniform(1.6, 2.2)
@@ -130,12 +135,14 @@ def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "")
             box = box_points(m, (bx, bx * math.tan(phi) + rng.uniform(-0.3, 0.3)), rng.uniform(0.3, 0.5))
             last = (float(rng.uniform(0.0, cfg.v_max)), 0.0)
             ours.reset()
+            with_memory.reset()
             for _ in range(steps):
                 pose = np.array([state[0], state[1], float(yaw_of(state[2], state[3]))])
                 left, right = lines[0].in_rover_frame(pose), lines[1].in_rover_frame(pose)
                 lane = (left.a, left.b, right.a, right.b)
                 obst = to_rover(box, pose) if m else np.zeros((0, 2))
                 r = ours.solve(left, right, obst, last)
+                rec["memory_ms"].append(with_memory.solve(left, right, obst, last, pose=Pose2D(*pose)).solve_ms)
                 rec["ours_ms"].append(r.solve_ms)
                 rec["ours_it"].append(r.iterations)
                 rec["ours_multistart"] += int(ours.last_attempts > 1)
@@ -164,7 +171,8 @@ def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "")
                     rec["ref_viol"].append(viol)
                 last = (r.v, r.w)
                 state = rk4_step(state, np.array(last), cfg.dt)
-        res = {"problems": len(rec["ours_ms"]), "ours_ms": stats(rec["ours_ms"]), "ours_status": rec["ours_status"],
+        res = {"problems": len(rec["ours_ms"]), "ours_ms": stats(rec["ours_ms"]), "ours_with_memory_ms": stats(rec["memory_ms"]),
+               "ours_status": rec["ours_status"],
                "ours_iterations_median": float(np.median(rec["ours_it"])),
                "ours_multistart_problems": rec["ours_multistart"],
                "ours_max_violation_m": round(float(np.nanmax(rec["ours_viol"])), 6), "ours_objective_mean": round(float(np.nanmean(rec["ours_f"])), 5)}

@@ -7,13 +7,22 @@ length). Each replay runs in its own process; prints one JSON document on stdout
     /work/venv/bin/python benchmarks/replay.py [--seconds 20] [--memory-seconds 60]
         [--long-seconds 600] [--repeat 3] [--no-memory] [--keep DIR]
 
+Every bag is replayed with the default configuration (``replay.pipeline: auto``: pipelined, with
+prefetch worker processes, for bags of >= 150 MB of chunk data while >= 1.5 CPUs are idle;
+``auto_chose_pipeline``), pipelined (``<name>_pipelined``) and serially (``<name>_serial``),
+alternately, so that all see the same machine load; ``pipelined_over_serial`` compares the last
+two. Note: with the kernel's autogroup scheduling, a replay gets at most its session's share of
+the CPUs, so the pipeline gains only while other sessions leave a CPU idle.
 Per bag, every figure is the median over ``--repeat`` replays measured in the same run. The
 per-frame breakdown (``per_frame_ms``, means) comes from the replay itself (navigator time per
 frame, frames.csv; stage medians in ``stage_median_ms``) plus one extra pass over the same bag that only reads (MCAP chunks, zstd, CDR)
 and decodes the clouds; ``outputs_and_loop`` is what remains (frames.csv, events.jsonl,
-replay.mcap, TF lookups, Python overhead). ``cpu_realtime_factor_incl_setup`` divides by the
-process CPU time of the whole ``replay_bag`` call (NMPC build and imports included), which a
-loaded machine (see ``load_average``) inflates less than wall time.
+replay.mcap, TF lookups, Python overhead; in a pipelined replay the reading and the row
+reduction run in the workers, so there the breakdown describes the serial work, not the wall
+time). ``cpu_realtime_factor_incl_setup`` divides by the process CPU time of the whole
+``replay_bag`` call (NMPC build and imports included), which a loaded machine (see
+``load_average``) inflates less than wall time; ``worker_cpu_s`` is the prefetch workers' CPU
+time after their fork from the forkserver (its one-time imports, ~0.7 s, are not counted).
 """
 
 from __future__ import annotations
@@ -98,22 +107,26 @@ def read_pass(bag_path: Path, topics: list[str], cloud_topic: str | None) -> dic
             "decode_full_ms": med(full_ms)}
 
 
-def child(bag: str, out: str, breakdown: bool) -> None:
+def child(bag: str, out: str, breakdown: bool, pipeline: str) -> None:
     """Replay one bag; print wall / CPU time, frames, real-time factor, stage medians, peak RSS."""
     from rowbag.config import Config
     from rowbag.replay import replay_bag
 
     t, c = time.perf_counter(), time.process_time()
-    s = replay_bag(Path(bag), Path(out), Config(), progress=False, timings=True)
+    s = replay_bag(Path(bag), Path(out), Config(), progress=False, timings=True, pipeline=pipeline)
     total, cpu = time.perf_counter() - t, time.process_time() - c
     frames, replayed = s["frames"], s["bag"]["replayed_s"]
     res = {
         "frames": frames, "bag_s": s["bag"]["duration_s"],
         "realtime_factor": s["timing"]["realtime_factor"], "loop_wall_s": s["timing"]["wall_s"],
         "total_wall_s": round(total, 3), "cpu_s": round(cpu, 3),
+        "worker_cpu_s": s["timing"]["pipeline"]["worker_cpu_s"],
         "cpu_realtime_factor_incl_setup": round(replayed / cpu, 3) if cpu > 0 else None,
+        "pipeline_workers": s["timing"]["pipeline"]["workers"],
+        "clouds_redone_in_main": s["timing"]["pipeline"]["clouds_redone_in_main"],
         "stage_median_ms": s["timing"]["stage_median_ms"],
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+        "worker_peak_rss_mb": s["timing"]["pipeline"]["worker_peak_rss_mb"],
     }
     if breakdown:
         roles = s["roles"]
@@ -132,8 +145,8 @@ def child(bag: str, out: str, breakdown: bool) -> None:
     print(json.dumps(res))
 
 
-def run_child(bag: Path, out: Path, breakdown: bool = True) -> dict:
-    cmd = [sys.executable, __file__, "--child", str(bag), str(out)] + ([] if breakdown else ["--no-breakdown"])
+def run_child(bag: Path, out: Path, breakdown: bool = True, pipeline: str = "auto") -> dict:
+    cmd = [sys.executable, __file__, "--child", str(bag), str(out), "--pipeline", pipeline] + ([] if breakdown else ["--no-breakdown"])
     r = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -162,11 +175,14 @@ def main() -> None:
     ap.add_argument("--keep", type=Path, default=None, help="keep / reuse the simulated bags here")
     ap.add_argument("--child", nargs=2, metavar=("BAG", "OUT"))
     ap.add_argument("--no-breakdown", action="store_true")
+    ap.add_argument("--pipeline", default="auto", choices=("auto", "on", "off"), help="(child) replay.pipeline")
     a = ap.parse_args()
     if a.child:
-        child(*a.child, breakdown=not a.no_breakdown)
+        child(*a.child, breakdown=not a.no_breakdown, pipeline=a.pipeline)
         return
-    load_before = os.getloadavg()
+    from rowbag.replay import idle_cpus
+
+    load_before, idle_before = os.getloadavg(), idle_cpus(1.0)
     with tempfile.TemporaryDirectory() as tmp:
         d = a.keep or Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
@@ -176,24 +192,42 @@ def main() -> None:
             "d435_640x480_15hz_uncompressed": uncompressed_copy(d435, d / f"d435_640x480_{a.seconds:g}s_raw.mcap"),
             "vlp16_10hz": simulate_bag(d / f"vlp16_{a.seconds:g}s.mcap", "vlp16", a.seconds, 10.0),
         }
-        results = {name: median_of([run_child(bag, d / f"out_{name}") for _ in range(a.repeat)]) | {"repeats": a.repeat}
-                   for name, bag in bags.items()}
-        if not a.no_memory:
+        results = {}
+        for name, bag in bags.items():
+            runs: dict[str, list[dict]] = {"auto": [], "on": [], "off": []}
+            for _ in range(a.repeat):  # alternate, so that every mode sees the same load
+                for mode in runs:
+                    runs[mode].append(run_child(bag, d / f"out_{name}_{mode}", pipeline=mode))
+            results[name] = median_of(runs["auto"]) | {"repeats": a.repeat}
+            results[f"{name}_pipelined"] = median_of(runs["on"]) | {"repeats": a.repeat}
+            results[f"{name}_serial"] = median_of(runs["off"]) | {"repeats": a.repeat}
+        if not a.no_memory:  # both paths: the pipelined one adds worker processes (their peak RSS too)
             for name, secs in (("memory_short", a.memory_seconds), ("memory_long", a.long_seconds)):
                 bag = simulate_bag(d / f"mem_{secs:g}s.mcap", "d435", secs, a.memory_rate)
-                results[name] = run_child(bag, d / f"out_{name}", breakdown=False)
+                results[name] = run_child(bag, d / f"out_{name}", breakdown=False, pipeline="on")
+                results[f"{name}_serial"] = run_child(bag, d / f"out_{name}_serial", breakdown=False, pipeline="off")
     report = {
         "results": results,
         "d435_realtime_factor": results["d435_640x480_15hz"]["realtime_factor"],
         "d435_uncompressed_realtime_factor": results["d435_640x480_15hz_uncompressed"]["realtime_factor"],
         "vlp16_realtime_factor": results["vlp16_10hz"]["realtime_factor"],
+        "pipelined_realtime_factor": {name: results[f"{name}_pipelined"]["realtime_factor"] for name in bags},
+        "serial_realtime_factor": {name: results[f"{name}_serial"]["realtime_factor"] for name in bags},
+        "pipelined_over_serial": {name: round(results[f"{name}_pipelined"]["realtime_factor"]
+                                              / results[f"{name}_serial"]["realtime_factor"], 3) for name in bags},
+        "auto_chose_pipeline": {name: results[name]["pipeline_workers"] > 0 for name in bags},
         "target_realtime_factor": 5.0,
         "load_average": {"before": [round(x, 2) for x in load_before], "after": [round(x, 2) for x in os.getloadavg()]},
+        "idle_cpus_before": None if idle_before is None else round(idle_before, 2),  # over 1 s, before the first replay
         "cpu_count": os.cpu_count(),
     }
     if not a.no_memory:
-        short, long_ = results["memory_short"]["peak_rss_mb"], results["memory_long"]["peak_rss_mb"]
-        report.update(peak_rss_mb_short=short, peak_rss_mb_long=long_, rss_ratio_long_over_short=round(long_ / short, 3))
+        for suffix in ("", "_serial"):
+            short, long_ = results[f"memory_short{suffix}"]["peak_rss_mb"], results[f"memory_long{suffix}"]["peak_rss_mb"]
+            report.update({f"peak_rss_mb_short{suffix}": short, f"peak_rss_mb_long{suffix}": long_,
+                           f"rss_ratio_long_over_short{suffix}": round(long_ / short, 3)})
+        workers = [results[f"memory_{n}"]["worker_peak_rss_mb"] for n in ("short", "long")]
+        report.update(worker_peak_rss_mb_short=workers[0], worker_peak_rss_mb_long=workers[1])
     print(json.dumps(report, indent=2))
 
 

@@ -8,6 +8,9 @@ and a VLP-16 scan (16 x 1800 rays, ~27k returns) of the same synthetic vineyard.
 For the same clouds it also times the open3d route the guide suggests (``open3d_ms``: transform,
 ``voxel_down_sample``, crop, ``remove_statistical_outlier``), the detector with
 ``outlier_method: open3d``, and the ratio to rowbag's lattice route, all medians of one run.
+
+``border_bias_mm``: mean signed error of the detected borders at x = 2.5 m (positive: into the
+lane) on rows of known wall position, without and with 1 cm range noise (three poses each).
 """
 
 from __future__ import annotations
@@ -30,7 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rowbag.config import RowsConfig  # noqa: E402
 from rowbag.perceive import RowDetector  # noqa: E402
+from rowbag.types import Line  # noqa: E402
 from tests.synthetic_rows import Box, d435_cloud, vineyard, vlp16_cloud  # noqa: E402
+
+BIAS_POSES = ((0.0, 0.0), (0.2, 4.0), (-0.15, -6.0))  # (offset m, yaw deg)
 
 
 def run(xyz: np.ndarray, t: np.ndarray, frames: int, cfg: RowsConfig) -> dict:
@@ -95,6 +101,26 @@ def compare(xyz: np.ndarray, t: np.ndarray, frames: int, cfg: RowsConfig, o3d_fr
     return ours
 
 
+def _into_lane(got: Line, want: Line, side: str, x: float = 2.5) -> float:
+    d = (got.y(x) - want.y(x)) / float(np.hypot(1.0, want.a))
+    return -d if side == "left" else d
+
+
+def border_bias(sensor: str, noise: float) -> dict[str, float]:
+    """Mean signed border error (mm, + into the lane) over ``BIAS_POSES``, one frame each."""
+    errors: dict[str, list[float]] = {"left": [], "right": []}
+    for offset, yaw in BIAS_POSES:
+        scene = vineyard(width=2.5, offset=offset, yaw_deg=yaw)
+        make = d435_cloud if sensor == "d435" else vlp16_cloud
+        xyz, t = make(scene, noise=noise)
+        res = RowDetector(RowsConfig()).detect(xyz, t, 0.0)
+        if res.left is None or res.right is None:
+            raise SystemExit(f"border bias: no lines for {sensor} at offset {offset}, yaw {yaw}")
+        errors["left"].append(_into_lane(res.left, scene.left, "left"))
+        errors["right"].append(_into_lane(res.right, scene.right, "right"))
+    return {side: round(1e3 * float(np.mean(v)), 2) + 0.0 for side, v in errors.items()}  # no -0.0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=60)
@@ -112,6 +138,10 @@ def main() -> None:
         "d435": compare(d435, cam, args.frames, cfg, args.open3d_frames),
         "vlp16": compare(vlp, lidar, args.frames, cfg, args.open3d_frames),
         "targets_ms": {"d435": 10.0, "vlp16": 3.0},
+        "border_bias_mm": {
+            sensor: {f"noise_{noise:g}m": border_bias(sensor, noise) for noise in (0.0, 0.01)}
+            for sensor in ("d435", "vlp16")
+        },
         "load_average": {"before": [round(x, 2) for x in load_before], "after": [round(x, 2) for x in os.getloadavg()]},
     }
     print(json.dumps(out, indent=2))

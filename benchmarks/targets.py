@@ -4,7 +4,7 @@ A rover drives a straight row past three orange fruit boxes and a blue one (ray-
 tests/synthetic_rgbd.py, D435 field of view). Every frame is rendered first; then each frame is
 timed through TargetDetector.detect (HSV mask → depth cloud → voxel grid → DBSCAN → closest box)
 and TargetTracker.update. Prints JSON: median / p90 / max ms for frames with a box in view and
-for frames without, and the detection / label counts.
+for frames without, and the detection / truncated-view / label counts.
 
     python benchmarks/targets.py [--frames 120] [--repeats 3]
 """
@@ -43,10 +43,10 @@ def main() -> None:
     detector = TargetDetector(cfg)
     with_box: list[float] = []
     without: list[float] = []
-    n_det = n_labels = 0
+    n_det = n_cut = n_labels = 0
     for _ in range(args.repeats):
         tracker = TargetTracker(cfg)
-        n_det = 0
+        n_det = n_cut = 0
         for (rgb, depth), x in zip(frames, xs):
             t0 = time.perf_counter()
             det = detector.detect(rgb, depth, intr, CAM_TO_BASE, Pose2D(float(x), 0.0, 0.0))
@@ -55,6 +55,7 @@ def main() -> None:
             ms = (time.perf_counter() - t0) * 1e3
             (with_box if det is not None else without).append(ms)
             n_det += det is not None
+            n_cut += det is not None and det.truncated
         n_labels = len(tracker.targets)
 
     def stats(v: list[float]) -> dict[str, float]:
@@ -66,6 +67,7 @@ def main() -> None:
         "frames": args.frames,
         "repeats": args.repeats,
         "detections_per_run": n_det,
+        "truncated_per_run": n_cut,
         "labels": n_labels,
         "frames_with_target": stats(with_box),
         "frames_without_target": stats(without),

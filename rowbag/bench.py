@@ -8,6 +8,12 @@ the simulator's ground-truth sidecar with rowbag.metrics (the thesis' sim tables
 Gazebo ground truth too) and, when available, with ``rowbag evaluate`` on the log's GPS. The
 table is written in the thesis' format, the thesis' own figures beside the matching rows.
 
+NMPC runs also record the fraction of their frames with obstacle points on the lane path
+(``path_obstacle_fraction``, :class:`NmpcFrameProbe`): the worlds place no obstacle in the
+lanes, so these are the row detector's false positives (tall grass, canopy, noise), which the
+NMPC detours or slows for. A failed check cites it, and the other figures that explain it, as
+its "why" (:func:`failure_reason`, :func:`baseline_reason`).
+
 Target-approach runs (rows with fruit boxes and odometry drift) count boxes approached /
 missed / double stops from the true trajectory: a stop is the rover standing still inside the
 row; it belongs to the box whose along-row position is nearest.
@@ -303,7 +309,8 @@ def aggregate(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
         row: dict[str, Any] = dict(zip(("controller", "world", "sensor", "lane"), key))
         row["runs"] = len(rs)
         row["failed_runs"] = len(rs) - len(ok)
-        for m in METRICS + ("gamma_std", "bias", "mae_gps"):
+        for m in METRICS + ("gamma_std", "bias", "mae_gps", "path_obstacle_fraction", "lane_offset_rmse",
+                            "lane_heading_rmse", "progress"):
             mean, std, n = metrics.mean_std([r["metrics"].get(m) for r in ok])
             row[m] = {"mean": mean, "std": std, "n": n}
         row["completed"] = sum(1 for r in ok if r["metrics"]["completed"])
@@ -337,22 +344,26 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
     """The issue's acceptance figures, evaluated on this run's own output."""
     out: list[dict[str, Any]] = []
 
-    def add(name: str, value: Any, passed: bool) -> None:
-        out.append({"check": name, "value": value, "pass": bool(passed)})
+    def add(name: str, value: Any, passed: bool, why: str | None = None) -> None:
+        item: dict[str, Any] = {"check": name, "value": value, "pass": bool(passed)}
+        if not passed and why:
+            item["why"] = why
+        out.append(item)
 
     for r in rows:
         if r["controller"] != "nmpc":
             continue
         cell = f"{r['world']}/{r['sensor']}/{r['lane']}"
         v, w, e = r["v_avg"]["mean"], r["w_std"]["mean"], r["mae"]["mean"]
+        why = failure_reason(r)
         if r["world"] == "straight" and r["lane"] == "center":
-            add(f"{cell} v_avg >= 0.39", v, v is not None and v >= 0.39)
-            add(f"{cell} w_std <= 0.05", w, w is not None and w <= 0.05)
-            add(f"{cell} MAE <= 0.05", e, e is not None and e <= 0.05)
+            add(f"{cell} v_avg >= 0.39", v, v is not None and v >= 0.39, why)
+            add(f"{cell} w_std <= 0.05", w, w is not None and w <= 0.05, why)
+            add(f"{cell} MAE <= 0.05", e, e is not None and e <= 0.05, why)
         if r["world"] == "curved" and r["lane"] == "center":
-            add(f"{cell} MAE <= 0.10", e, e is not None and e <= 0.10)
+            add(f"{cell} MAE <= 0.10", e, e is not None and e <= 0.10, why)
         add(f"{cell} completed without collision", f"{r['completed']}/{r['runs']} done, {r['collisions']} collisions",
-            r["completed"] == r["runs"] and r["collisions"] == 0)
+            r["completed"] == r["runs"] and r["collisions"] == 0, why)
     by_cell = {(r["world"], r["sensor"], r["lane"], r["controller"]): r for r in rows}
     for (world, sensor, lane, ctrl), r in sorted(by_cell.items()):
         if ctrl != "segmin" or (world, sensor, lane, "nmpc") not in by_cell:
@@ -361,12 +372,61 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
         for m in ("mae", "w_std"):
             a, b = n[m]["mean"], r[m]["mean"]
             add(f"{world}/{sensor}/{lane} NMPC {m} < SegMin {m}", {"nmpc": a, "segmin": b},
-                a is not None and (b is None or a < b))
+                a is not None and (b is None or a < b), baseline_reason(n, m))
     if targets["runs"]:
         add("every box approached exactly once",
             f"{targets['approached']}/{targets['boxes']} approached, {targets['double_stops']} double stops",
             targets["boxes"] >= 1 and targets["approached"] == targets["boxes"] and targets["double_stops"] == 0)
     return out
+
+
+PATH_OBSTACLE_NOTE = 0.05  # fraction of NMPC frames with obstacle points on the lane path worth citing
+
+
+def failure_reason(row: dict[str, Any]) -> str | None:
+    """What the run's own figures say about a cell that misses a check: obstacle points on the
+    lane path (the bench worlds place none: tall-grass blades above rows.min_height, canopy or
+    depth noise reported by the row detector, for which the NMPC detours or stops), the straight
+    lane-line model cutting a curve (signed bias), lane lines far off the true lane (RMS error of
+    the path the NMPC was given), an unfinished row (progress)."""
+    parts = []
+    p = row.get("path_obstacle_fraction", {}).get("mean")
+    if p is not None and p >= PATH_OBSTACLE_NOTE:
+        parts.append(f"obstacle points on the lane path in {100 * p:.0f}% of NMPC frames (no obstacle is placed: "
+                     "grass / canopy points from the row detector; the NMPC detours or stops for them)")
+    bias, mae = row.get("bias", {}).get("mean"), row.get("mae", {}).get("mean")
+    if row["world"] == "curved" and bias is not None and mae and abs(bias) > 0.5 * mae:
+        parts.append(f"straight lane lines on a curve: mean lateral bias {bias:+.3f} m (thesis: 'cuts curves')")
+    e, g = row.get("lane_offset_rmse", {}).get("mean"), row.get("lane_heading_rmse", {}).get("mean")
+    if e is not None and g is not None and (e > 0.05 or g > 0.05):
+        parts.append(f"lane lines off the true lane by {e:.3f} m / {g:.3f} rad RMS (row detector)")
+    prog = row.get("progress", {}).get("mean")
+    if row["completed"] < row["runs"] and prog is not None:
+        parts.append(f"{row['runs'] - row['completed']} of {row['runs']} runs unfinished (mean progress {prog:.1f} m)")
+    return "; ".join(parts) or None
+
+
+BEST_THESIS = {"mae": 0.034, "w_std": 0.034}  # the thesis' best simulated figures (table 6.5, LIDAR)
+
+
+def baseline_reason(nmpc_row: dict[str, Any], metric: str) -> str | None:
+    """Why the NMPC may trail SegMin on ``metric`` in a cell, from the NMPC row's own figures:
+    it detours / slows for obstacle points on the lane path, which SegMin (no obstacle handling)
+    drives through; the error of the lane lines it follows; its figure already within the
+    thesis' best."""
+    parts = []
+    p = nmpc_row.get("path_obstacle_fraction", {}).get("mean")
+    if p is not None and p >= PATH_OBSTACLE_NOTE:
+        parts.append(f"the NMPC avoids obstacle points on the lane path in {100 * p:.0f}% of its frames "
+                     "(none is placed); SegMin has no obstacle handling and drives through them")
+    e, g = nmpc_row.get("lane_offset_rmse", {}).get("mean"), nmpc_row.get("lane_heading_rmse", {}).get("mean")
+    if e is not None and g is not None:
+        parts.append(f"the lane lines the NMPC follows are off the true lane by {e:.3f} m / {g:.3f} rad RMS "
+                     "(row detector), SegMin steers on its own depth-histogram estimate")
+    a = nmpc_row[metric]["mean"]
+    if a is not None and a <= BEST_THESIS[metric]:
+        parts.append(f"the NMPC's {metric} is within the thesis' best ({BEST_THESIS[metric]})")
+    return "; ".join(parts) or None
 
 
 def markdown(rows: list[dict[str, Any]], targets: dict[str, Any], check_list: list[dict[str, Any]]) -> str:
@@ -395,7 +455,8 @@ def markdown(rows: list[dict[str, Any]], targets: dict[str, Any], check_list: li
               f"| {t['runs']} | {t['boxes']} | {t['approached']} | {t['missed']} | {t['double_stops']} | "
               f"{t['spurious_stops']} | {_fmt(t['stop_error']['mean'], t['stop_error']['std'])} | {t['collisions']} | "
               f"{THESIS_TARGETS['approached']}/{THESIS_TARGETS['boxes']}, {THESIS_TARGETS['double_stops']} double |"]
-    lines += ["", "Checks:", ""] + [f"- [{'x' if c['pass'] else ' '}] {c['check']}: {c['value']}" for c in check_list]
+    lines += ["", "Checks:", ""] + [f"- [{'x' if c['pass'] else ' '}] {c['check']}: {c['value']}"
+                                    + (f" — why: {c['why']}" if c.get("why") else "") for c in check_list]
     return "\n".join(lines) + "\n"
 
 
@@ -523,10 +584,16 @@ def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, ke
         seed=case.seed, targets=case.n_boxes, image_mode="both" if needs_images else "cloud",
     )
     out = runs_dir / f"{case.name}.mcap"
-    factory = _segmin_factory(cfg) if case.controller == "segmin" else None
+    probe = NmpcFrameProbe(cfg)
+    factory = _segmin_factory(cfg) if case.controller == "segmin" else _nmpc_factory(cfg, probe)
     result = sim_mod.simulate(opts, cfg, out, driver_factory=factory)
     truth = json.loads(result.truth.read_text())
     record = score_run(case, truth, cfg)
+    if case.controller == "nmpc":
+        record["metrics"]["path_obstacle_fraction"] = probe.fraction
+        e, g = lane_perception_error(probe.lanes, truth, np.asarray(_drive_lane(truth)["world"], float),
+                                     record["desired_offset"])
+        record["metrics"]["lane_offset_rmse"], record["metrics"]["lane_heading_rmse"] = e, g
     record["sim"] = {"duration_s": result.sim_seconds, "messages": sum(result.messages.values()),
                      "gps_degraded_fraction": result.gps_degraded_fraction}
     record["gps_evaluate"] = _gps_evaluate(out, truth, cfg) if case.world != "curved" else None
@@ -537,6 +604,83 @@ def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, ke
         out.unlink(missing_ok=True)
         result.truth.unlink(missing_ok=True)
     return record
+
+
+def path_obstacle(lane_left: Any, lane_right: Any, obstacles: np.ndarray, radius: float, reach: float) -> bool:
+    """Whether an obstacle point lies on the lane's path ahead: within ``radius`` of the mid
+    line between the lane lines (y = a_avg x + b_mid, rover frame) and ``0 < x < reach``, i.e.
+    where the NMPC cannot drive the lane centre without a detour or a stop."""
+    pts = np.asarray(obstacles, float).reshape(-1, 2)
+    if lane_left is None or lane_right is None or len(pts) == 0:
+        return False
+    a, b = (lane_left.a + lane_right.a) / 2.0, (lane_left.b + lane_right.b) / 2.0
+    lateral = np.abs(pts[:, 1] - a * pts[:, 0] - b) / np.hypot(1.0, a)
+    return bool(np.any((pts[:, 0] > 0) & (pts[:, 0] < reach) & (lateral < radius)))
+
+
+class NmpcFrameProbe:
+    """Per run: the NMPC frames, those with an obstacle point on the lane's path
+    (:func:`path_obstacle`; the bench worlds place no obstacles in the lanes, so these points are
+    what the row detector reports from tall grass, canopy or noise) and the desired path each
+    frame was given (for :func:`lane_perception_error`)."""
+
+    def __init__(self, cfg: Config) -> None:
+        from rowbag.control.nmpc import reach_radius
+
+        self.radius = cfg.nmpc.obstacle_radius
+        self.reach = reach_radius(cfg.nmpc)
+        self.frames = 0
+        self.blocked = 0
+        self.lanes: list[tuple[float, float, float]] = []  # (stamp, path offset, path heading) per NMPC frame
+
+    def add(self, frame: Any) -> None:
+        """One pipeline FrameResult; only frames the NMPC drove count."""
+        if frame is None or frame.control.source != "nmpc":
+            return
+        self.frames += 1
+        row = frame.row
+        self.blocked += path_obstacle(row.lane_left, row.lane_right, row.obstacles, self.radius, self.reach)
+        a = (row.lane_left.a + row.lane_right.a) / 2.0
+        b = (row.lane_left.b + row.lane_right.b) / 2.0
+        self.lanes.append((frame.stamp, b / np.hypot(1.0, a), float(np.arctan(a))))
+
+    @property
+    def fraction(self) -> float | None:
+        return self.blocked / self.frames if self.frames else None
+
+
+def lane_perception_error(lanes: list[tuple[float, float, float]], truth: dict[str, Any], centre: np.ndarray,
+                          offset: float) -> tuple[float | None, float | None]:
+    """RMS error (m, rad) of the desired path the NMPC was given, against the truth: per frame
+    the path's signed distance (left +) and direction in the rover frame from the lane lines
+    (NmpcFrameProbe.lanes) vs. minus the true lateral error from the desired path and the
+    lane tangent minus the true yaw, at the frame's stamp."""
+    if not lanes:
+        return None, None
+    stamp, e_seen, g_seen = (np.asarray(v, float) for v in zip(*lanes))
+    p = truth["poses"]
+    t = np.asarray(p["t"], float)
+    xy = np.column_stack([np.interp(stamp, t, p["x"]), np.interp(stamp, t, p["y"])])
+    yaw = np.interp(stamp, t, np.unwrap(np.asarray(p["yaw"], float)))
+    _, lateral, tangent = project_onto_polyline(xy, centre)
+    e_err = e_seen + (lateral - offset)
+    g_err = np.asarray(wrap_angle(g_seen - (tangent - yaw)), float)
+    return float(np.sqrt(np.mean(e_err**2))), float(np.sqrt(np.mean(g_err**2)))
+
+
+def _nmpc_factory(cfg: Config, probe: NmpcFrameProbe) -> Callable[..., Any]:
+    """``rowbag simulate --driver rowbag``'s driver, with ``probe`` fed every cloud frame."""
+    from rowbag.sim.drivers import RowbagDriver
+    from rowbag.sim.sensors import CloudFrame
+
+    class ProbedRowbagDriver(RowbagDriver):
+        def on_frame(self, frame: Any) -> Any:
+            command = super().on_frame(frame)
+            if isinstance(frame, CloudFrame):
+                probe.add(self.navigator.last_frame)
+            return command
+
+    return lambda opts, cfg_, *args, **kwargs: ProbedRowbagDriver(cfg_)
 
 
 def _segmin_factory(cfg: Config) -> Callable[..., Any]:

@@ -66,9 +66,13 @@ class RowsConfig:
     # m; only voxels at least this high are crop (grid, contours, borders, width); the lower ones
     # (from min_height) are obstacles only. Tall grass (~0.35 m) and fruit boxes (0.30 m) in the
     # lane are not rows: with a single band they became border points (lane "too narrow", lines
-    # pulled in) and the rover swerved. Vine canopies start at ~0.5 m. Set = min_height for the
-    # thesis' single band (low crops).
-    crop_min_height: float = 0.45
+    # pulled in) and the rover swerved. 0.55 rather than min_height: the simulator's grass blade
+    # tips (N(0.35, 0.105) m, ~17 % above 0.45 m) still reached the borders at 0.45 (closed loop,
+    # 20 m straight rows, seed 0: D435 omega_std 0.068 rad/s at 0.45, 0.036 at 0.55; VLP-16 /
+    # D455 0.012 / 0.034, MAE 0.013 / 0.023 / 0.014 m; curved and pergola rows no worse). Trunks
+    # and canopies (from ~0.5 m) still reach the band. Set = min_height for the thesis' single
+    # band (low crops).
+    crop_min_height: float = 0.55
     max_height: float = 1.80  # m; "sky" crop — keeps the pergola canopy out of the grid
     min_x: float = 0.0  # m; points behind the rover are ignored
     outlier_neighbors: int = 16  # statistical outlier removal: neighbours considered (open3d)
@@ -96,10 +100,25 @@ class RowsConfig:
     max_line_angle_deg: float = 55.0  # misaligned when a border is steeper than this from x
     max_obstacles: int = 50  # bound on obstacle points handed to the NMPC
     obstacle_margin: float = 0.05  # m; occupied points this far inside the lane lines are obstacles
-    # Obstacle cells must survive a morphological opening of the occupancy grid with a square of
-    # this many cells (1 = off). 2 drops most tall-grass blades (traversable, 1-3 cm) that make
-    # the NMPC swerve on camera clouds, but also the one-cell-thin rings a VLP-16 leaves on a box
-    # face, so it is off by default; dense grass patches survive it anyway.
+    # Obstacle solidity (perceive/obstacles.py, issue 8): only voxels of a solid body are
+    # obstacles. A body (8-connected zone of the occupancy grid) is solid when it is wide: the
+    # larger side of its bounding box >= obstacle_min_extent, or tall: its voxels span
+    # >= obstacle_min_rise in z (top layer - bottom layer + 1). Measured on simulated straight rows
+    # with tall grass (blades N(0.35, 0.105) m; 40 frames over 20 m, seeds 0 / 1, labelled by
+    # mesh kind; a frame counts when a grass voxel lies on the rover path |y| < 0.6 m, x < 5 m):
+    # no test 45 / 60 % (D435), 45 / 45 % (VLP-16), 43 / 50 % (D455) of frames; 0.30 m / 0.30 m:
+    # 2.5 / 5 %, 0 / 0 %, 0 / 0 %. A 0.25 m rise left 12.5 / 12.5 % on the D435 (single blades up
+    # to ~0.7 m, smeared by depth noise), 0.25 m extent as well 12.5 / 17.5 %. With the in-lane
+    # 0.5 m box and 1.75 m person of sim.place_obstacles, their nearest voxel was kept (within
+    # 1 mm) in every frame that saw them nearer than 3.6 m (the 0.5 m box shows only 1-2 layers
+    # above min_height). Closed loop (rowbag bench, straight 20 m, seed 0) obstacle points on the lane
+    # path went from 19-23 % of NMPC frames to 0. Bodies both narrower and lower than these
+    # (top below min_height + 0.30 m) are taken for vegetation. Either 0: every body is solid.
+    obstacle_min_extent: float = 0.30  # m; wide bodies (boxes, people) are obstacles
+    obstacle_min_rise: float = 0.30  # m; tall bodies (posts, trunks edge-on) are obstacles
+    # Also require obstacle cells to survive a morphological opening of the occupancy grid with a
+    # square of this many cells (1 = off). The solidity test above replaces it: an opening drops
+    # blades, but also the one-cell-thin rings a VLP-16 leaves on a box face and thin posts.
     obstacle_open: int = 1
 
 
@@ -123,12 +142,40 @@ class NmpcConfig:
     # Closed loop (simulated straight 20 m row, D435, no grass): K_ang 0.5 → 2 takes omega_std
     # from 0.045 to 0.037 rad/s (MAE 0.025 m either way). Raising K_orientation / K_lane to 4 damps
     # more (0.013 m, 0.018 rad/s) but slows convergence from a 0.2 m offset (8 s → ~16 s).
+    # With the simulator's tall grass (default) omega_std on straight rows is 0.08-0.16 rad/s:
+    # grass blades above rows.min_height reach the NMPC as obstacle points on the lane path in
+    # ~20 % of frames and it detours or slows for them (rowbag bench "why"); without grass
+    # (sim.grass_patches 0) 0.013 / 0.030 / 0.029 rad/s (VLP-16 / D435 / D455, 20 m, seed 0).
+    # Not controller chatter: scaling the du_0 R-term by (dt / frame period)^2 (the command is
+    # applied for one frame, not one step) gave 0.035 rad/s on the cameras, no better.
     k_lane: float = 1.0  # K_lane, eq. 5.16
     k_orientation: float = 1.0  # K_orientation, eq. 5.16
     k_lin: float = 1.0  # K_lin, diagonal of R in eq. 5.13 (per (m/s)^2 of change per step)
     k_ang: float = 2.0  # K_ang, diagonal of R (per (rad/s)^2 of change per step)
     k_travel: float = 10.0  # K_travel, eq. 5.15 (per metre travelled along the mid line)
+    # Heading cap (not in the thesis, which gives no weights): k_heading * (sin(theta -
+    # theta_lane) / sin(heading_cap))^8 per step (rowbag.control.objective.heading_cap_cost): ~0
+    # below the cap, 1 at it, 18 at 1.5x. Closed loop (rowbag bench, right lane from a start on
+    # the row centre, pergola, D435/D455): without it the NMPC turned ~0.7 rad into the lane, the
+    # camera lost the left wall and the run failed; with it both complete. Only in the NLP
+    # without obstacle slots (no obstacle point within reach): obstacle avoidance may need to
+    # turn further (with the cap on, a box met in the lane was no longer passed: the rover
+    # stopped in front of it). 0.45 rather than 0.3 rad: at 0.3 the lane change is slower (MAE
+    # 0.15 vs 0.09 m in the 6 m pergola right lane). Raising K_orientation to 4 instead also
+    # fixed the lane change, but the rover then stopped for good in front of tall grass seen
+    # as obstacle points. 0 disables it (the thesis' eq. 5.16 exactly).
+    k_heading: float = 1.0
+    heading_cap: float = 0.45  # rad
     obstacle_radius: float = 0.35  # R in eq. 5.12 (m): rover half-width plus clearance
+    # Obstacle memory (not in the thesis; used only when the caller passes the odometry pose to
+    # NmpcController.solve): obstacle points are kept in the odometry frame, on a grid of this
+    # cell size, until they are behind the rover (x < -R) or out of reach. Measured (closed loop,
+    # 20 m straight row, Jackal, one 0.5 m box on the lane centre): the sensors stop seeing the
+    # box close in, VLP-16 (mast 0.75 m, lowest beam -15 deg) sees only its top beyond x = 1.03 m
+    # and nothing once its far face is nearer; D435 loses it with its near face at 0.52 m. The
+    # NMPC, given only this frame's points, then planned straight through the box at 0.4 m/s and
+    # hit it (all three sensors). 0 disables the memory.
+    obstacle_memory_cell: float = 0.05  # m
     # Eq. 5.12 is softened with one slack s_k >= 0 per step shared by all obstacles
     # (R^2 - d^2 <= s_k), penalised by slack_weight * sum(s_k) (exact L1 penalty): when a point is
     # already within R the problem stays feasible and the solver pushes away from it; otherwise
@@ -167,9 +214,10 @@ class NmpcConfig:
     # would make offline replay results depend on machine load (not deterministic).
     time_budget: float = 0.0
     max_iter: int = 60  # solver iteration cap per solve (best iterate used, status max_iter)
-    # s per solve, IPOPT only (max_cpu_time; fatrop has no time cap). Only hit by pathological
-    # problems; when hit, results depend on machine load.
-    max_cpu_time: float = 0.2
+    # s per solve, IPOPT only (max_cpu_time; fatrop has no time cap); 0 = no cap (default): a CPU
+    # time cap makes results depend on machine load (closed-loop runs diverged under load with
+    # 0.2), and max_iter bounds every solve anyway.
+    max_cpu_time: float = 0.0
     tol: float = 1e-6  # solver tolerance (IPOPT tol / fatrop tolerance)
     warm_start: bool = True  # start from the previous solution shifted by one step
     failure_mode: str = "decay"  # "stop" | "decay": command after a failed solve
@@ -205,7 +253,9 @@ class TargetsConfig:
     # OpenCV HSV (H 0-179). Default: the simulator's orange fruit boxes.
     hsv_lower: list[int] = field(default_factory=lambda: [5, 150, 120])
     hsv_upper: list[int] = field(default_factory=lambda: [22, 255, 255])
-    min_pixels: int = 150
+    # target-coloured pixels needed for a detection; 60 = a 0.3 m box near max_depth (4 m) in the
+    # simulator's 160x90 images (150 missed a box the rover passed, closed-loop target rows)
+    min_pixels: int = 60
     max_depth: float = 4.0  # m
     voxel_size: float = 0.03
     dbscan_eps: float = 0.10
@@ -218,6 +268,18 @@ class TargetsConfig:
     border_margin_px: float = 2.0  # clusters reaching this close to the image border are cut off
     # by it (wrong centre and size) and are not used
     max_pose_age: float = 0.2  # s; odometry must bracket the image stamp within this
+    # A view is truncated (extent a lower bound, see rowbag.mission.targets) when at least
+    # occlusion_min_pixels pixels within occlusion_ring_px of the box's image region are either
+    # target-coloured beyond max_depth, or non-target, occlusion_margin nearer than the box's
+    # nearest point and occluder_min_height above its bottom (lower: the ground in front of it).
+    occlusion_margin: float = 0.10  # m; well above the depth noise at 4 m, below a box's depth
+    occluder_min_height: float = 0.08  # m; above ground undulation between the box and the occluder
+    occlusion_ring_px: int = 2
+    occlusion_min_pixels: int = 3  # isolated noisy depth pixels do not occlude
+    # s; the weight of a target's past views decays with this time constant (the odometry frame
+    # drifts, so old views disagree with the current one); <= 0: all views count alike. 3 s = the
+    # last ~1.2 m of approach at 0.4 m/s, ~20 views at 15 Hz with a third dropped.
+    view_memory_s: float = 3.0
 
 
 @dataclass
@@ -232,14 +294,49 @@ class MissionConfig:
     end_of_row_distance: float = 2.5
     end_of_row_time: float = 8.0  # s without a row in view → end of row (2.5 m at 0.4 m/s + margin)
     start_on_topic: bool = False  # wait for the start topic even when the bag has none
-    fallback_after_s: float = 0.2  # s; rows misaligned / too narrow this long start the fallback;
-    # shorter blips hold the rover still (v = w = 0) instead of reversing it
+    fallback_after_s: float = 0.2  # s; rows misaligned / too narrow, or lane lines the NMPC rejects
+    # (bad_input, e.g. crossed borders), this long start the fallback; shorter blips hold the rover
+    # still (v = w = 0; the NMPC's own safe command on bad_input) instead of reversing it
     max_heading_error_deg: float = 75.0  # rover yaw this far from the row frame's direction
     # (e.g. turned around beside an obstacle) makes the rows unusable → hold, then fallback
+    # deg; during a fallback, rows count as usable again only with the rover this close to the row
+    # frame's heading (at most max_heading_error_deg): handing back at the edge of the limit let
+    # the NMPC turn the rover away again, fallback and NMPC alternating every ~0.5 s
+    resume_heading_error_deg: float = 30.0
     recovery_wait_s: float = 5.0  # s; after the fallback manoeuvre ends, hold still this long for
     # usable rows before declaring a mission failure
-    target_max_lateral: float = 2.0  # m; targets farther than this across the row frame (e.g. in
-    # the neighbouring row, ~2.5 m away at Riseholme) are tracked but not approached
+    target_max_lateral: float = 2.0  # m; targets farther than this across the row from the rover
+    # (e.g. in the neighbouring row, ~2.5 m away at Riseholme) are tracked but not approached
+    # s; time constant with which the row frame's heading follows the row direction seen in frames
+    # whose lane lines agree (odometry yaw drift, see rowbag.mission.approach); <= 0 keeps it fixed
+    # at the row start as in thesis 5.3. 2 s averages ~30 frames of lane-slope noise; the lag at a
+    # 0.01 rad/s gyro drift is 0.02 rad.
+    row_heading_tau: float = 2.0
+    row_heading_max_spread_deg: float = 5.0  # lane lines differing more in direction than this
+    # (one bent by a box or a canopy gap) do not update the row heading
+    # rad/s; the row frame's heading turns at most this fast: odometry yaw drift is ~0.01 rad/s
+    # (0.015 in the drift tests), while wrong lines (a box or the row end taken for a border)
+    # would drag the frame, and with it the heading check, round with the rover
+    row_heading_max_rate: float = 0.05
+    # deg; lane lines pointing farther than this from the row frame's heading do not become the
+    # fallback goal (which takes the row frame's heading): after a swerve on one wrong border the
+    # goal yaw was the rover's own, and the fallback aligned it across the row
+    goal_max_heading_error_deg: float = 20.0
+    same_stop_distance: float = 0.3  # m; a target whose along-row position is within this of an
+    # approached one is not approached again (the rover stood there already): the mission's guard
+    # against a box labelled twice (thesis 6.4: 2 of 14 boxes double-stopped). 0.3 m = the stop
+    # tolerance of issue 6; two boxes this close along the row are served by one stop
+    # Coasting (rows absent, before end of row): drive on along the row frame's heading, not the
+    # rover's own (after a swerve it points at the end post). w = coast_k_heading * heading error,
+    # bounded by coast_w_max; while the error exceeds coast_max_heading_error_deg, v = 0 (turn on
+    # the spot). Defaults: measured in closed loop (straight/d435/right, see the mission report).
+    coast_k_heading: float = 1.0  # 1/s; 0.2 rad off → 0.2 rad/s
+    coast_w_max: float = 0.3  # rad/s; the NMPC's typical in-row yaw rates, far below w_max
+    coast_max_heading_error_deg: float = 20.0  # deg; beyond this the rover turns before moving on
+    # m; coasting stops when a remembered obstacle point (NMPC obstacle memory) lies within R of
+    # the straight path this close ahead: the cameras lose rows and obstacle at ~0.5 m, and the
+    # coast drove into the box (closed loop, 20 m rows: 5-13 collisions without this, 0 with it)
+    coast_stop_distance: float = 0.5
 
 
 @dataclass
@@ -366,6 +463,25 @@ class SimConfig:
 
 
 @dataclass
+class ReplayConfig:
+    """``rowbag replay`` execution (not in the thesis): how, never what, is computed; the
+    outputs are byte-identical for every value."""
+
+    # Pipelined replay (rowbag.replay_prefetch): worker processes read, CRC-check, decompress,
+    # decode and reduce (row detection steps 1-6) MCAP chunks ahead of the navigator.
+    # "auto": on for indexed MCAP bags with a PointCloud2 topic holding >= pipeline_min_mb of
+    # chunk data (below that, starting the workers costs more than it saves) while at least
+    # pipeline_min_idle_cpus CPUs are idle (benchmarks/replay.py on 2 CPUs: ~30 % faster than
+    # serial with both idle, 20-30 % slower while other sessions keep one busy, where the
+    # workers only add CPU time); "on": whenever the bag allows it; "off": the serial replay.
+    pipeline: str = "auto"
+    pipeline_min_mb: float = 150.0  # MB of (uncompressed) chunk data for "auto" (benchmarks/replay.py)
+    pipeline_min_idle_cpus: float = 1.5  # idle CPUs (over 0.1 s at the start) for "auto"; 0: no check
+    workers: int = 2  # prefetch worker processes, each reading whole chunks (0: the serial replay)
+    prefetch_chunks: int = 3  # chunks in flight per worker (bounds memory: window x chunk results)
+
+
+@dataclass
 class Config:
     topics: TopicsConfig = field(default_factory=TopicsConfig)
     frames: FramesConfig = field(default_factory=FramesConfig)
@@ -377,6 +493,7 @@ class Config:
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     sim: SimConfig = field(default_factory=SimConfig)  # rowbag simulate
     baseline: BaselineConfig = field(default_factory=BaselineConfig)  # rowbag bench peer baseline
+    replay: ReplayConfig = field(default_factory=ReplayConfig)  # rowbag replay execution (outputs unaffected)
 
     # ------------------------------------------------------------------ (de)serialisation
     def to_dict(self) -> dict[str, Any]:
@@ -386,8 +503,11 @@ class Config:
         return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=False)
 
     def hash(self) -> str:
-        """Stable short hash of the full configuration (for reports and regression)."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        """Stable short hash of the configuration that shapes results (for reports and
+        regression): every section but ``replay``, which only says how replay runs."""
+        data = self.to_dict()
+        data.pop("replay")
+        blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     @classmethod
@@ -490,6 +610,7 @@ _CHOICES = {
     ("evaluate", "lane"): ["center", "right", "left"],
     ("baseline", "empty_action"): ["stop", "straight"],
     ("rows", "outlier_method"): ["lattice", "open3d"],
+    ("replay", "pipeline"): ["auto", "on", "off"],
 }
 
 

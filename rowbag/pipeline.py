@@ -104,6 +104,7 @@ class Navigator:
         self.mission = Mission(cfg.mission, nmpc, fallback, self.tracker, self.events, wait_for_start)
         self.warnings: Counter[str] = Counter()  # counted, never raised: "what → how many"
         self.rgbd_timings_ms: dict[str, float] = {}  # last on_rgbd call
+        self.last_frame: FrameResult | None = None  # last on_cloud result (closed-loop diagnostics)
 
     # ------------------------------------------------------------------ inputs
     def on_odometry(self, odom: Odometry) -> None:
@@ -156,7 +157,7 @@ class Navigator:
         out = self.mission.tick(MissionInput(cloud.stamp, row, pose))
         t2 = time.perf_counter()
         control = out.control
-        return FrameResult(
+        self.last_frame = FrameResult(
             stamp=cloud.stamp,
             row=row,
             control=control,
@@ -170,6 +171,7 @@ class Navigator:
                 "total": (t2 - t0) * 1e3,
             },
         )
+        return self.last_frame
 
     @property
     def mission_state(self) -> str:

@@ -11,12 +11,18 @@ scalars per frame kept for summary.json. Per message:
 
 Recorded ``cmd_vel`` and the odometry twist are aligned to each frame by zero-order hold on log
 time: the latest message received before the cloud, if at most ``evaluate.max_align_gap`` old.
+
+Pipelined (``replay.pipeline``, rowbag.replay_prefetch): worker processes read, decode and
+reduce the chunks of an indexed MCAP bag ahead of this loop, which then does only the stateful
+work; the outputs are byte-identical to the serial replay.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -75,6 +81,84 @@ class _DebugRows:
         self.inner.reset()
 
 
+class _PrereducedRows:
+    """Wraps a RowDetector for the navigator: a cloud whose steps 1-6 a prefetch worker did is
+    queued with ``use(reduced)`` before ``Navigator.on_cloud`` and finished by ``detect_reduced``."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self._reduced: Any = None
+
+    def use(self, reduced: Any) -> None:
+        self._reduced = reduced
+
+    def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False) -> Any:
+        reduced, self._reduced = self._reduced, None
+        if reduced is None:
+            return self.inner.detect(xyz_sensor, sensor_to_base, stamp, debug=debug)
+        return self.inner.detect_reduced(reduced, sensor_to_base, stamp, debug=debug)
+
+    def reset(self) -> None:
+        self._reduced = None
+        self.inner.reset()
+
+
+def decode_role_message(roles: Any, topic: str, msgtype: str, msg: Any, log_time: float,
+                        finite_clouds: bool = False) -> Any:
+    """The rowbag value of one message of a role topic (ValueError when malformed).
+    ``finite_clouds``: full PointCloud2 decoding instead of the zero-copy x, y, z view."""
+    from rowbag.io import decode
+
+    r = roles
+    compressed = "Compressed" in msgtype
+    if topic == r.odom:
+        return decode.odometry_to_odom(msg)
+    if topic == r.cmd_vel:
+        return decode.twist_to_twist(msg, log_time)
+    if topic == r.tf:
+        return decode.tf_to_transforms(msg, static=False)
+    if topic == r.camera_info:
+        return decode.camera_info_to_intrinsics(msg)
+    if topic == r.rgb:
+        return (decode.compressed_to_color if compressed else decode.image_to_color)(msg)
+    if topic == r.depth:
+        return (decode.compressed_to_depth if compressed else decode.image_to_depth)(msg)
+    if topic == r.cloud:
+        return decode.pointcloud2_to_cloud(msg) if finite_clouds else decode.pointcloud2_to_xyz_cloud(msg)
+    return None  # start / cancel triggers carry no value
+
+
+def malformed_warning(topic: str, exc: ValueError) -> tuple[str, str]:
+    """(key, message) of the counted warning for a message ``decode_role_message`` rejected."""
+    return f"replay:{topic}", f"{topic}: {exc}; message skipped"
+
+
+def scaled(cloud: Cloud, scale: float) -> Cloud:
+    """The cloud in metres (thesis 5.2.1 step 1: ``frames.cloud_scale``)."""
+    if scale == 1.0:
+        return cloud
+    return Cloud(cloud.stamp, cloud.frame_id, cloud.xyz * np.float32(scale), cloud.rgb, cloud.intensity)
+
+
+def idle_cpus(interval: float = 0.1) -> float | None:
+    """CPUs idle over the next ``interval`` seconds (Linux ``/proc/stat``); None where unknown."""
+
+    def sample() -> tuple[int, int]:
+        with open("/proc/stat") as f:
+            ticks = [int(v) for v in f.readline().split()[1:9]]  # user nice system idle iowait irq softirq steal
+        return ticks[3] + ticks[4], sum(ticks)
+
+    try:
+        idle0, total0 = sample()
+        time.sleep(interval)
+        idle1, total1 = sample()
+    except (OSError, ValueError, IndexError):
+        return None
+    if total1 <= total0:
+        return None
+    return (os.cpu_count() or 1) * (idle1 - idle0) / (total1 - total0)
+
+
 def no_cloud_message(path: Path, bag: Any) -> str:
     from rowbag.io.reader import topic_list
 
@@ -83,16 +167,24 @@ def no_cloud_message(path: Path, bag: Any) -> str:
 
 
 class Replayer:
-    """Iterates the frames of one bag (``for frame in Replayer(bag, cfg).frames(): ...``).
+    """Iterates the frames of one bag (``with Replayer(bag, cfg) as rep: for frame in rep.frames(): ...``).
 
     ``finite_clouds`` (default: ``debug``) decodes each PointCloud2 fully (finite points, rgb,
     intensity); otherwise the cloud handed to the navigator is a zero-copy x, y, z view that may
     hold NaN / inf points, which the row detector's crop drops (rowbag.perceive.reduce) — the
     same row results, without the finiteness pass, the gather copy and the colour unpacking.
+
+    ``pipeline`` (default ``cfg.replay.pipeline``: "auto" | "on" | "off", or True / False):
+    prefetch worker processes (rowbag.replay_prefetch); only for indexed MCAP bags with a
+    PointCloud2 topic, without ``debug``, ``finite_clouds`` or an injected navigator. A
+    pipelined frame's ``cloud`` holds no points (its steps 1-6 ran in a worker) and its
+    ``timings_ms`` "rows" / "total" include the worker's share. The workers are started here
+    (they boot while the NMPC is built); ``close()`` (or the context manager) stops them.
     """
 
     def __init__(self, bag: Any, cfg: Config, *, start: float | None = None, end: float | None = None,
-                 debug: bool = False, navigator: Any = None, finite_clouds: bool | None = None) -> None:
+                 debug: bool = False, navigator: Any = None, finite_clouds: bool | None = None,
+                 pipeline: bool | str | None = None) -> None:
         from rowbag.io.roles import detect_roles
         from rowbag.io.tf import TfTree
 
@@ -103,17 +195,32 @@ class Replayer:
         self.use_depth_cloud = not self.roles.cloud
         if self.use_depth_cloud and not (self.roles.depth and self.roles.camera_info):
             raise InputError(no_cloud_message(bag.path, bag))
+        self.finite_clouds = debug if finite_clouds is None else finite_clouds
+        self.tf = TfTree()
+        self._static_tf = self._load_static_tf()
+        self.prefetcher: Any = None  # rowbag.replay_prefetch.ChunkPrefetcher when pipelined
+        self.prefetch_misses = 0  # pipelined clouds the main process had to reduce itself
+        self._rows: _PrereducedRows | None = None
         if navigator is None:
             from rowbag.perceive.rows import RowDetector
-            from rowbag.pipeline import Navigator
 
-            navigator = Navigator(cfg, wait_for_start=bool(self.roles.start) or cfg.mission.start_on_topic,
-                                  row_detector=_DebugRows(RowDetector(cfg.rows)) if debug else None)
+            inner = RowDetector(cfg.rows)
+            self._rows = None if debug else _PrereducedRows(inner)
+            if self._rows is not None and self._pipelined(pipeline):
+                self.prefetcher = self._start_prefetch()  # the workers boot while the NMPC is built
+            try:
+                navigator = self._navigator(_DebugRows(inner) if debug else self._rows)
+            except BaseException:  # a bad config, Ctrl-C: no worker outlives the failure
+                self.close(wait=False)
+                raise
         self.nav = navigator
-        self.tf = TfTree()
         self._paired: tuple[float, float] = (math.nan, math.nan)  # stamps of the last RGB-D pair used
         self.cloud_source = "depth" if self.use_depth_cloud else "pointcloud2"
-        self.finite_clouds = debug if finite_clouds is None else finite_clouds
+
+    def _navigator(self, rows: Any) -> Any:
+        from rowbag.pipeline import Navigator
+
+        return Navigator(self.cfg, wait_for_start=bool(self.roles.start) or self.cfg.mission.start_on_topic, row_detector=rows)
 
     @property
     def topics(self) -> list[str]:
@@ -126,39 +233,98 @@ class Replayer:
         topic = self.roles.depth if self.use_depth_cloud else self.roles.cloud
         return self.bag.topics[topic].count
 
-    def _load_static_tf(self) -> None:
+    @property
+    def pipelined(self) -> bool:
+        return self.prefetcher is not None
+
+    def _load_static_tf(self) -> list[Any]:
         from rowbag.io.decode import tf_to_transforms
 
         if not self.roles.tf_static:
-            return
+            return []
+        static = []
         for bm in self.bag.messages(topics=[self.roles.tf_static]):
             for tr in tf_to_transforms(bm.msg, static=True):
                 self.tf.add(tr)
+                static.append(tr)
+        return static
 
-    def _sensor_to_base(self, frame_id: str, stamp: float) -> np.ndarray:
-        from rowbag.io.tf import sensor_to_base
+    # ------------------------------------------------------------------------------ pipelining
+    def _pipelined(self, requested: bool | str | None) -> bool:
+        """Whether to prefetch: the requested mode, where the bag allows it ("auto": by size)."""
+        from rowbag.io.reader import McapBag
 
-        return sensor_to_base(self.tf, frame_id, self.cfg.frames, stamp)
+        mode = self.cfg.replay.pipeline if requested is None else requested
+        mode = {True: "on", False: "off"}.get(mode, mode)  # type: ignore[call-overload]
+        if mode not in ("auto", "on", "off"):
+            raise InputError(f"replay pipeline must be auto, on or off, got {mode!r}")
+        possible = (isinstance(self.bag, McapBag) and self.bag.indexed and not self.use_depth_cloud
+                    and not self.finite_clouds and self.cfg.replay.workers > 0)
+        if mode == "off" or not possible:
+            return False
+        if mode == "on":
+            return True
+        rc = self.cfg.replay
+        plan = self.bag.chunk_plan(self.topics, self.start, self.end)
+        if (os.cpu_count() or 1) < 2 or sum(ci.uncompressed_size for ci in plan.chunks) / 1e6 < rc.pipeline_min_mb:
+            return False
+        idle = idle_cpus() if rc.pipeline_min_idle_cpus > 0 else None
+        return idle is None or idle >= rc.pipeline_min_idle_cpus
+
+    def _start_prefetch(self) -> Any:
+        from rowbag.replay_prefetch import ChunkPrefetcher, PrefetchSpec
+
+        spec = PrefetchSpec(str(self.bag.path), self.cfg, self.roles, self.bag.chunk_plan(self.topics, self.start, self.end),
+                            tuple(self._static_tf))
+        return ChunkPrefetcher(spec, self.cfg.replay.workers, self.cfg.replay.prefetch_chunks, local_bag=self.bag)
+
+    def close(self, wait: bool = True) -> None:
+        """Stop the prefetch workers (no-op for a serial replay)."""
+        if self.prefetcher is not None:
+            self.prefetcher.close(wait=wait)
+
+    def __enter__(self) -> Replayer:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: Any) -> None:
+        self.close(wait=exc_type is None)
+
+    # ---------------------------------------------------------------------------------- frames
+    def _values(self) -> Iterator[tuple[str, float, Any]]:
+        """(topic, log time, rowbag value) of every usable message, in log-time order; skipped
+        messages are counted in ``bag.warnings`` (identically on both paths)."""
+        warn = self.bag.warnings.warn
+        if self.prefetcher is None:
+            for bm in self.bag.messages(topics=self.topics, start=self.start, end=self.end):
+                try:
+                    value = decode_role_message(self.roles, bm.topic, bm.msgtype, bm.msg, bm.log_time, self.finite_clouds)
+                except ValueError as exc:  # a malformed message: counted, the replay goes on
+                    warn(*malformed_warning(bm.topic, exc))
+                    continue
+                yield bm.topic, bm.log_time, value
+            return
+        seen = dict.fromkeys(self.topics, 0)
+        for m in self.prefetcher.messages(warn):
+            seen[m.topic] += 1
+            for key, message in m.warnings:
+                warn(key, message)
+            if m.ok:
+                yield m.topic, m.log_time, m.value
+        if self.start is None and self.end is None:
+            self.bag.check_counts(seen)
 
     def frames(self) -> Iterator[ReplayFrame]:
         from rowbag.perceive.depth import depth_to_points
 
         r, nav, gap = self.roles, self.nav, self.cfg.evaluate.max_align_gap
         warn = self.bag.warnings.warn
-        self._load_static_tf()
         cmd, odom = _Held(), _Held()
         intr: CameraIntrinsics | None = None
         rgb: ColorImage | None = None
         depth: DepthImage | None = None
         pending: list[MissionEvent] = []
         pose: Pose2D | None = None
-        for bm in self.bag.messages(topics=self.topics, start=self.start, end=self.end):
-            topic, now = bm.topic, bm.log_time
-            try:
-                value = self._decode(topic, bm.msgtype, bm.msg, now)
-            except ValueError as exc:  # a malformed message: counted, the replay goes on
-                warn(f"replay:{topic}", f"{topic}: {exc}; message skipped")
-                continue
+        for topic, now, value in self._values():
             if topic == r.odom:
                 nav.on_odometry(value)
                 odom.value, odom.log_time, pose = value, now, value.pose
@@ -190,28 +356,6 @@ class Replayer:
                 yield self._frame(value, now, cmd, odom, pose, pending, gap)
                 pending = []
 
-    def _decode(self, topic: str, msgtype: str, msg: Any, log_time: float) -> Any:
-        """The typed value of one message of a role topic (ValueError when malformed)."""
-        from rowbag.io import decode
-
-        r = self.roles
-        compressed = "Compressed" in msgtype
-        if topic == r.odom:
-            return decode.odometry_to_odom(msg)
-        if topic == r.cmd_vel:
-            return decode.twist_to_twist(msg, log_time)
-        if topic == r.tf:
-            return decode.tf_to_transforms(msg, static=False)
-        if topic == r.camera_info:
-            return decode.camera_info_to_intrinsics(msg)
-        if topic == r.rgb:
-            return (decode.compressed_to_color if compressed else decode.image_to_color)(msg)
-        if topic == r.depth:
-            return (decode.compressed_to_depth if compressed else decode.image_to_depth)(msg)
-        if topic == r.cloud:
-            return decode.pointcloud2_to_cloud(msg) if self.finite_clouds else decode.pointcloud2_to_xyz_cloud(msg)
-        return None  # start / cancel triggers carry no value
-
     def _rgbd(self, rgb: ColorImage | None, depth: DepthImage | None, intr: CameraIntrinsics | None) -> list[MissionEvent]:
         if rgb is None or depth is None or intr is None or abs(rgb.stamp - depth.stamp) > RGBD_SYNC_S:
             return []
@@ -222,12 +366,40 @@ class Replayer:
         events = self.nav.on_rgbd(rgb, depth, intr, cam_to_base)
         return list(events)
 
-    def _frame(self, cloud: Cloud, now: float, cmd: _Held, odom: _Held, pose: Pose2D | None,
+    def _sensor_to_base(self, frame_id: str, stamp: float) -> np.ndarray:
+        from rowbag.io.tf import sensor_to_base
+
+        return sensor_to_base(self.tf, frame_id, self.cfg.frames, stamp)
+
+    def _frame(self, value: Any, now: float, cmd: _Held, odom: _Held, pose: Pose2D | None,
                pending: list[MissionEvent], gap: float) -> ReplayFrame:
-        s2b = self._sensor_to_base(cloud.frame_id, cloud.stamp)
-        if self.cfg.frames.cloud_scale != 1.0:  # thesis 5.2.1 step 1
-            cloud = Cloud(cloud.stamp, cloud.frame_id, cloud.xyz * np.float32(self.cfg.frames.cloud_scale), cloud.rgb, cloud.intensity)
+        if self.prefetcher is not None and not isinstance(value, Cloud):  # a PrefetchedCloud
+            s2b = self._sensor_to_base(value.frame_id, value.stamp)
+            if value.reduced is not None and np.array_equal(s2b, value.sensor_to_base) and self._rows is not None:
+                cloud = Cloud(value.stamp, value.frame_id, np.zeros((0, 3), np.float32))
+                self._rows.use(value.reduced)
+                result = self.nav.on_cloud(cloud, s2b)
+                worker_ms = sum(value.reduced.step_ms.values())
+                result.timings_ms["rows"] = result.timings_ms.get("rows", 0.0) + worker_ms
+                result.timings_ms["total"] = result.timings_ms.get("total", 0.0) + worker_ms
+                return self._record(result, cloud, s2b, now, cmd, odom, pose, pending, gap)
+            self.prefetch_misses += 1  # the worker guessed another transform: detect here
+            value = self._reread(value)
+        s2b = self._sensor_to_base(value.frame_id, value.stamp)
+        cloud = scaled(value, self.cfg.frames.cloud_scale)
         result = self.nav.on_cloud(cloud, s2b)
+        return self._record(result, cloud, s2b, now, cmd, odom, pose, pending, gap)
+
+    def _reread(self, item: Any) -> Cloud:
+        """The cloud of a prefetched frame, read again (pipelined replays never use finite_clouds)."""
+        from rowbag.io.decode import pointcloud2_to_xyz_cloud
+        from rowbag.replay_prefetch import reread_cloud
+
+        return pointcloud2_to_xyz_cloud(reread_cloud(self.bag, self.prefetcher.spec.plan, item))
+
+    @staticmethod
+    def _record(result: Any, cloud: Cloud, s2b: np.ndarray, now: float, cmd: _Held, odom: _Held, pose: Pose2D | None,
+                pending: list[MissionEvent], gap: float) -> ReplayFrame:
         c, o = cmd.get(now, gap), odom.get(now, gap)
         return ReplayFrame(
             result=result, log_time=now,
@@ -238,8 +410,10 @@ class Replayer:
 
 
 def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = None, end: float | None = None,
-               timings: bool = True, mcap: bool = True, progress: bool = True) -> dict[str, Any]:
-    """Replay one bag into ``outdir`` (frames.csv, events.jsonl, summary.json, replay.mcap)."""
+               timings: bool = True, mcap: bool = True, progress: bool = True,
+               pipeline: bool | str | None = None) -> dict[str, Any]:
+    """Replay one bag into ``outdir`` (frames.csv, events.jsonl, summary.json, replay.mcap).
+    ``pipeline``: see ``Replayer`` (default ``cfg.replay.pipeline``); the outputs are the same."""
     from rowbag.io.reader import open_bag
     from rowbag.outputs.events_jsonl import EventsJsonlWriter
     from rowbag.outputs.frames_csv import FramesCsvWriter, frame_record
@@ -247,8 +421,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
     from rowbag.outputs.summary import SummaryAccumulator, build_summary, write_json
 
     outdir.mkdir(parents=True, exist_ok=True)
-    with open_bag(path) as bag:
-        rep = Replayer(bag, cfg, start=start, end=end)
+    with open_bag(path) as bag, Replayer(bag, cfg, start=start, end=end, pipeline=pipeline) as rep:
         wall0 = time.perf_counter()  # throughput excludes imports and building the NMPC
         t0 = bag.start_time
         acc = SummaryAccumulator()
@@ -256,7 +429,8 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
                 EventsJsonlWriter(outdir / "events.jsonl") as ew, \
                 (ReplayMcapWriter(outdir / "replay.mcap", cfg.frames.base_frame, line_length=cfg.rows.max_range)
                  if mcap else _NullWriter()) as mw, \
-                ProgressBar(progress, rep.expected_frames, Path(path).name) as advance:
+                ProgressBar(progress, rep.expected_frames, Path(path).name) as advance, \
+                FrameBoundaryInterrupts() as interrupts:
             for fr in rep.frames():
                 rec = frame_record(fr.result, t0, fr.rec_cmd, fr.odom_twist)
                 fw.write(rec)
@@ -266,6 +440,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
                     ew.write(ev, t0)
                 mw.write_frame(fr.result, fr.log_time, events)
                 advance()
+                interrupts.check()
         replayed = _replayed_duration(bag, start, end)
         warnings = dict(bag.warnings.counts)
         warnings.update({f"pipeline: {k}": v for k, v in getattr(rep.nav, "warnings", {}).items()})
@@ -277,6 +452,13 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
             config_hash=cfg.hash(), events=ew.kinds, warnings=warnings, max_lag_s=cfg.evaluate.max_lag,
             wall_s=time.perf_counter() - wall0, replayed_duration_s=replayed,
         )
+    # execution facts, beside the wall-clock figures (outputs do not depend on them)
+    pf = rep.prefetcher
+    summary["timing"]["pipeline"] = {"workers": cfg.replay.workers if pf else 0,
+                                     "clouds_redone_in_main": rep.prefetch_misses,
+                                     "worker_cpu_s": round(pf.startup_cpu_s + pf.chunk_cpu_s, 3) if pf else 0.0,
+                                     "worker_peak_rss_mb": round(pf.peak_rss_mb, 1) if pf else 0.0,
+                                     "chunks_read_in_main": pf.chunks_read_in_main if pf else 0}
     if acc.frames == 0:
         raise InputError(f"{path}: no cloud frame could be replayed in the selected time range")
     write_json(outdir / "summary.json", summary)
@@ -287,6 +469,36 @@ def _replayed_duration(bag: Any, start: float | None, end: float | None) -> floa
     s = max(0.0, start or 0.0)
     e = min(bag.duration, end if end is not None else bag.duration)
     return max(0.0, e - s)
+
+
+class FrameBoundaryInterrupts:
+    """Ctrl-C during a replay stops it between two frames (KeyboardInterrupt from ``check()``).
+
+    Raised at once, the KeyboardInterrupt may land inside an NMPC solve, where casadi catches
+    it, reports an interrupted solve and the replay goes on with a failed frame. A second
+    Ctrl-C raises at once. Only in the main thread, and only over Python's default handler."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+
+    def __enter__(self) -> FrameBoundaryInterrupts:
+        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._on_sigint)
+        return self
+
+    def _on_sigint(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def check(self) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
 
 
 class _NullWriter:
@@ -344,12 +556,12 @@ def collect_bags(inputs: list[Path]) -> list[Path]:
 
 
 def _replay_job(path: str, outdir: str, cfg: Config, start: float | None, end: float | None,
-                timings: bool, mcap: bool) -> tuple[str, dict[str, Any] | None, str | None]:
+                timings: bool, mcap: bool, pipeline: bool | None) -> tuple[str, dict[str, Any] | None, str | None]:
     from rowbag.errors import RowbagError
 
     try:
         s = replay_bag(Path(path), Path(outdir), cfg, start=start, end=end,
-                       timings=timings, mcap=mcap, progress=False)
+                       timings=timings, mcap=mcap, progress=False, pipeline=pipeline)
         return path, s, None
     except RowbagError as exc:
         return path, None, str(exc).splitlines()[0]
@@ -363,7 +575,8 @@ def replay_many(bags: list[Path], outdir: Path, cfg: Config, *, jobs: int = 0, s
     Returns (bag, summary or None, error or None) in input order."""
     jobs = jobs or min(len(bags), os.cpu_count() or 1)
     names = _unique_names(bags)
-    args = [(str(b), str(outdir / n), cfg, start, end, timings, mcap) for b, n in zip(bags, names)]
+    pipeline = False if jobs > 1 else None  # the bags already keep the CPUs busy
+    args = [(str(b), str(outdir / n), cfg, start, end, timings, mcap, pipeline) for b, n in zip(bags, names)]
     results: dict[str, tuple[str, dict[str, Any] | None, str | None]] = {}
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as ex:
         futures = [ex.submit(_replay_job, *a) for a in args]

@@ -219,6 +219,7 @@ class TargetDetection:
     position_odom: tuple[float, float, float]  # centroid in the odometry frame at image time
     extent: tuple[float, float, float]  # axis-aligned bounding box size (m)
     n_points: int
+    truncated: bool = False  # cut off (beyond max depth or occluded): extent is a lower bound
 
 
 @dataclass
@@ -236,5 +237,5 @@ class Target:
 class MissionEvent:
     stamp: float
     kind: str  # start, target_detected, target_reached, pause_start, pause_end, fallback_start,
-    # fallback_end, end_of_row, cancel, failure
+    # fallback_end, end_of_row, cancel, failure, target_skipped
     data: dict = field(default_factory=dict)

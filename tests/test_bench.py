@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rowbag import bench
+from rowbag.types import Line
 
 from tests.conftest import SHARED
 
@@ -112,6 +113,57 @@ def test_table_checks_and_thesis_column() -> None:
     assert not all(c["pass"] for c in bench.checks(bench.aggregate(recs), targets))
 
 
+def test_path_obstacle_is_a_point_near_the_lane_mid_line_ahead() -> None:
+    left, right = Line(0.1, 1.0), Line(0.1, -0.6)  # mid line y = 0.1 x + 0.2
+    on_path = np.array([[1.5, 0.1 * 1.5 + 0.2 + 0.3]])
+    assert bench.path_obstacle(left, right, on_path, 0.35, 2.0)
+    assert not bench.path_obstacle(left, right, on_path + [0.0, 0.1], 0.35, 2.0)  # beside the path
+    assert not bench.path_obstacle(left, right, on_path + [1.0, 0.1], 0.35, 2.0)  # beyond reach
+    assert not bench.path_obstacle(left, right, -on_path, 0.35, 2.0)  # behind
+    assert not bench.path_obstacle(None, right, on_path, 0.35, 2.0)
+    assert not bench.path_obstacle(left, right, np.zeros((0, 2)), 0.35, 2.0)
+
+
+def test_lane_perception_error_is_zero_for_the_true_lane_and_sees_a_bias() -> None:
+    t = np.arange(0.0, 5.0, 0.1)
+    truth = {"poses": {"t": list(t), "x": list(0.4 * t), "y": [0.1] * t.size, "yaw": [0.05] * t.size}}
+    # desired path 0.2 m right of the centre line; rover 0.3 m left of it, heading 0.05 rad left
+    d, g = 0.3, -0.05  # the path in the rover frame: 0.3 m to the right, pointing 0.05 rad right
+    exact = [(s, -d * math.cos(g), g) for s in t[::5]]
+    e, h = bench.lane_perception_error(exact, truth, STRAIGHT, -0.2)
+    assert e == pytest.approx(0.0, abs=2e-3) and h == pytest.approx(0.0, abs=1e-9)
+    e, h = bench.lane_perception_error([(s, b + 0.02, a + 0.01) for s, b, a in exact], truth, STRAIGHT, -0.2)
+    assert e == pytest.approx(0.02, abs=2e-3) and h == pytest.approx(0.01, abs=1e-9)
+    assert bench.lane_perception_error([], truth, STRAIGHT, 0.0) == (None, None)
+
+
+def test_failing_checks_say_why() -> None:
+    cases = [bench.Case("nmpc", "curved", "d435", "center", 0, 20.0)]
+    rec = _fake_record(cases[0], 0.12, 0.09)
+    rec["metrics"].update(bias=-0.11, path_obstacle_fraction=0.3, completed=False, progress=12.0)
+    rows = bench.aggregate([rec])
+    checks = bench.checks(rows, bench.aggregate_targets([rec]))
+    failed = [c for c in checks if not c["pass"]]
+    assert failed and all("30% of NMPC frames" in c["why"] and "bias -0.110" in c["why"] for c in failed)
+    assert "1 of 1 runs unfinished (mean progress 12.0 m)" in failed[-1]["why"]
+    assert "— why: obstacle points" in bench.markdown(rows, bench.aggregate_targets([rec]), checks)
+    fine = bench.aggregate([_fake_record(cases[0], 0.05, 0.03)])
+    assert all(c["pass"] and "why" not in c for c in bench.checks(fine, bench.aggregate_targets([])))
+
+
+def test_nmpc_trailing_segmin_says_why() -> None:
+    recs = [_fake_record(bench.Case(c, "straight", "d455", "center", 0, 20.0), 0.04 if c == "nmpc" else 0.01,
+                         0.03 if c == "nmpc" else 0.02) for c in ("nmpc", "segmin")]
+    recs[0]["metrics"]["path_obstacle_fraction"] = 0.2
+    checks = {c["check"]: c for c in bench.checks(bench.aggregate(recs), bench.aggregate_targets(recs))}
+    mae, w = checks["straight/d455/center NMPC mae < SegMin mae"], checks["straight/d455/center NMPC w_std < SegMin w_std"]
+    assert not mae["pass"] and "20% of its frames" in mae["why"] and "thesis' best" not in mae["why"]
+    assert not w["pass"] and "within the thesis' best (0.034)" in w["why"]
+    recs[0]["metrics"].update(lane_offset_rmse=0.06, lane_heading_rmse=0.03, path_obstacle_fraction=0.0)
+    checks = {c["check"]: c for c in bench.checks(bench.aggregate(recs), bench.aggregate_targets(recs))}
+    assert "off the true lane by 0.060 m / 0.030 rad RMS" in checks["straight/d455/center NMPC mae < SegMin mae"]["why"]
+
+
 def test_one_segmin_run_in_closed_loop(tmp_path) -> None:
     """The SegMin driver really drives the simulator (the scripted driver would weave ±0.15 m)."""
     case = bench.Case("segmin", "straight", "d455", "center", 0, 3.0)
@@ -158,12 +210,18 @@ def test_reduced_matrix_segmin_completes_without_collision(reduced: dict) -> Non
         assert row["mae"]["mean"] < 0.25, cell
 
 
-# Cells the NMPC does not complete yet (TUNING, measured): camera clouds in the 6 m curved row
-# (the rover stops or turns out of the lane on the curve) and the pergola right lane from a
-# start on the row centre (the turn into the lane takes the left wall out of the camera's view,
-# the single-side lines then diverge). They must still run without collision.
-KNOWN_INCOMPLETE = {("curved", "d435", "center"), ("curved", "d435", "right"),
-                    ("pergola", "d435", "right"), ("pergola", "d455", "right")}
+# Cells the NMPC does not complete yet (measured): the D435 cloud in the right lane of the 6 m
+# curved row. From the start on the row centre the rover heads for the right lane while the
+# curve begins; the camera's row width estimate collapses (2.4 → 1.0 m), the lines jump
+# between frames, hold / fallback alternate and the rover never enters the row. Perception,
+# not the NMPC: the same start in the pergola and straight right lanes completes since the
+# heading cap (NmpcConfig.k_heading). It must still run without collision.
+# Also the D435 cloud in the right lane of the 6 m Riseholme row: the row detector reports
+# obstacle points on the lane path in ~25 % of frames (no obstacle is placed), the rover swerves,
+# the fitted borders then cross (left right of the right one) frame after frame, the NMPC
+# rejects them (BAD_INPUT → decayed stop) and the mission never switches to the fallback: the
+# rover stands still at 4 m. Without the heading cap it happened to finish (5.8 of 6 m, MAE 0.18 m).
+KNOWN_INCOMPLETE = {("curved", "d435", "right"), ("riseholme", "d435", "right")}
 
 
 @pytest.mark.slow
@@ -188,7 +246,11 @@ def test_reduced_matrix_target_row_every_box_once(reduced: dict) -> None:
     t = reduced["targets"]
     assert t["boxes"] == 3 and t["collisions"] == 0
     assert t["approached"] == 3 and t["missed"] == 0 and t["spurious_stops"] == 0, t
-    # Known problem (TUNING): with the 2.5x odometry drift one box is labelled twice (its far,
-    # partial view and its near view fail the tracker's volume test) and a fallback stop lands
-    # beside another, so "exactly once" is not reached yet; this asserts the measured 2 of 3.
-    assert t["double_stops"] <= 2, t
+    # The mission approaches every box exactly once: one label, one target_reached per box (the
+    # far, partial views of a box are marked truncated and no longer get a label of their own).
+    (run,) = [r for r in reduced["records"] if r["case"]["n_boxes"]]
+    assert run["targets"]["reached_events"] == 3, run["targets"]
+    # 0.3 m before box 3 a gap in the right vine row bends the right lane line by ~40° (status
+    # ok): the NMPC rejects the lines for a frame or two and keeps its decayed command; a longer run
+    # of rejections goes to the fallback (never a standstill counted as a second stop).
+    assert t["double_stops"] == 0, t

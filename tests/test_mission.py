@@ -12,7 +12,7 @@ from rowbag.config import Config
 from rowbag.control.fallback import FallbackController
 from rowbag.pipeline import Navigator
 from rowbag.types import RowStatus
-from tests.synthetic_rgbd import BLUE, Box, FakeNmpc, FakeRowDetector, Scene, StraightRow, drive, intrinsics
+from tests.synthetic_rgbd import BLUE, GREEN, Box, FakeNmpc, FakeRowDetector, Scene, StraightRow, drive, intrinsics
 
 FRUIT = (0.6, 0.4, 0.3)
 BOX_X = (4.0, 8.0, 12.0)
@@ -237,3 +237,289 @@ def test_missions_do_not_leak_blackboard_variables():
     gc.collect()
     assert not any(k.startswith(ns + "/") for k in py_trees.blackboard.Blackboard.storage)
     assert len(py_trees.blackboard.Blackboard.storage) <= before
+
+
+# ------------------------------------------------------------------ issue 6: one stop per box under drift
+PLANT = Box((6.9, -0.9, 0.3), (0.1, 0.25, 0.6), GREEN)  # hides part of box 2 from its far views
+DRIFT = {"odom_scale": 1.03, "gyro_bias": 0.015, "image_latency": 0.1, "drop_image": lambda k, t: k % 3 == 1}
+
+
+def drift_drive(cfg=CFG):
+    """The row with a strong gyro bias (0.015 rad/s: the odometry frame turns 0.5 rad over the
+    row) and a plant in front of box 2 (its far views are partial: without truncation marks the
+    tracker labelled it twice)."""
+    nav, rows = navigator(cfg)
+    return nav, drive(nav, rows, Scene(BOXES + [PLANT]), INTR, 42.0, **DRIFT)
+
+
+@pytest.fixture(scope="module")
+def drift_run():
+    return drift_drive()
+
+
+def test_strong_drift_and_a_half_hidden_box_still_one_label_and_one_stop_per_box(drift_run):
+    nav, run = drift_run
+    assert [e.data["id"] for e in run.events if e.kind == "target_detected"] == [1, 2, 3]
+    reached = [e for e in run.events if e.kind == "target_reached"]
+    assert [e.data["id"] for e in reached] == [1, 2, 3] and kinds(run.events).count("pause_start") == 3
+    for e, box_x in zip(reached, BOX_X):
+        assert abs(run.true_poses[frame_at(run, e.stamp)].x - box_x) < 0.3
+    assert "target_skipped" not in kinds(run.events)  # the tracker alone kept one label per box
+
+
+def test_row_frame_fixed_at_the_row_start_stops_off_the_box_under_drift():
+    """The thesis' fixed row frame (row_heading_tau <= 0): by box 3 the odometry frame has turned
+    ~0.5 rad, the along-row test is skewed and the stop misses the box by more than 0.3 m."""
+    nav, run = drift_drive(CFG.replace(mission={"row_heading_tau": 0.0}))
+    reached = {e.data["id"]: e for e in run.events if e.kind == "target_reached"}
+    assert abs(run.true_poses[frame_at(run, reached[3].stamp)].x - BOX_X[2]) > 0.3
+
+
+def test_row_frame_follows_the_row_direction():
+    from rowbag.mission.approach import RowFrame, lanes_agree
+    from rowbag.mission.tree import heading_gain
+    from rowbag.types import Line
+
+    frame = RowFrame(1.0, 2.0, 0.0).follow(0.4, 0.25)
+    assert (frame.x0, frame.y0, frame.heading) == (1.0, 2.0, pytest.approx(0.1))
+    assert RowFrame(0.0, 0.0, 3.1).follow(-3.1, 0.5).heading == pytest.approx(math.pi)  # short arc
+    assert heading_gain(0.1, 2.0) == pytest.approx(1 - math.exp(-0.05)) and heading_gain(0.1, 0.0) == 0.0
+    assert lanes_agree(Line(0.02, 1.0), Line(-0.03, -1.0), 5.0) and not lanes_agree(Line(0.0, 1.0), Line(-0.2, -1.0), 5.0)
+
+
+def test_target_where_the_rover_already_stopped_is_not_approached_again():
+    """Tree only: two labels 0.2 m apart along the row (one box labelled twice, or two boxes
+    facing each other): one approach and one pause, the second label is skipped."""
+    from rowbag.mission.events import EventLog
+    from rowbag.mission.tracker import TargetTracker
+    from rowbag.mission.tree import Mission, MissionInput
+    from rowbag.types import Line, Pose2D, RowResult, TargetDetection
+
+    tracker = TargetTracker(CFG.targets)
+    for t, (x, y) in enumerate([(2.0, 1.0), (2.2, -1.0), (4.0, 1.0)]):
+        tracker.update(TargetDetection(0.0, (x, y, 0.15), (x, y, 0.15), FRUIT, 100))
+    mission = Mission(CFG.mission, FakeNmpc(), FallbackController(CFG.fallback), tracker, EventLog())
+    ok = RowResult(0.0, RowStatus.OK, Line(0, 1.25), Line(0, -1.25), Line(0.0, 0.95), Line(0.0, -0.95), 2.5)
+    pose, dt = Pose2D(0.0, 0.0, 0.0), 1.0 / 15.0
+    for k in range(int(25.0 / dt)):
+        out = mission.tick(MissionInput(k * dt, ok, pose))
+        pose = Pose2D(pose.x + out.control.v * dt, 0.0, 0.0)
+    ev = mission.events.events
+    assert [(e.kind, e.data["id"]) for e in ev if e.kind in ("target_reached", "target_skipped")] == [
+        ("target_reached", 1), ("target_skipped", 2), ("target_reached", 3)]
+    assert next(e for e in ev if e.kind == "target_skipped").data["same_stop_as"] == 1
+    assert kinds(ev).count("pause_start") == 2 and all(t.approached for t in tracker.targets)
+
+
+# ------------------------------------------------------------------ issue 6/8: no silent standstills, no coasting into poles
+def bare_mission(cfg=CFG, nmpc=None):
+    from rowbag.mission.events import EventLog
+    from rowbag.mission.tracker import TargetTracker
+    from rowbag.mission.tree import Mission
+
+    return Mission(cfg.mission, nmpc or FakeNmpc(), FallbackController(cfg.fallback), TargetTracker(cfg.targets), EventLog())
+
+
+class RejectingNmpc(FakeNmpc):
+    """FakeNmpc that rejects lines (bad_input, the NMPC's decayed safe command) while ``reject``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.reject = False
+        self.calls = 0
+
+    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None):
+        from rowbag.types import ControlResult, SolveStatus
+
+        self.calls += 1
+        if self.reject:
+            return ControlResult(0.5 * last_cmd[0], 0.5 * last_cmd[1], SolveStatus.BAD_INPUT, source="safe")
+        return super().solve(lane_left, lane_right, obstacles, last_cmd)
+
+
+def ok_rows(stamp=0.0, left=None, right=None, status=RowStatus.OK):
+    from rowbag.types import Line, RowResult
+
+    left, right = left or Line(0.0, 1.25), right or Line(0.0, -1.25)
+    return RowResult(stamp, status, left, right, Line(left.a, left.b - 0.3), Line(right.a, right.b + 0.3), 2.5)
+
+
+def crossed_rows(stamp=0.0):
+    """Status ok, but the 'left' lane line lies right of the right one: the NMPC rejects them."""
+    from rowbag.types import Line
+
+    return ok_rows(stamp, Line(0.0, 0.4), Line(0.0, 0.9))
+
+
+def test_single_bad_input_frame_keeps_the_nmpc_safe_command_without_fallback():
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Pose2D, SolveStatus
+
+    nmpc = RejectingNmpc()
+    mission = bare_mission(nmpc=nmpc)
+    outs = []
+    for k, reject in enumerate([False, True, False, False]):
+        nmpc.reject = reject
+        outs.append(mission.tick(MissionInput(1.0 + 0.1 * k, ok_rows(), Pose2D(0.04 * k, 0.0, 0.0))))
+    assert [o.control.status for o in outs] == [SolveStatus.OK, SolveStatus.BAD_INPUT, SolveStatus.OK, SolveStatus.OK]
+    assert outs[1].control.v == pytest.approx(0.2) and outs[1].state == "navigating"  # decayed, not stopped
+    assert "fallback_start" not in kinds(mission.events.events) and nmpc.calls == 4  # one solve per frame
+
+
+def test_run_of_bad_input_starts_the_fallback_towards_the_last_accepted_lane_centre():
+    """Accepted lines at x = 0 (lane centre on the rover), then crossed lines whose 'centre' lies
+    0.65 m to the left: after mission.fallback_after_s of rejections the fallback takes over,
+    towards the accepted centre; accepted lines hand back to the NMPC."""
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Pose2D
+
+    nmpc = RejectingNmpc()
+    mission = bare_mission(nmpc=nmpc)
+    assert mission.tick(MissionInput(1.0, ok_rows(), Pose2D(0.0, 0.0, 0.0))).control.source == "nmpc"
+    nmpc.reject = True
+    here = Pose2D(0.3, 0.0, 0.0)
+    outs = [mission.tick(MissionInput(t, crossed_rows(t), here)) for t in (1.1, 1.2, 1.35, 1.45)]
+    assert [o.control.source for o in outs] == ["safe", "safe", "fallback", "fallback"]
+    start = mission.events.of_kind("fallback_start")[0]
+    assert start.stamp == 1.35 and start.data["trigger"] == "nmpc_bad_input" and start.data["status"] == "ok"
+    assert start.data["goal"] == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)  # not the rejected centre (0.3, 0.65)
+    assert outs[-1].control.v < 0  # reversing to the goal behind
+    nmpc.reject = False
+    back = mission.tick(MissionInput(1.55, ok_rows(), here))
+    assert back.control.source == "nmpc" and back.state == "navigating"
+    assert mission.events.of_kind("fallback_end")[-1].data["reason"] == "rows_seen"
+
+
+def test_bad_input_that_never_clears_is_a_mission_failure_not_a_standstill():
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Pose2D
+
+    nmpc = RejectingNmpc()
+    mission = bare_mission(nmpc=nmpc)
+    mission.tick(MissionInput(0.0, ok_rows(), Pose2D(0.0, 0.0, 0.0)))
+    nmpc.reject = True
+    pose, dt = Pose2D(0.0, 0.0, 0.0), 0.1
+    outs = []
+    for k in range(1, 300):
+        out = mission.tick(MissionInput(k * dt, crossed_rows(k * dt), pose))
+        outs.append(out)
+        pose = Pose2D(pose.x + out.control.v * dt * math.cos(pose.yaw), pose.y + out.control.v * dt * math.sin(pose.yaw), pose.yaw + out.control.w * dt)
+    ev = mission.events.events
+    assert kinds(ev).count("fallback_start") == 1 and kinds(ev).count("failure") == 1
+    failure = mission.events.of_kind("failure")[0]
+    assert failure.data["reason"] == "rows still unusable after the fallback manoeuvre"
+    assert failure.stamp <= 0.2 + CFG.fallback.timeout + CFG.mission.recovery_wait_s + 0.2
+    assert outs[-1].state == "failed" and mission.finished and outs[-1].control.v == 0.0
+
+
+def test_bad_input_alternating_with_misaligned_rows_still_reaches_the_fallback():
+    """One run: a misaligned frame does not restart the count of frames without drivable lines."""
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Pose2D, RowResult
+
+    nmpc = RejectingNmpc()
+    mission = bare_mission(nmpc=nmpc)
+    mission.tick(MissionInput(0.0, ok_rows(), Pose2D(0.0, 0.0, 0.0)))
+    nmpc.reject = True
+    rows = [crossed_rows(), RowResult(0.0, RowStatus.MISALIGNED)] * 3
+    outs = [mission.tick(MissionInput(0.1 * (k + 1), r, Pose2D(0.0, 0.0, 0.0))) for k, r in enumerate(rows)]
+    assert "fallback" in [o.control.source for o in outs]
+
+
+def test_coast_command_follows_the_row_heading_with_a_bounded_yaw_rate():
+    from rowbag.mission.approach import coast_command
+
+    assert coast_command(0.4, -0.1, 0.0, 1.0, 0.3, 0.35) == pytest.approx((0.4, 0.1))
+    assert coast_command(0.4, -0.37, 0.0, 1.0, 0.3, 0.35) == pytest.approx((0.0, 0.3))  # turn first
+    assert coast_command(0.4, 3.1, -3.1, 1.0, 0.3, 0.35) == pytest.approx((0.4, 2 * math.pi - 6.2))  # short arc
+    assert coast_command(0.4, 0.0, 0.0, 1.0, 0.3, 0.35) == (0.4, 0.0)
+
+
+def test_coasting_after_a_swerve_turns_back_to_the_row_instead_of_driving_on():
+    """Rows drop out while the rover points 0.37 rad (21°) right of the row: it turns back to the
+    row direction (bounded yaw rate) before coasting on, never straight on at its own heading."""
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Pose2D, RowResult
+
+    mission = bare_mission()
+    mission.tick(MissionInput(0.0, ok_rows(), Pose2D(0.0, 0.0, 0.0)))
+    cfg = CFG.mission
+    out = mission.tick(MissionInput(0.1, RowResult(0.1, RowStatus.EMPTY), Pose2D(0.04, 0.0, -0.37)))
+    assert out.control.source == "coast" and out.control.v == 0.0 and out.control.w == pytest.approx(cfg.coast_w_max)
+    out = mission.tick(MissionInput(0.2, RowResult(0.2, RowStatus.EMPTY), Pose2D(0.04, 0.0, -0.1)))
+    assert out.control.v == pytest.approx(0.4) and out.control.w == pytest.approx(cfg.coast_k_heading * 0.1)
+
+
+def test_one_sided_lines_do_not_turn_the_row_frame():
+    """one_side lines share one slope (they always 'agree'): a wrong border must not drag the
+    frame, and with it the heading check, round with the rover."""
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Line, Pose2D
+
+    mission = bare_mission()
+    mission.tick(MissionInput(0.0, ok_rows(), Pose2D(0.0, 0.0, 0.0)))
+    skew = ok_rows(left=Line(0.4, 1.25), right=Line(0.4, -1.25), status=RowStatus.ONE_SIDE)
+    for k in range(1, 40):
+        mission.tick(MissionInput(0.1 * k, skew, Pose2D(0.0, 0.0, 0.0)))
+    assert mission.mem.row_frame.heading == 0.0
+
+
+def test_row_frame_turns_at_most_at_the_configured_rate():
+    from rowbag.mission.approach import RowFrame
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Line, Pose2D
+
+    assert RowFrame(0.0, 0.0, 0.0).follow(1.0, 0.5, 0.01).heading == pytest.approx(0.01)
+    mission = bare_mission(CFG.replace(mission={"row_heading_tau": 0.1}))
+    mission.tick(MissionInput(0.0, ok_rows(), Pose2D(0.0, 0.0, 0.0)))
+    turned = ok_rows(left=Line(0.2, 1.25), right=Line(0.2, -1.25))  # agree, both borders seen
+    for k in range(1, 11):
+        mission.tick(MissionInput(0.1 * k, turned, Pose2D(0.0, 0.0, 0.0)))
+    assert mission.mem.row_frame.heading == pytest.approx(CFG.mission.row_heading_max_rate * 1.0)
+
+
+def test_fallback_goal_takes_the_row_heading_and_ignores_lines_far_off_the_row():
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Line, Pose2D, RowResult
+
+    mission = bare_mission()
+    mission.tick(MissionInput(0.0, ok_rows(), Pose2D(0.0, 0.0, 0.0)))
+    # accepted lines, rover 0.2 rad left of the row and 0.1 m left of the centre: goal on the
+    # lane centre, with the row frame's heading (not the lines' own)
+    tilted = ok_rows(left=Line(-0.15, 1.15), right=Line(-0.15, -1.35))
+    mission.tick(MissionInput(0.1, tilted, Pose2D(0.5, 0.1, 0.2)))
+    goal = mission.mem.last_good_goal
+    assert goal.yaw == mission.mem.row_frame.heading and abs(goal.y) < 0.05
+    # lines 40° off the row (rover 0.2 rad right, lines +0.5 rad): not a goal
+    skew = ok_rows(left=Line(0.55, 1.25), right=Line(0.55, -1.25))
+    mission.tick(MissionInput(0.2, skew, Pose2D(0.6, 0.0, 0.2)))
+    assert mission.mem.last_good_goal == goal
+    mission.tick(MissionInput(0.3, RowResult(0.3, RowStatus.MISALIGNED), Pose2D(0.6, 0.0, 0.2)))
+    out = mission.tick(MissionInput(0.5, RowResult(0.5, RowStatus.MISALIGNED), Pose2D(0.6, 0.0, 0.2)))
+    assert out.control.source == "fallback"
+    assert mission.events.of_kind("fallback_start")[0].data["goal"] == pytest.approx([goal.x, goal.y, goal.yaw], abs=1e-6)
+
+
+def test_fallback_hands_back_only_once_the_rover_faces_along_the_row_again():
+    """Hysteresis: after a heading fallback (beyond max_heading_error_deg) the NMPC takes over
+    again only within resume_heading_error_deg, not at the edge of the limit."""
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Pose2D
+
+    mission = bare_mission()
+    mission.tick(MissionInput(0.0, ok_rows(), Pose2D(0.0, 0.0, 0.0)))
+    cfg = CFG.mission
+    over, between, near = (math.radians(d) for d in (cfg.max_heading_error_deg + 5, (cfg.max_heading_error_deg + cfg.resume_heading_error_deg) / 2, cfg.resume_heading_error_deg - 5))
+    seq = [(0.1, over), (0.2, over), (0.35, over), (0.45, between), (0.55, between), (0.65, near)]
+    outs = [mission.tick(MissionInput(t, ok_rows(), Pose2D(0.0, 0.0, yaw))) for t, yaw in seq]
+    assert [o.control.source for o in outs] == ["hold", "hold", "fallback", "fallback", "fallback", "nmpc"]
+    # without a fallback running, the wide limit applies
+    assert mission.tick(MissionInput(0.75, ok_rows(), Pose2D(0.0, 0.0, between))).control.source == "nmpc"
+
+
+@pytest.mark.parametrize("change", [{"coast_w_max": -0.1}, {"resume_heading_error_deg": 200.0}, {"row_heading_max_rate": -1.0}])
+def test_out_of_range_mission_parameters_are_config_errors(change):
+    from rowbag.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="mission."):
+        bare_mission(CFG.replace(mission=change))

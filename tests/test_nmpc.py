@@ -8,6 +8,7 @@ import pytest
 from rowbag.config import NmpcConfig
 from rowbag.control import objective as obj
 from rowbag.control.nmpc import NmpcController, weights_of
+from rowbag.errors import ConfigError
 from rowbag.control.unicycle import IDENTITY_STATE, simulate
 from rowbag.types import ControlResult, Line, SolveStatus
 
@@ -57,6 +58,36 @@ def test_half_metre_offset_converges(ctrl):
 def test_right_lane_converges_to_right_lane_centre(ctrl):
     log = run(_fresh(ctrl), straight_lane(WIDTH), pose0=(0.0, 0.0, 0.0), steps=50, dt=CFG.dt, lane="right")
     assert log.xyyaw[-1, 1] == pytest.approx(-WIDTH / 4, abs=0.05)
+
+
+def test_heading_cap_cost_is_flat_below_the_cap_and_steep_above() -> None:
+    cap = 0.45
+    lane = obj.Lanes(0.3, 1.0, 0.3, -1.0)  # lanes heading atan(0.3) in the rover frame
+
+    def cost(rel):
+        th = math.atan(0.3) + rel
+        return obj.heading_cap_cost(math.cos(th / 2), math.sin(th / 2), lane, cap)
+
+    assert cost(0.0) == pytest.approx(0.0, abs=1e-12)
+    assert cost(cap) == pytest.approx(1.0) and cost(-cap) == pytest.approx(1.0)
+    assert cost(cap / 2) < 0.01 and cost(1.5 * cap) > 10
+
+
+def test_right_lane_change_in_a_wide_row_keeps_the_heading_cap(ctrl):
+    """From the row centre into the right lane of a 3 m lane: without the cap the NMPC turns
+    ~0.5 rad into the lane (a camera then loses the far wall); with it it stays near the cap
+    (0.45 rad) and still converges."""
+    log = run(_fresh(ctrl), straight_lane(3.0), pose0=(0.0, 0.0, 0.0), steps=60, dt=CFG.dt, lane="right")
+    p = log.xyyaw
+    assert np.abs(p[:, 2]).max() < CFG.heading_cap
+    assert p[-1, 1] == pytest.approx(-0.75, abs=0.03)
+    free = NmpcController(NmpcConfig(k_heading=0.0))
+    assert np.abs(run(free, straight_lane(3.0), pose0=(0.0, 0.0, 0.0), steps=30, dt=CFG.dt, lane="right").xyyaw[:, 2]).max() > 0.5
+
+
+def test_heading_cap_out_of_range_is_a_config_error():
+    with pytest.raises(ConfigError, match="heading_cap"):
+        NmpcController(NmpcConfig(heading_cap=0.0))
 
 
 @pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
@@ -239,3 +270,42 @@ def test_solve_from_own_solution_reproduces_its_objective(ctrl):
     again = ctrl.solve_from(*_box_lane(), box, (0.3, 0.0), r.controls)
     assert again.status is SolveStatus.OK
     assert again.objective == pytest.approx(r.objective, rel=1e-4)
+
+
+# ------------------------------------------------------------------ obstacle memory
+
+
+def test_obstacle_memory_keeps_unseen_points_in_the_odometry_frame():
+    from rowbag.control.nmpc import ObstacleMemory
+    from rowbag.types import Pose2D
+
+    mem = ObstacleMemory(cell=0.05, reach=2.0, behind=0.35)
+    seen = mem.update(np.array([[1.0, 0.0], [1.0, 0.01]]), Pose2D(0.0, 0.0, 0.0))
+    assert len(seen) == 1  # the two points share a 5 cm cell
+    # the rover moved 0.5 m and turned 90 deg left; the sensor sees nothing now
+    now = mem.update(np.zeros((0, 2)), Pose2D(0.5, 0.0, math.pi / 2))
+    assert now == pytest.approx(np.array([[0.0, -0.5]]), abs=0.03)  # on the rover's right
+    assert mem.free_distance(Pose2D(0.5, 0.0, 0.0), 0.35) == pytest.approx(0.5 - 0.35, abs=0.03)
+    assert mem.free_distance(Pose2D(0.5, 0.0, math.pi), 0.35) == math.inf  # behind: nothing ahead
+    assert len(mem.update(np.zeros((0, 2)), Pose2D(1.5, 0.0, 0.0))) == 0  # passed (x < -R): dropped
+
+
+def test_solve_with_pose_avoids_a_box_the_sensor_no_longer_sees():
+    from rowbag.types import Pose2D
+
+    ctrl = NmpcController(CFG)
+    left, right = Line(0.0, WIDTH / 2), Line(0.0, -WIDTH / 2)
+    g = np.linspace(-0.25, 0.25, 11)
+    box = np.array([(1.0 + dx, dy) for dx in g for dy in g if max(abs(dx), abs(dy)) > 0.24])
+    ctrl.solve(left, right, box, (0.4, 0.0), pose=Pose2D(0.0, 0.0, 0.0))
+    blind = ctrl.solve(left, right, np.zeros((0, 2)), (0.4, 0.0), pose=Pose2D(0.1, 0.0, 0.0))
+    path = np.asarray(blind.predicted)[:, :2] + [0.1, 0.0]  # back in the odometry frame
+    assert np.linalg.norm(path[:, None] - box[None], axis=2).min() >= CFG.obstacle_radius - 2e-3
+    ctrl.reset()  # forgets the memory: the box is gone for the NMPC
+    free = ctrl.solve(left, right, np.zeros((0, 2)), (0.4, 0.0), pose=Pose2D(0.1, 0.0, 0.0))
+    assert np.asarray(free.predicted)[-1, 0] > 1.5  # full speed straight on
+
+
+def test_negative_obstacle_memory_cell_is_a_config_error():
+    with pytest.raises(ConfigError, match="obstacle_memory_cell"):
+        NmpcController(NmpcConfig(obstacle_memory_cell=-0.1))

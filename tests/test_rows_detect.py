@@ -50,6 +50,37 @@ def test_borders_recovered(sensor, offset, yaw):
     assert res.n_points > 100 and res.obstacles.shape[1] == 2
 
 
+def lane_bias(got: Line, want: Line, side: str, x: float = 2.5) -> float:
+    """Signed perpendicular error of a border at ``x``, positive into the lane."""
+    d = (got.y(x) - want.y(x)) / math.sqrt(1 + want.a**2)
+    return -d if side == "left" else d
+
+
+@pytest.mark.parametrize("sensor", ["d435", "vlp16"])
+@pytest.mark.parametrize("offset,yaw", [(0.0, 0.0), (0.013, 0.0), (0.025, 0.0), (0.037, 6.0)])
+def test_lane_facing_border_has_no_geometric_bias(sensor, offset, yaw):
+    # walls exactly on (offset 0: y = ±1.25 is a voxel face), near and between voxel faces:
+    # without sensor noise the borders sit on the walls to a fraction of a millimetre, so
+    # neither the cells (centre vs edge) nor the weighted fit shift them
+    scene = vineyard(width=2.5, offset=offset, yaw_deg=yaw)
+    _, res = detect(scene, sensor, noise=0.0)
+    assert res.status is RowStatus.OK
+    assert abs(lane_bias(res.left, scene.left, "left")) < 5e-4
+    assert abs(lane_bias(res.right, scene.right, "right")) < 5e-4
+
+
+def test_range_noise_moves_the_lane_facing_border_by_a_fraction_of_sigma():
+    # with 1 cm range noise the lane-facing voxel is the front tail of the noisy points: the
+    # border moves ~7 mm (0.7 sigma) into the lane; foliage that rays penetrate pulls it the other
+    # way (see the issue 4 report), so the lane-facing rule of the seed is kept
+    biases = []
+    for offset, yaw in [(0.0, 0.0), (0.2, 4.0), (-0.15, -6.0)]:
+        scene = vineyard(width=2.5, offset=offset, yaw_deg=yaw)
+        _, res = detect(scene, "vlp16", noise=0.01)
+        biases += [lane_bias(res.left, scene.left, "left"), lane_bias(res.right, scene.right, "right")]
+    assert 0.0 < np.mean(biases) < 0.012 and np.max(np.abs(biases)) < 0.015
+
+
 def test_gappy_foliage_and_neighbour_rows():
     scene = vineyard(width=2.4, left_gaps=((1.8, 2.3), (3.6, 3.9)), right_gaps=((2.6, 3.1),))
     _, res = detect(scene, "d435")

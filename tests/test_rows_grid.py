@@ -97,6 +97,22 @@ def test_facing_border_picks_the_lane_side_point_per_grid_row():
     np.testing.assert_array_equal(borders.facing_border(xy, row, idx, borders.RIGHT), [1, 3])
 
 
+def test_facing_border_equals_a_per_row_sort_on_random_clusters():
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        n = int(rng.integers(1, 2000))
+        row = np.sort(rng.integers(0, 100, n))
+        xy = rng.normal(0.0, 1.0, (n, 2)).astype(np.float32)
+        xy[rng.random(n) < 0.1, 1] = 0.5  # ties: the earlier index wins
+        idx = np.sort(rng.choice(n, int(rng.integers(1, n + 1)), replace=False))
+        if trial % 3 == 0:
+            idx = rng.permutation(idx)  # any order of the cluster's indices
+        for side, sign in ((borders.LEFT, 1.0), (borders.RIGHT, -1.0)):
+            order = np.lexsort((np.arange(idx.size), sign * xy[idx, 1], row[idx]))  # row, y, position
+            first = np.r_[True, row[idx][order][1:] != row[idx][order][:-1]]
+            np.testing.assert_array_equal(borders.facing_border(xy, row, idx, side), idx[order[first]])
+
+
 def _assign(xy, memory=None):
     """Run grid + borders on 2-D points the way RowDetector does."""
     i = np.floor((xy[:, 0] - ORIGIN[0]) / RES).astype(np.int64)

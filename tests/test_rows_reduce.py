@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from rowbag.config import RowsConfig
 from rowbag.o3d import o3d
@@ -89,3 +90,91 @@ def test_empty_rule():
     assert reduce.is_empty(10, 100, cfg)  # below min_points
     assert reduce.is_empty(40, 1000, cfg)  # below 5 %
     assert not reduce.is_empty(60, 1000, cfg)
+
+
+def _reference_voxelise(xyz: np.ndarray, t: np.ndarray, scale: float, box: reduce.VoxelBox):
+    """Straightforward voxeliser: floor of the same voxel coordinates, ``np.unique`` rows,
+    float64 means; (box index, centroids, reference count) of the whole finite cloud."""
+    q = reduce.voxel_units(xyz, t, scale, box).reshape(-1, 3).astype(np.float64)
+    q = q[np.isfinite(q).all(axis=1)]
+    cells, inverse = np.unique(np.floor(q), axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    counts = np.bincount(inverse, minlength=len(cells))
+    sums = np.stack([np.bincount(inverse, q[:, k], minlength=len(cells)) for k in range(3)], axis=1)
+    centroids = (sums / counts[:, None] - reduce._OFFSET) * box.resolution + np.array(box.origin)
+    rel = cells - reduce._OFFSET
+    inside = ((rel >= 0) & (rel < np.array(box.shape))).all(axis=1)
+    index = np.ravel_multi_index(rel[inside].astype(np.int64).T, box.shape)
+    order = np.argsort(index)
+    return index[order], centroids[inside][order], len(cells)
+
+
+def _random_cloud(seed: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Points in and around the box, on voxel faces, far beyond the packed range, NaN and inf
+    (every third seed: only points near the box, the one-pass case)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(0, 3000))
+    box = rng.uniform([-1.0, -5.0, -0.5], [6.0, 5.0, 2.5], (n, 3))
+    faces = rng.integers([-5, -90, -5], [110, 90, 40], (n // 4, 3)) * 0.05 + [0.0, -4.0, 0.2]  # on faces
+    dup = box[rng.integers(0, max(n, 1), n // 2)] if n else np.zeros((0, 3))  # many points per voxel
+    dup = dup + rng.normal(0.0, 0.004, dup.shape)
+    far = rng.choice([-1.0, 1.0], (n // 8, 3)) * rng.uniform(40.0, 3e4, (n // 8, 3))  # past ±51 m / ±12.8 m
+    edge = np.array([[-51.2, 0.0, 0.5], [-51.21, 0.0, 0.5], [-51.19, 0.0, 0.5], [0.1, 0.1, -12.6], [0.1, 0.1, 13.5]])
+    bad = rng.uniform(-3.0, 3.0, (n // 10, 3))
+    bad[rng.random(bad.shape) < 0.4] = np.nan
+    bad[rng.random(bad.shape) < 0.2] = np.inf
+    bad[rng.random(bad.shape) < 0.1] = 1e30
+    pts = np.vstack([box, faces, dup] if seed % 3 == 2 else [box, faces, dup, far, edge, bad])  # all near / not
+    pts = pts[rng.permutation(len(pts))]
+    t = np.eye(4)
+    if seed % 2:  # a rotated, translated sensor in millimetres
+        a = rng.uniform(-0.3, 0.3)
+        t[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        t[:3, 3] = rng.uniform(-0.5, 0.5, 3)
+        return (pts * 1000.0).astype(np.float32), t, 0.001
+    return pts.astype(np.float32), t, 1.0
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_voxelise_equals_a_straightforward_reference(seed, monkeypatch):
+    if seed % 4 == 3:  # many chunks, the last one partial
+        monkeypatch.setattr(reduce, "_CHUNK", 64)
+    xyz, t, scale = _random_cloud(seed)
+    vox = reduce.voxelise(xyz, t, scale, BOX, with_z=True)
+    index, centroids, n_reference = _reference_voxelise(xyz, t, scale, BOX)
+    assert vox.n_reference == n_reference
+    np.testing.assert_array_equal(vox.index, index)
+    assert vox.index.dtype == np.int64 and vox.xy.dtype == np.float32 and vox.z.dtype == np.float32
+    np.testing.assert_allclose(np.column_stack([vox.xy, vox.z]), centroids, rtol=0, atol=2e-6)
+    again = reduce.voxelise(xyz, t, scale, BOX)  # deterministic, z only on request
+    assert again.z is None and again.xy.tobytes() == vox.xy.tobytes()
+
+
+def test_voxelise_empty_and_all_invalid_clouds():
+    for pts in (np.zeros((0, 3), np.float32), np.full((5, 3), np.nan, np.float32)):
+        vox = reduce.voxelise(pts, np.eye(4), 1.0, BOX, with_z=True)
+        assert vox.index.size == 0 and vox.xy.shape == (0, 2) and vox.z.shape == (0,) and vox.n_reference == 0
+
+
+def test_box_larger_than_the_packed_block_is_refused():
+    with pytest.raises(ValueError, match="at most 1024 x 1024 x 256"):
+        reduce.VoxelBox.from_config(RowsConfig(voxel_size=0.005))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_lattice_statistic_is_the_26_neighbour_count(seed):
+    rng = np.random.default_rng(seed)
+    nx, ny, nz = BOX.shape
+    dense = rng.integers([0, 0, 0], [20, 30, 12], (2500, 3))  # a half-filled block at the corner
+    dense = np.ravel_multi_index(dense.T, BOX.shape)
+    lone = rng.integers(0, nx * ny * nz, 200)
+    index = np.unique(np.r_[dense, lone, nx * ny * nz - 1, nz - 1])  # other corners of the box too
+    occ = np.zeros((nx + 2, ny + 2, nz + 2), int)
+    cells = np.column_stack(np.unravel_index(index, BOX.shape)) + 1
+    occ[tuple(cells.T)] = 1
+    offsets = np.array(list(np.ndindex(3, 3, 3))) - 1
+    count = sum(occ[tuple((cells + d).T)] for d in offsets)  # the voxel itself and its 26 neighbours
+    spacing = 1.0 / np.sqrt(count.astype(np.float32))
+    want = spacing <= spacing.mean() + 1.0 * spacing.std()
+    assert 0 < want.sum() < want.size
+    np.testing.assert_array_equal(reduce.lattice_inliers(index, BOX, 1.0), want)

@@ -136,3 +136,41 @@ def test_extrapolation_and_gaps():
     turn = OdomBuffer()
     turn.add(odom(0.0, 0.0, v=1.0, w=math.pi))  # half a circle of radius 1/pi in 1 s
     assert turn.pose_at(1.0, max_gap=1.0).y == pytest.approx(2 / math.pi)
+
+
+# ------------------------------------------------------------------ truncated views
+
+
+def test_box_in_open_view_is_whole_although_the_ground_in_front_is_nearer():
+    det = detect([Box((3.0, 1.0, 0.15), FRUIT)])
+    assert det is not None and not det.truncated
+
+
+def test_box_partly_hidden_by_a_nearer_plant_is_truncated():
+    plant = Box((2.3, 0.85, 0.3), (0.15, 0.25, 0.6), GREEN)  # in front of the box's right half
+    whole = detect([Box((3.0, 1.0, 0.15), FRUIT)])
+    det = detect([Box((3.0, 1.0, 0.15), FRUIT), plant])
+    assert det is not None and det.truncated
+    assert det.extent[1] < whole.extent[1] - 0.08  # the hidden part is missing from the extent
+
+
+def test_surface_behind_the_box_does_not_truncate_it():
+    wall = Box((3.6, 1.0, 0.4), (0.1, 1.5, 0.8), GREEN)  # a canopy wall behind the box
+    det = detect([Box((3.0, 1.0, 0.15), FRUIT), wall])
+    assert det is not None and not det.truncated
+
+
+def test_box_reaching_the_depth_limit_is_truncated():
+    box = [Box((2.6, 1.0, 0.15), FRUIT)]  # its inner side face spans 2.0-2.6 m from the camera
+    cut = detect(box, cfg=TargetsConfig(min_pixels=20, max_depth=2.4))
+    whole = detect(box, cfg=TargetsConfig(min_pixels=20, max_depth=3.5))
+    assert cut.truncated and not whole.truncated
+    assert cut.extent[0] < whole.extent[0] - 0.1
+
+
+@pytest.mark.parametrize("bad", [{"occlusion_margin": 0.0}, {"occlusion_ring_px": 0}, {"occlusion_min_pixels": 0}])
+def test_bad_occlusion_config_is_a_config_error(bad):
+    from rowbag.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="targets.occlusion"):
+        TargetDetector(TargetsConfig(**bad))

@@ -43,6 +43,8 @@ def register(app: typer.Typer) -> None:
         gps_topic: GpsTopicOption = None,
         no_mcap: bool = typer.Option(False, "--no-mcap", help="Do not write replay.mcap."),
         no_timings: bool = typer.Option(False, "--no-timings", help="Leave frames.csv timing columns empty (byte-identical files)."),
+        pipeline: str = typer.Option(None, "--pipeline", metavar="auto|on|off",
+                                     help="Read and reduce clouds ahead in worker processes (replay.pipeline; outputs identical)."),
     ) -> None:
         """Replay bags in open loop (rows → NMPC → mission): frames.csv, events.jsonl, summary.json, replay.mcap."""
         from rowbag.replay import collect_bags, replay_bag, replay_many
@@ -50,6 +52,8 @@ def register(app: typer.Typer) -> None:
         check_time_range(start, end)
         cfg = apply_topic_overrides(load_config(config), cloud=cloud_topic, depth=depth_topic, rgb=rgb_topic,
                                     camera_info=camera_info_topic, odom=odom_topic, cmd_vel=cmd_vel_topic, gps=gps_topic)
+        if pipeline is not None:
+            cfg = cfg.replace(replay={"pipeline": pipeline})  # validated like the YAML key
         paths = collect_bags(list(bags))
         if len(paths) == 1 and not any(b.is_dir() and not (b / "metadata.yaml").is_file() for b in bags):
             s = replay_bag(paths[0], out, cfg, start=start, end=end, timings=not no_timings, mcap=not no_mcap)

@@ -25,9 +25,9 @@ from rowbag.errors import ConfigError
 from rowbag.control import objective as obj
 from rowbag.control.ocp import Problem, build, rollout_cost_function, weights_of
 from rowbag.control.unicycle import NX, rk4_function, states_to_poses, to_frame_of
-from rowbag.types import ControlResult, Line, SolveStatus
+from rowbag.types import ControlResult, Line, Pose2D, SolveStatus
 
-__all__ = ["NmpcController", "plan_class", "safe_command", "weights_of", "reach_radius"]
+__all__ = ["NmpcController", "ObstacleMemory", "plan_class", "safe_command", "weights_of", "reach_radius"]
 
 DUMMY_OBSTACLE = (30.0, 30.0)  # padding slot: far (never active) but well scaled for the solver
 _OK_STATUSES = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
@@ -167,8 +167,51 @@ def detour_controls(cfg: NmpcConfig, lanes: obj.Lanes, points: np.ndarray, side:
     return out
 
 
+class ObstacleMemory:
+    """Obstacle points kept in the odometry frame across frames (NmpcConfig.obstacle_memory_cell).
+
+    ``update(points (M, 2) rover frame, pose) -> (K, 2)`` rover frame: this frame's points plus
+    the remembered ones, one per grid cell (this frame's first), dropping those behind the rover
+    (x < -``behind``) or farther than ``reach``. Static world assumed: a point that moved away
+    stays until passed or out of reach (a clean stop in front of it, never a collision)."""
+
+    def __init__(self, cell: float, reach: float, behind: float):
+        self.cell, self.reach, self.behind = cell, reach, behind
+        self._world = np.zeros((0, 2))
+
+    def clear(self) -> None:
+        self._world = np.zeros((0, 2))
+
+    def update(self, points: np.ndarray, pose: Pose2D) -> np.ndarray:
+        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        rot = np.array([[c, -s], [s, c]])  # rover -> odometry
+        origin = np.array([pose.x, pose.y])
+        world = np.vstack([np.asarray(points, float).reshape(-1, 2) @ rot.T + origin, self._world])
+        local = (world - origin) @ rot
+        keep = (local[:, 0] >= -self.behind) & (np.hypot(local[:, 0], local[:, 1]) <= self.reach)
+        world, local = world[keep], local[keep]
+        _, first = np.unique(np.floor(world / self.cell).astype(np.int64), axis=0, return_index=True)
+        first = np.sort(first)  # this frame's points first, then memory in insertion order
+        self._world = world[first]
+        return local[first]
+
+    def free_distance(self, pose: Pose2D, radius: float) -> float:
+        """How far the rover at ``pose`` can drive straight ahead before a remembered point comes
+        within ``radius`` of base_link (inf: none; 0: one is already that close)."""
+        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        local = (self._world - np.array([pose.x, pose.y])) @ np.array([[c, -s], [s, c]])
+        if len(local) and (np.hypot(local[:, 0], local[:, 1]) < radius).any():
+            return 0.0
+        ahead = local[(local[:, 0] > 0) & (np.abs(local[:, 1]) < radius)]
+        if len(ahead) == 0:
+            return math.inf
+        return max(float(np.min(ahead[:, 0] - np.sqrt(radius**2 - ahead[:, 1] ** 2))), 0.0)
+
+
 class NmpcController:
-    """``solve(lane_left, lane_right, obstacles (M, 2), last_cmd (v, w)) -> ControlResult``; never raises."""
+    """``solve(lane_left, lane_right, obstacles (M, 2), last_cmd (v, w), pose=None) -> ControlResult``;
+    never raises. With ``pose`` (odometry, base_link), obstacle points are remembered
+    (ObstacleMemory) and the NMPC avoids the ones the sensor no longer sees too."""
 
     def __init__(self, cfg: NmpcConfig | None = None):
         self.cfg = cfg or NmpcConfig()
@@ -178,19 +221,27 @@ class NmpcController:
             raise ConfigError(f"config key 'nmpc.backup_solver' must be '', 'fatrop' or 'ipopt', got {self.cfg.backup_solver!r}")
         if self.cfg.failure_mode not in ("stop", "decay"):
             raise ConfigError(f"config key 'nmpc.failure_mode' must be 'stop' or 'decay', got {self.cfg.failure_mode!r}")
+        if self.cfg.k_heading < 0 or not 0 < self.cfg.heading_cap <= math.pi / 2:
+            raise ConfigError("config keys 'nmpc.k_heading' must be >= 0 and 'nmpc.heading_cap' in (0, pi/2] rad, "
+                              f"got {self.cfg.k_heading} and {self.cfg.heading_cap}")
+        if not self.cfg.obstacle_memory_cell >= 0:
+            raise ConfigError(f"config key 'nmpc.obstacle_memory_cell' must be >= 0 m, got {self.cfg.obstacle_memory_cell}")
         self._problems: dict[tuple[str, int], Problem] = {}
         self._step = rk4_function(self.cfg.dt)
-        self._rollout = rollout_cost_function(self.cfg)  # (U, lane params) -> (states, eq. 5.13)
+        # (U, lane params) -> (states, eq. 5.13), without / with obstacle points in reach
+        self._rollouts = (rollout_cost_function(self.cfg, False), rollout_cost_function(self.cfg, True))
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None] | None = None  # U, X, S, lam
         self.last_failure: str | None = None  # why the last solve returned a safe command
         self.last_attempts = 0  # solver starts used by the last solve (multi-start diagnostics)
         self._detour_cooldown = 0  # frames to skip the "slow" multi-start trigger
+        self.memory = ObstacleMemory(self.cfg.obstacle_memory_cell, reach_radius(self.cfg), self.cfg.obstacle_radius)
 
     # ------------------------------------------------------------------ public
     def reset(self) -> None:
-        """Forget the warm start (new row, after fallback, after a jump in time)."""
+        """Forget the warm start and the obstacle memory (new row, after fallback, after a jump in time)."""
         self._prev = None
         self._detour_cooldown = 0
+        self.memory.clear()
 
     def problem(self, per_step: int, solver: str | None = None) -> Problem:
         """The NLP with ``per_step`` obstacle slots per step (0: no obstacle constraints, used
@@ -210,7 +261,8 @@ class NmpcController:
             for k in sizes:
                 self.problem(k, solver)
 
-    def solve(self, lane_left: Line | None, lane_right: Line | None, obstacles=None, last_cmd=(0.0, 0.0)) -> ControlResult:
+    def solve(self, lane_left: Line | None, lane_right: Line | None, obstacles=None, last_cmd=(0.0, 0.0),
+              pose: Pose2D | None = None) -> ControlResult:
         t0 = time.perf_counter()
         obstacles = np.zeros((0, 2)) if obstacles is None else obstacles
         reason = validate_inputs(lane_left, lane_right, obstacles, last_cmd)
@@ -221,11 +273,18 @@ class NmpcController:
         try:
             pts = np.asarray(obstacles, float)
             pts = pts[:, :2] if pts.size else np.zeros((0, 2))
+            if pose is not None and self.cfg.obstacle_memory_cell > 0:
+                pts = self.memory.update(pts, pose)
             return self._solve(lane_left, lane_right, pts, (float(last_cmd[0]), float(last_cmd[1])), t0)
         except Exception as exc:  # noqa: BLE001 - contract: a solver error yields a safe command
             self._prev = None
             self.last_failure = f"solver error: {exc}".splitlines()[0]
             return self._safe(SolveStatus.FAILED, last_cmd, t0)
+
+    def free_distance(self, pose: Pose2D) -> float:
+        """How far the rover at ``pose`` can drive straight ahead before a remembered obstacle
+        point comes within R (inf: none remembered)."""
+        return self.memory.free_distance(pose, self.cfg.obstacle_radius)
 
     def solve_from(self, lane_left: Line, lane_right: Line, obstacles, last_cmd, controls: np.ndarray) -> ControlResult:
         """ONE start of the primary solver from ``controls (N, 2)`` (screening and verification as
@@ -267,7 +326,7 @@ class NmpcController:
 
     def _guess_of(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(U, X_1..X_N, S = 0) for controls ``U (2, N)`` (X: the discrete model's rollout)."""
-        X = np.asarray(self._rollout(U, np.zeros(6))[0])
+        X = np.asarray(self._rollouts[0](U, np.zeros(6))[0])
         return U, X[:, 1:], np.zeros(self.cfg.horizon)
 
     def _with_slack(self, guess, cand: np.ndarray):
@@ -283,7 +342,7 @@ class NmpcController:
         cfg, n = self.cfg, self.cfg.horizon
         out = []
         for cls, U in ((1, detour_controls(cfg, lanes, blocking, 1)), (-1, detour_controls(cfg, lanes, blocking, -1)), (0, np.zeros((2, n)))):
-            X, f = self._rollout(U, lane_p)
+            X, f = self._rollouts[1](U, lane_p)  # only called with points in reach
             X = np.asarray(X)
             score = float(f) + cfg.slack_weight * float(np.sum(_slack_needed(X[:2, 1:].T, cand, cfg.obstacle_radius)))
             out.append((score, cls, (U, X[:, 1:], np.zeros(n))))
@@ -401,7 +460,7 @@ class NmpcController:
             U = np.vstack([np.clip(U[0], cfg.v_min, cfg.v_max), np.clip(U[1], -cfg.w_max, cfg.w_max)])
             # Predicted trajectory = the discrete model driven by the returned controls (equal to
             # the multiple-shooting states at convergence; consistent even for a capped iterate).
-            states, f_u = self._rollout(U, lane_p)
+            states, f_u = self._rollouts[bool(per_step)](U, lane_p)
             states = np.asarray(states)  # (4, N+1)
             new_path = states[:2, 1:].T
             lam_dyn = np.asarray(sol["lam_g"]).ravel()[: NX * n] if prob.dual_warm_start else None

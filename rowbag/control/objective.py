@@ -7,6 +7,7 @@ solution is scored by the same formula.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 # Guards that keep the cost finite (see the functions below). They change the value by a
@@ -36,6 +37,8 @@ class Weights:
     k_lin: float
     k_ang: float
     k_travel: float
+    k_heading: float = 0.0  # weight of the heading cap (0: the thesis' objective unchanged)
+    heading_cap: float = 0.45  # rad; relative heading to the lane at which the cap term is k_heading
 
 
 def lane_cost(x, y, lanes: Lanes):
@@ -66,9 +69,26 @@ def alignment_cost(q0, q3, lanes: Lanes):
     return e * e / (c * c + ALIGNMENT_EPS)
 
 
+def heading_cap_cost(q0, q3, lanes: Lanes, cap: float):
+    """(sin(theta - theta_lane) / sin(cap))^8: ~0 below the cap (0.005 at half of it), 1 at it,
+    18 at 1.5x (cap 0.45 rad). Not in the thesis (see NmpcConfig.k_heading): a smooth soft
+    limit on the angle between the rover and the lane, so that a lane change does not turn the
+    sensor away from the walls it navigates by. sin(theta - theta_lane) = (s - a c) / sqrt(1 + a^2)
+    with c = cos(theta), s = sin(theta) (eq. 5.9), exact for any lane direction a."""
+    c = q0 * q0 - q3 * q3
+    s = 2.0 * q0 * q3
+    a = lanes.a_avg
+    r = (s - a * c) * (s - a * c) / ((1.0 + a * a) * math.sin(cap) ** 2)
+    r2 = r * r
+    return r2 * r2
+
+
 def stage_cost(xk, lanes: Lanes, w: Weights):
-    """Lagrange term l(x_k), eq. 5.16."""
-    return w.k_lane * lane_cost(xk[0], xk[1], lanes) + w.k_orientation * alignment_cost(xk[2], xk[3], lanes)
+    """Lagrange term l(x_k), eq. 5.16, plus the heading cap when k_heading > 0."""
+    cost = w.k_lane * lane_cost(xk[0], xk[1], lanes) + w.k_orientation * alignment_cost(xk[2], xk[3], lanes)
+    if w.k_heading > 0:
+        cost = cost + w.k_heading * heading_cap_cost(xk[2], xk[3], lanes, w.heading_cap)
+    return cost
 
 
 def terminal_cost(xN, lanes: Lanes, w: Weights):

@@ -34,8 +34,11 @@ N_LANE_PARAMS = 6  # a_l, b_l, a_r, b_r, v_last, w_last
 INF = np.inf
 
 
-def weights_of(cfg: NmpcConfig) -> obj.Weights:
-    return obj.Weights(cfg.k_lane, cfg.k_orientation, cfg.k_lin, cfg.k_ang, cfg.k_travel)
+def weights_of(cfg: NmpcConfig, obstacles: bool = False) -> obj.Weights:
+    """The objective's weights; ``obstacles``: for a problem with obstacle points in reach,
+    where the heading cap is off (avoidance may need to turn further, NmpcConfig.k_heading)."""
+    k_heading = 0.0 if obstacles else cfg.k_heading
+    return obj.Weights(cfg.k_lane, cfg.k_orientation, cfg.k_lin, cfg.k_ang, cfg.k_travel, k_heading, cfg.heading_cap)
 
 
 @dataclass
@@ -86,7 +89,7 @@ def _build_generic(cfg: NmpcConfig, K: int) -> Problem:
         dx = ca.repmat(Xf[0, :], K, 1) - ox
         dy = ca.repmat(Xf[1, :], K, 1) - oy
         g.append(ca.vec(cfg.obstacle_radius**2 - dx * dx - dy * dy - ca.repmat(S.T, K, 1)))
-    f = obj.objective(X, U, u_last, lanes, weights_of(cfg)) + cfg.slack_weight * ca.sum1(S)
+    f = obj.objective(X, U, u_last, lanes, weights_of(cfg, K > 0)) + cfg.slack_weight * ca.sum1(S)
     solver = ca.nlpsol("nmpc", "ipopt", {"x": z, "p": p, "f": f, "g": ca.vertcat(*g)}, _ipopt_options(cfg))
 
     def pack(U, X, S, _u_last=None):
@@ -108,7 +111,7 @@ def _ipopt_options(cfg: NmpcConfig) -> dict:
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "ipopt.max_iter": cfg.max_iter,
-        "ipopt.max_cpu_time": cfg.max_cpu_time,
+        "ipopt.max_cpu_time": cfg.max_cpu_time if cfg.max_cpu_time > 0 else 1e20,  # 0: no cap
         "ipopt.tol": cfg.tol,
         "ipopt.linear_solver": "mumps",
         "ipopt.mu_strategy": "adaptive",
@@ -127,7 +130,7 @@ _NXA, _NUA = 7, 3  # augmented state (x, y, q0, q3, s, v_prev, w_prev), control 
 
 def _build_fatrop(cfg: NmpcConfig, K: int) -> Problem:
     n = cfg.horizon
-    w = weights_of(cfg)
+    w = weights_of(cfg, K > 0)
     p, lanes, u_last, ox, oy = _params(cfg, K)
     F = rk4_function(cfg.dt)
     xs = [ca.SX.sym(f"x{k}", _NXA) for k in range(n + 1)]
@@ -208,14 +211,15 @@ def _build_fatrop(cfg: NmpcConfig, K: int) -> Problem:
 # ------------------------------------------------------------------------------ evaluation
 
 
-def rollout_cost_function(cfg: NmpcConfig) -> ca.Function:
+def rollout_cost_function(cfg: NmpcConfig, obstacles: bool = False) -> ca.Function:
     """``(U (2, N), p_lane (6,)) -> (X (4, N+1), f)``: the discrete model driven by U from
-    x_0 = (0, 0, 1, 0) and eq. 5.13 of that rollout (no slack). One casadi call instead of a
-    Python loop over steps: the per-solve bookkeeping costs ~20 us instead of ~2 ms."""
+    x_0 = (0, 0, 1, 0) and eq. 5.13 of that rollout (no slack), with the weights of the NLP
+    with (``obstacles``) or without obstacle slots. One casadi call instead of a Python loop
+    over steps: the per-solve bookkeeping costs ~20 us instead of ~2 ms."""
     n = cfg.horizon
     U = ca.SX.sym("U", NU, n)
     p = ca.SX.sym("p", N_LANE_PARAMS)
     Xf = rk4_function(cfg.dt).mapaccum("rollout", n)(ca.DM(IDENTITY_STATE), U)
     X = ca.horzcat(ca.DM(IDENTITY_STATE), Xf)
-    f = obj.objective(X, U, (p[4], p[5]), obj.Lanes(p[0], p[1], p[2], p[3]), weights_of(cfg))
+    f = obj.objective(X, U, (p[4], p[5]), obj.Lanes(p[0], p[1], p[2], p[3]), weights_of(cfg, obstacles))
     return ca.Function("rollout_cost", [U, p], [X, f], ["U", "p"], ["X", "f"])

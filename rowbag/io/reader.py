@@ -17,23 +17,34 @@ A truncated MCAP (no summary/footer, e.g. a recorder killed mid-write) is read b
 of the records that are intact, in file order (log-time order within each chunk), with a warning.
 In an indexed MCAP every chunk read is CRC-checked: a damaged chunk is skipped with a counted
 warning and reading goes on with the next. (zstd and lz4 chunks carry no checksum of their own:
-without the CRC, a flipped byte decompresses silently into wrong point coordinates.)
+without the CRC, a flipped byte decompresses silently into wrong point coordinates.) Chunks are
+read with one file read and one decompression each, and messages are views into the
+decompressed records (no per-message copy). ``McapBag.chunk_plan`` / ``chunk_messages`` and
+``merge_chunks`` expose the indexed reading order, so that other processes can read chunks
+ahead (rowbag.replay_prefetch) and yield exactly what ``messages()`` yields.
 """
 
 from __future__ import annotations
 
 import heapq
 import os
+import struct
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import lz4.frame
 import yaml
+import zstandard
+
+try:  # ISA-L's CRC-32: the same checksum as zlib's, ~10x faster (1.4 -> 0.1 ms per 4 MB chunk)
+    from isal.isal_zlib import crc32
+except ImportError:  # pragma: no cover - isal is a dependency; zlib is the fallback
+    from zlib import crc32
 from mcap.reader import SeekingReader
-from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.interfaces import MessageDefinitionFormat
@@ -184,23 +195,29 @@ class Bag(ABC):
             seen[topic] += 1
             info = self.topics[topic]
             if not decode:
-                yield BagMessage(topic, info.msgtype, log_ns / 1e9, data)
+                yield BagMessage(topic, info.msgtype, log_ns / 1e9, bytes(data))
                 continue
-            if not info.known:
-                self.warnings.warn(f"unknown:{topic}", f"cannot decode {topic} ({info.msgtype}): "
-                                   f"{self._unknown_reason(topic)}; skipped")
-                continue
-            try:
-                msg = self.decode(topic, info.msgtype, data)
-            except Exception as exc:  # noqa: BLE001 - a corrupt message is skipped and counted
-                self.warnings.warn(f"decode:{topic}", f"{topic}: a {info.msgtype} message failed to decode "
-                                   f"({type(exc).__name__}: {exc}); skipping undecodable messages")
-                continue
-            yield BagMessage(topic, info.msgtype, log_ns / 1e9, msg)
+            msg = self.decode_or_warn(topic, data, self.warnings.warn)
+            if msg is not None:
+                yield BagMessage(topic, info.msgtype, log_ns / 1e9, msg)
         if start is None and end is None:
-            self._check_counts(seen)
+            self.check_counts(seen)
 
-    def _check_counts(self, seen: dict[str, int]) -> None:
+    def decode_or_warn(self, topic: str, data: bytes | memoryview, warn: Callable[[str, str], None]) -> Any:
+        """The decoded message, or None after a counted ``warn(key, message)`` (unknown type,
+        undecodable bytes): the per-message rule of ``messages()``."""
+        info = self.topics[topic]
+        if not info.known:
+            warn(f"unknown:{topic}", f"cannot decode {topic} ({info.msgtype}): {self._unknown_reason(topic)}; skipped")
+            return None
+        try:
+            return self.decode(topic, info.msgtype, data)
+        except Exception as exc:  # noqa: BLE001 - a corrupt message is skipped and counted
+            warn(f"decode:{topic}", f"{topic}: a {info.msgtype} message failed to decode "
+                 f"({type(exc).__name__}: {exc}); skipping undecodable messages")
+            return None
+
+    def check_counts(self, seen: dict[str, int]) -> None:
         """Warn about topics that yielded fewer messages than the index lists (damaged storage)."""
         for topic, n in seen.items():
             if n < self.topics[topic].count:
@@ -230,6 +247,95 @@ class Bag(ABC):
 
 
 # ---------------------------------------------------------------------------------------- MCAP
+
+
+@dataclass(frozen=True)
+class ChunkPlan:
+    """Which MCAP chunks and messages one ``messages()`` call reads (picklable)."""
+
+    ids: frozenset[int]  # channel ids of the chosen topics
+    start_ns: int | None  # [start_ns, end_ns) log-time window
+    end_ns: int | None
+    chunks: tuple[ChunkIndex, ...]  # sorted by (message start time, file offset): the reading order
+
+
+_RECORD = struct.Struct("<BQ")  # opcode, content length
+_CHUNK = struct.Struct("<QQQII")  # start time, end time, uncompressed size, uncompressed CRC, compression length
+_MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_OP_CHUNK, _OP_MESSAGE = 0x06, 0x05
+
+
+class DamagedChunkError(ValueError):
+    """A chunk record that is truncated, fails its CRC or does not decompress."""
+
+
+def read_chunk_records(f: Any, index: ChunkIndex) -> memoryview:
+    """The decompressed, CRC-checked record area of one chunk: one read and one decompression
+    (into a fresh buffer: message views into it stay valid), no per-record copies."""
+    f.seek(index.chunk_start_offset)
+    raw = memoryview(f.read(index.chunk_length))
+    if len(raw) < _RECORD.size + _CHUNK.size:
+        raise DamagedChunkError("chunk record truncated")
+    opcode, _length = _RECORD.unpack_from(raw, 0)
+    if opcode != _OP_CHUNK:
+        raise DamagedChunkError(f"no chunk record at byte {index.chunk_start_offset} (opcode {opcode:#x})")
+    _t0, _t1, size, crc, n = _CHUNK.unpack_from(raw, _RECORD.size)
+    pos = _RECORD.size + _CHUNK.size
+    compression = bytes(raw[pos:pos + n]).decode("utf-8", "replace")
+    (n_data,) = struct.unpack_from("<Q", raw, pos + n)
+    pos += n + 8
+    data = raw[pos:pos + n_data]
+    if len(data) != n_data:
+        raise DamagedChunkError("chunk data truncated")
+    if compression == "zstd":
+        out: Any = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    elif compression == "lz4":
+        out = lz4.frame.decompress(data)
+    elif compression == "":
+        out = data
+    else:
+        raise DamagedChunkError(f"unsupported chunk compression {compression!r}")
+    if len(out) != size:
+        raise DamagedChunkError(f"chunk decompressed to {len(out)} bytes, its header says {size}")
+    if crc != 0 and (actual := crc32(out)) != crc:  # zstd / lz4 frames as written carry no checksum of their own
+        raise DamagedChunkError(f"crc validation failed in Chunk, expected: {crc}, calculated: {actual}")
+    return memoryview(out)
+
+
+def chunk_message_records(records: memoryview) -> list[tuple[int, int, memoryview]]:
+    """(channel id, log time ns, message bytes as a view) of the Message records, in file order."""
+    out, pos, end = [], 0, len(records)
+    while pos < end:
+        if pos + _RECORD.size > end:
+            raise DamagedChunkError("record header overruns the chunk")
+        opcode, length = _RECORD.unpack_from(records, pos)
+        pos += _RECORD.size
+        if pos + length > end:
+            raise DamagedChunkError("record overruns the chunk")
+        if opcode == _OP_MESSAGE:
+            if length < _MESSAGE.size:
+                raise DamagedChunkError("message record too short")
+            channel, _seq, log_time, _pub = _MESSAGE.unpack_from(records, pos)
+            out.append((channel, log_time, records[pos + _MESSAGE.size:pos + length]))
+        pos += length
+    return out
+
+
+def merge_chunks(chunks: Iterable[ChunkIndex], load: Callable[[ChunkIndex], list[tuple[int, Any]]]) -> Iterator[Any]:
+    """Items of all chunks in log-time order (ties: file order), by a heap merge that holds at
+    most the chunks overlapping in time. ``load(chunk)`` gives the chunk's (log time, item) in
+    file order; it is called in the order of ``ChunkPlan.chunks`` (so it may be prefetched)."""
+    heap: list[tuple[int, int, int, Any]] = [(ci.message_start_time, ci.chunk_start_offset, -1, ci) for ci in chunks]
+    heapq.heapify(heap)
+    while heap:
+        _t, offset, i, item = heapq.heappop(heap)
+        if i >= 0:
+            yield item
+            continue
+        for j, (log_time, value) in enumerate(load(item)):
+            heapq.heappush(heap, (log_time, offset, j, value))
+
+
 
 
 class McapBag(Bag):
@@ -339,10 +445,11 @@ class McapBag(Bag):
                 yield rec
 
     def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes]]:
-        wanted = set(topics)
         if not self._linear:
-            yield from self._indexed(wanted, start_ns, end_ns)
+            plan = self._plan(topics, start_ns, end_ns)
+            yield from merge_chunks(plan.chunks, lambda ci: self.chunk_messages(ci, plan, self.warnings.warn))
             return
+        wanted = set(topics)
         for rec in self._linear_records():
             if not isinstance(rec, Message) or rec.channel_id not in self._channels:
                 continue
@@ -350,36 +457,41 @@ class McapBag(Bag):
             if topic in wanted and (start_ns is None or rec.log_time >= start_ns) and (end_ns is None or rec.log_time < end_ns):
                 yield topic, rec.log_time, rec.data
 
-    def _indexed(self, wanted: set[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes]]:
-        """Messages of the indexed chunks in log-time order (ties: file order), by a heap merge
-        that holds at most the chunks overlapping in time; damaged chunks are skipped."""
-        ids = {cid for cid, ch in self._channels.items() if ch.topic in wanted}
-        heap: list[tuple[int, int, int, Any]] = []  # (log time, chunk offset, index in chunk or -1, record)
-        for ci in self._chunk_indexes:
-            if (start_ns is not None and ci.message_end_time < start_ns) or (end_ns is not None and ci.message_start_time >= end_ns):
-                continue
-            if ci.message_index_offsets and ids.isdisjoint(ci.message_index_offsets):
-                continue
-            heap.append((ci.message_start_time, ci.chunk_start_offset, -1, ci))
-        heapq.heapify(heap)
-        while heap:
-            _t, offset, _i, item = heapq.heappop(heap)
-            if isinstance(item, Message):
-                yield self._channels[item.channel_id].topic, item.log_time, item.data
-                continue
-            for i, rec in enumerate(self._chunk_records(item)):
-                if (isinstance(rec, Message) and rec.channel_id in ids and (start_ns is None or rec.log_time >= start_ns)
-                        and (end_ns is None or rec.log_time < end_ns)):
-                    heapq.heappush(heap, (rec.log_time, offset, i, rec))
+    @property
+    def indexed(self) -> bool:
+        """Chunk indexes are available (False: truncated / unindexed file, read by a linear scan)."""
+        return not self._linear
 
-    def _chunk_records(self, index: ChunkIndex) -> list[Any]:
-        """The records of one chunk, CRC-checked; [] with a counted warning when it is damaged."""
+    def chunk_plan(self, topics: Iterable[str] | None = None, start: float | None = None,
+                   end: float | None = None) -> ChunkPlan:
+        """The chunks ``messages(topics, start, end)`` reads, in the order it reads them (indexed files)."""
+        if self._linear:
+            raise ValueError(f"{self.path} has no chunk index")
+        s, e = self._time_range(start, end)
+        return self._plan(self._select(topics), s, e)
+
+    def _plan(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> ChunkPlan:
+        ids = frozenset(cid for cid, ch in self._channels.items() if ch.topic in topics)
+        chunks = sorted(
+            (ci for ci in self._chunk_indexes
+             if not ((start_ns is not None and ci.message_end_time < start_ns) or (end_ns is not None and ci.message_start_time >= end_ns))
+             and not (ci.message_index_offsets and ids.isdisjoint(ci.message_index_offsets))),
+            key=lambda ci: (ci.message_start_time, ci.chunk_start_offset))
+        return ChunkPlan(ids, start_ns, end_ns, tuple(chunks))
+
+    def chunk_messages(self, index: ChunkIndex, plan: ChunkPlan,
+                       warn: Callable[[str, str], None]) -> list[tuple[int, tuple[str, int, memoryview]]]:
+        """(log time, (topic, log time, bytes)) of the planned messages of one chunk, in file
+        order; [] after a counted ``warn`` when the chunk is damaged. The bytes are views into
+        the chunk's decompressed records (no copy per message)."""
+        ids, s, e = plan.ids, plan.start_ns, plan.end_ns
         try:
-            self._file.seek(index.chunk_start_offset + 1 + 8)  # skip opcode and record length
-            return breakup_chunk(Chunk.read(ReadDataStream(self._file)), validate_crc=True)
+            records = chunk_message_records(read_chunk_records(self._file, index))
+            return [(t, (self._channels[cid].topic, t, data)) for cid, t, data in records
+                    if cid in ids and (s is None or t >= s) and (e is None or t < e)]
         except Exception as exc:  # noqa: BLE001 - CRC mismatch, decompression or parse failure
-            self.warnings.warn("corrupt", f"{self.path}: skipped a damaged chunk at byte {index.chunk_start_offset} "
-                               f"({type(exc).__name__}: {exc})".splitlines()[0])
+            warn("corrupt", f"{self.path}: skipped a damaged chunk at byte {index.chunk_start_offset} "
+                 f"({type(exc).__name__}: {exc})".splitlines()[0])
             return []
 
     def close(self) -> None:

@@ -9,6 +9,7 @@ EVENT_KINDS = frozenset(
         "start",
         "target_detected",
         "target_reached",
+        "target_skipped",
         "pause_start",
         "pause_end",
         "fallback_start",

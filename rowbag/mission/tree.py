@@ -1,8 +1,9 @@
 """The mission behaviour tree of thesis Fig. 5.3 (py_trees).
 
     Root (Parallel)
-    ├── Topics2BB            inputs of this frame → blackboard; row frame, last good lane centre,
-    │                        "rows absent since" bookkeeping
+    ├── Topics2BB            inputs of this frame → blackboard; row frame (heading follows the
+    │                        rows seen, rate-limited), lane-centre goal candidate, "rows absent
+    │                        since" / "no drivable lines since" bookkeeping
     └── Tasks (Sequence, memory)
         ├── Start?           waits (v = w = 0) for the start topic or the first usable frame
         ├── FailureIsSuccess
@@ -12,9 +13,12 @@
         │           ├── End of row?    SUCCESS when rows were absent for a distance or a time
         │           ├── SuccessIsFailure   ← the decorator that resumes the row after a target
         │           │   └── Target (Sequence, memory): select → approach → pause → mark done
-        │           ├── Row navigation     NMPC on the lane lines (coasts while rows are absent,
-        │           │                      holds still during a short misaligned blip)
-        │           └── Fallback           FallbackController to the last good lane centre
+        │           │       (select skips a target where the rover already stopped: one stop per box)
+        │           ├── Row navigation     NMPC on the lane lines (coasts along the row heading
+        │           │                      while rows are absent, holds still during a short
+        │           │                      misaligned blip or a short run of lines the NMPC rejects)
+        │           └── Fallback           FallbackController to the last lane centre the NMPC
+        │                                  accepted (rows unusable, or rejected, for too long)
         └── Idle             v = w = 0 forever; state "idle" | "cancelled" | "failed"
 
 One ``Mission.tick(MissionInput)`` per point-cloud frame. The command of the frame is the one the
@@ -36,8 +40,9 @@ import py_trees
 from py_trees.common import Access, ParallelPolicy, Status
 
 from rowbag.config import MissionConfig
+from rowbag.errors import ConfigError
 from rowbag.control.fallback import lane_centre_pose
-from rowbag.mission.approach import RowFrame
+from rowbag.mission.approach import RowFrame, coast_command, lanes_agree, row_heading
 from rowbag.mission.events import EventLog
 from rowbag.mission.tracker import TargetTracker
 from rowbag.types import ControlResult, Line, Pose2D, RowResult, RowStatus, SolveStatus, Target
@@ -49,8 +54,13 @@ ABSENT = frozenset({RowStatus.EMPTY, RowStatus.NO_DATA})
 
 class RowController(Protocol):
     def solve(
-        self, lane_left: Line, lane_right: Line, obstacles: np.ndarray, last_cmd: tuple[float, float]
+        self, lane_left: Line, lane_right: Line, obstacles: np.ndarray, last_cmd: tuple[float, float],
+        pose: Pose2D | None = None,
     ) -> ControlResult: ...
+
+    def free_distance(self, pose: Pose2D) -> float:
+        """Free straight-ahead distance before a remembered obstacle (inf: none remembered)."""
+        ...
 
     def reset(self) -> None: ...
 
@@ -82,6 +92,21 @@ class MissionOutput:
     control_ms: float = 0.0  # wall time spent in the controllers this tick
 
 
+def check_config(cfg: MissionConfig) -> None:
+    """Raise ConfigError for mission parameters outside their meaningful range."""
+    for name in ("coast_k_heading", "coast_w_max", "row_heading_max_rate", "fallback_after_s"):
+        if getattr(cfg, name) < 0:
+            raise ConfigError(f"config key 'mission.{name}' must be >= 0, got {getattr(cfg, name)}")
+    for name in ("max_heading_error_deg", "resume_heading_error_deg", "goal_max_heading_error_deg", "coast_max_heading_error_deg"):
+        if not 0 <= getattr(cfg, name) <= 180:
+            raise ConfigError(f"config key 'mission.{name}' must be within 0-180 deg, got {getattr(cfg, name)}")
+
+
+def heading_gain(dt: float, tau: float) -> float:
+    """First-order filter gain for a step of ``dt`` s with time constant ``tau`` (0 if tau <= 0)."""
+    return 1.0 - math.exp(-max(dt, 0.0) / tau) if tau > 0 else 0.0
+
+
 def command(v: float, w: float, source: str) -> ControlResult:
     """A fixed command not produced by a solver (pause, idle, coast, fallback)."""
     return ControlResult(v=float(v), w=float(w), status=SolveStatus.OK, source=source)
@@ -99,14 +124,21 @@ class _Memory:
     wait_for_start: bool
     started: bool = False
     row_frame: RowFrame | None = None
-    last_good_goal: Pose2D | None = None  # last good lane centre, odometry frame
+    last_good_goal: Pose2D | None = None  # lane centre of the last lines the NMPC accepted (odometry)
+    frame_goal: Pose2D | None = None  # lane centre of this frame's lines, adopted once the NMPC accepts them
+    drive_decided: bool = False  # drive_row's decision is made once per frame (reset by Topics2BB) ...
+    drive_result: ControlResult | None = None  # ... this one (None → fallback)
     absent_since: float | None = None  # stamp of the first frame of the current absent run
     absent_distance: float = 0.0  # path length travelled since then
     absent_last_pose: Pose2D | None = None
-    unusable_since: float | None = None  # first frame of the current misaligned / too-narrow run
+    # first frame of the current run without drivable lines: rows misaligned / too narrow / facing
+    # away, or lines the NMPC rejects (bad_input); ended by lines the NMPC accepts or absent rows
+    unusable_since: float | None = None
+    last_stamp: float | None = None  # previous frame's stamp (row-heading filter)
     row_ok: bool = False  # this frame's lane lines can be driven on (usable, heading along the row)
     nmpc_stale: bool = False  # another branch commanded since the last NMPC solve → reset it
     last_cmd: tuple[float, float] = (0.0, 0.0)
+    last_source: str = ""  # source of the last frame's command ("fallback": recovering)
     last_row_v: float = 0.0  # last NMPC forward speed, used to coast through absent frames
     target_id: int | None = None  # the target the target branch is working on
     outcome: str = ""  # "end_of_row" | "cancelled" | "failed"
@@ -116,15 +148,19 @@ class _Memory:
     def set_output(self, control: ControlResult, state: str) -> None:
         self.output = MissionOutput(control, state)
         self.last_cmd = (control.v, control.w)
+        self.last_source = control.source
         if control.source in ("pause", "fallback", "idle"):
             self.nmpc_stale = True
 
     def heading_ok(self, pose: Pose2D | None) -> bool:
-        """The rover faces along the row frame (always true before the frame is fixed)."""
+        """The rover faces along the row frame (always true before the frame is fixed); during a
+        fallback, within the tighter ``resume_heading_error_deg`` (hysteresis: no handing back
+        to the NMPC at the edge of the limit, only to be turned away again)."""
         if self.row_frame is None or pose is None:
             return True
         err = math.remainder(pose.yaw - self.row_frame.heading, 2.0 * math.pi)
-        return abs(err) <= math.radians(self.cfg.max_heading_error_deg)
+        limit = self.cfg.resume_heading_error_deg if self.last_source == "fallback" else self.cfg.max_heading_error_deg
+        return abs(err) <= math.radians(min(limit, self.cfg.max_heading_error_deg))
 
     def target(self, target_id: int | None) -> Target | None:
         return next((t for t in self.tracker.targets if t.id == target_id), None)
@@ -143,24 +179,57 @@ class _Leaf(py_trees.behaviour.Behaviour):
             self.bb.register_key(key, access=Access.WRITE)
 
     def drive_row(self) -> ControlResult | None:
-        """NMPC on usable lane lines; coast straight on while rows are absent; hold still during a
-        short misaligned / too-narrow blip; None (→ fallback) otherwise."""
+        """This frame's row command, decided once per frame (Approach and Row navigation share it)."""
+        if not self.mem.drive_decided:
+            self.mem.drive_result = self._drive_row()
+            self.mem.drive_decided = True
+        return self.mem.drive_result
+
+    def _drive_row(self) -> ControlResult | None:
+        """NMPC on usable lane lines; coast along the row heading while rows are absent; hold still
+        during a short misaligned / too-narrow blip, or keep the NMPC's safe command during a short
+        run of lines it rejects (bad_input); None (→ fallback) when either lasts
+        ``mission.fallback_after_s``."""
         row: RowResult = self.bb.row
-        mem = self.mem
+        mem, stamp = self.mem, self.bb.stamp
         if mem.row_ok:
             if mem.nmpc_stale:
                 mem.nmpc.reset()
                 mem.nmpc_stale = False
             t0 = time.perf_counter()
-            result = mem.nmpc.solve(row.lane_left, row.lane_right, row.obstacles, mem.last_cmd)
+            # the odometry pose lets the NMPC remember obstacle points the sensor stops seeing close in
+            result = mem.nmpc.solve(row.lane_left, row.lane_right, row.obstacles, mem.last_cmd, pose=self.bb.pose)
             mem.control_ms += (time.perf_counter() - t0) * 1e3
+            if result.status != SolveStatus.BAD_INPUT:
+                mem.unusable_since = None
+                mem.last_good_goal = mem.frame_goal if mem.frame_goal is not None else mem.last_good_goal
+            elif mem.unusable_since is None:
+                mem.unusable_since = stamp
+            if mem.unusable_since is not None and stamp - mem.unusable_since >= mem.cfg.fallback_after_s:
+                return None
             mem.last_row_v = result.v
             return result
         if row.status in ABSENT and mem.last_good_goal is not None:
-            return command(mem.last_row_v, 0.0, "coast")
-        if mem.unusable_since is not None and self.bb.stamp - mem.unusable_since < mem.cfg.fallback_after_s:
+            return self._coast()
+        if mem.unusable_since is not None and stamp - mem.unusable_since < mem.cfg.fallback_after_s:
             return command(0.0, 0.0, "hold")
         return None
+
+    def _coast(self) -> ControlResult:
+        """Drive on at the last NMPC speed along the row frame's heading (bounded yaw-rate
+        correction, turning on the spot first when far off it); straight on without a frame.
+        Stop when a remembered obstacle point lies within ``coast_stop_distance`` ahead (close
+        in, a camera loses both the rows and the obstacle in front of it)."""
+        mem, pose, cfg = self.mem, self.bb.pose, self.mem.cfg
+        if pose is not None and mem.nmpc.free_distance(pose) < cfg.coast_stop_distance:
+            return command(0.0, 0.0, "coast")
+        if mem.row_frame is None or pose is None:
+            return command(mem.last_row_v, 0.0, "coast")
+        v, w = coast_command(
+            mem.last_row_v, pose.yaw, mem.row_frame.heading, cfg.coast_k_heading, cfg.coast_w_max,
+            math.radians(cfg.coast_max_heading_error_deg),
+        )
+        return command(v, w, "coast")
 
 
 class Topics2BB(_Leaf):
@@ -179,23 +248,59 @@ class Topics2BB(_Leaf):
         self.bb.stamp, self.bb.row, self.bb.pose = inp.stamp, inp.row, inp.pose
         row, pose = inp.row, inp.pose
         mem.row_ok = row.has_lanes and mem.heading_ok(pose)
+        mem.drive_decided = False
         if pose is not None and mem.row_ok:
-            mem.last_good_goal = lane_centre_pose(row.lane_left, row.lane_right, pose)
-            if mem.started and mem.row_frame is None:
-                mem.row_frame = RowFrame.at_row_start(pose, row.lane_left, row.lane_right)
+            self._follow_row(row, pose, inp.stamp)
+        mem.frame_goal = self._frame_goal(row, pose) if mem.row_ok else None
+        mem.last_stamp = inp.stamp
+        self._count_absent(row, pose, inp.stamp)
         if row.status in ABSENT:
-            if mem.absent_since is None:
-                mem.absent_since, mem.absent_distance = inp.stamp, 0.0
-            elif pose is not None and mem.absent_last_pose is not None:
-                mem.absent_distance += math.hypot(pose.x - mem.absent_last_pose.x, pose.y - mem.absent_last_pose.y)
-            mem.absent_last_pose = pose
-        else:
-            mem.absent_since, mem.absent_distance, mem.absent_last_pose = None, 0.0, None
-        if mem.row_ok or row.status in ABSENT:
             mem.unusable_since = None
-        elif mem.unusable_since is None:
+        elif not mem.row_ok and mem.unusable_since is None:
             mem.unusable_since = inp.stamp
         return Status.SUCCESS
+
+
+    def _follow_row(self, row: RowResult, pose: Pose2D, stamp: float) -> None:
+        """Fix the row frame at the first usable frame after the start, then let its heading
+        follow lines from two seen borders that agree (one_side lines share one slope, so they
+        always "agree"), at most ``row_heading_max_rate`` fast."""
+        mem, cfg = self.mem, self.mem.cfg
+        if mem.row_frame is None:
+            if mem.started:
+                mem.row_frame = RowFrame.at_row_start(pose, row.lane_left, row.lane_right)
+            return
+        if row.status != RowStatus.OK or not lanes_agree(row.lane_left, row.lane_right, cfg.row_heading_max_spread_deg):
+            return
+        dt = max(stamp - mem.last_stamp, 0.0) if mem.last_stamp is not None else 0.0
+        heading = row_heading(pose, row.lane_left, row.lane_right)
+        mem.row_frame = mem.row_frame.follow(heading, heading_gain(dt, cfg.row_heading_tau), cfg.row_heading_max_rate * dt)
+
+    def _frame_goal(self, row: RowResult, pose: Pose2D | None) -> Pose2D | None:
+        """This frame's fallback goal candidate: the lane centre, with the row frame's heading;
+        None when the lines point more than ``goal_max_heading_error_deg`` off the row frame
+        (e.g. one border taken from the row end while the rover turns)."""
+        if pose is None:
+            return None
+        goal = lane_centre_pose(row.lane_left, row.lane_right, pose)
+        frame = self.mem.row_frame
+        if frame is None:
+            return goal
+        if abs(math.remainder(goal.yaw - frame.heading, 2.0 * math.pi)) > math.radians(self.mem.cfg.goal_max_heading_error_deg):
+            return None
+        return Pose2D(goal.x, goal.y, math.remainder(frame.heading, 2.0 * math.pi))
+
+    def _count_absent(self, row: RowResult, pose: Pose2D | None, stamp: float) -> None:
+        """Time and path length since the rows went out of view (end-of-row test)."""
+        mem = self.mem
+        if row.status not in ABSENT:
+            mem.absent_since, mem.absent_distance, mem.absent_last_pose = None, 0.0, None
+            return
+        if mem.absent_since is None:
+            mem.absent_since, mem.absent_distance = stamp, 0.0
+        elif pose is not None and mem.absent_last_pose is not None:
+            mem.absent_distance += math.hypot(pose.x - mem.absent_last_pose.x, pose.y - mem.absent_last_pose.y)
+        mem.absent_last_pose = pose
 
 
 class WaitForStart(_Leaf):
@@ -238,19 +343,30 @@ class EndOfRow(_Leaf):
 
 
 class SelectTarget(_Leaf):
-    """SUCCESS with the nearest-ahead target not yet approached, within the lateral limit."""
+    """SUCCESS with the nearest-ahead target not yet approached, within the lateral limit of the
+    rover. A target within ``same_stop_distance`` along the row of an approached one is marked
+    done without a stop (``target_skipped``): the rover already stood beside it."""
 
     def update(self) -> Status:
         mem, pose = self.mem, self.bb.pose
         if mem.row_frame is None or pose is None:
             return Status.FAILURE
+        frame = mem.row_frame
+        done = [(t.id, frame.offset_from(pose, t.position_odom[:2])[0]) for t in mem.tracker.targets if t.approached]
         best, best_x = None, math.inf
         for t in mem.tracker.targets:
             if t.approached:
                 continue
-            x, y = mem.row_frame.to_row(t.position_odom[0], t.position_odom[1])
-            if abs(y) <= mem.cfg.target_max_lateral and x < best_x:
-                best, best_x = t, x
+            along, across = frame.offset_from(pose, t.position_odom[:2])
+            if abs(across) > mem.cfg.target_max_lateral:
+                continue
+            twin = next((i for i, x in done if abs(along - x) <= mem.cfg.same_stop_distance), None)
+            if twin is not None:
+                t.approached = True
+                mem.events.emit(self.bb.stamp, "target_skipped", id=t.id, same_stop_as=twin)
+                continue
+            if along < best_x:
+                best, best_x = t, along
         if best is None:
             return Status.FAILURE
         mem.target_id = best.id
@@ -287,6 +403,7 @@ class Pause(_Leaf):
 
     def initialise(self) -> None:
         self.t0 = self.bb.stamp
+        self.mem.unusable_since = None  # a deliberate stop: a blocked run restarts after it
         self.mem.events.emit(self.t0, "pause_start", id=self.mem.target_id)
 
     def update(self) -> Status:
@@ -360,7 +477,8 @@ class Fallback(_Leaf):
             mem.fallback.start(mem.last_good_goal, pose, self.bb.stamp)
             self.t0 = self.bb.stamp
             goal = mem.last_good_goal
-            mem.events.emit(self.t0, "fallback_start", status=self.bb.row.status.value, heading_ok=mem.heading_ok(pose), goal=[round(goal.x, 6), round(goal.y, 6), round(goal.yaw, 6)])
+            trigger = "nmpc_bad_input" if mem.row_ok else ("heading" if self.bb.row.has_lanes else "rows_unusable")
+            mem.events.emit(self.t0, "fallback_start", trigger=trigger, status=self.bb.row.status.value, heading_ok=mem.heading_ok(pose), goal=[round(goal.x, 6), round(goal.y, 6), round(goal.yaw, 6)])
         t0 = time.perf_counter()
         v, w, done = mem.fallback.step(pose, self.bb.stamp)
         mem.control_ms += (time.perf_counter() - t0) * 1e3
@@ -410,6 +528,7 @@ class Mission:
         events: EventLog | None = None,
         wait_for_start: bool | None = None,
     ) -> None:
+        check_config(cfg)
         self.mem = _Memory(
             cfg=cfg,
             nmpc=nmpc,

@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from rowbag.perceive.grid import Shadow
 from rowbag.types import Line
@@ -40,14 +39,19 @@ class Sides:
 
 
 def facing_border(xy: np.ndarray, row: np.ndarray, idx: np.ndarray, side: str) -> np.ndarray:
-    """Indices (subset of ``idx``) of the cluster's lane-facing point in each grid row."""
+    """Indices (subset of ``idx``) of the cluster's lane-facing point in each grid row, in row
+    order; ties go to the earlier index in ``idx``. Left faces the lane with its smallest y."""
     if idx.size == 0:
         return idx
-    y = xy[idx, 1]
-    order = np.lexsort((y if side == LEFT else -y, row[idx]))
-    r = row[idx][order]
-    first = np.r_[True, r[1:] != r[:-1]]
-    return idx[order[first]]
+    r = row[idx]
+    order = np.argsort(r, kind="stable")  # the pipeline's clusters come sorted: a linear pass
+    r, members = r[order], idx[order]
+    key = xy[members, 1] if side == LEFT else -xy[members, 1]
+    starts = np.flatnonzero(np.r_[True, r[1:] != r[:-1]])
+    best = np.minimum.reduceat(key, starts)
+    group = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, r.size]))
+    hits = np.flatnonzero(key == best[group])
+    return members[hits[np.r_[True, group[hits[1:]] != group[hits[:-1]]]]]
 
 
 def assign_sides(
@@ -89,6 +93,8 @@ def _merge_into_extremes(clusters: list[np.ndarray], outlines: list[np.ndarray],
     """Seed: "the remaining contours are iteratively united with the closest one" (of the two
     extremes as they grow); distance = nearest pair of outline cells."""
     members = {LEFT: [int(order[0])], RIGHT: [int(order[-1])]}
+    from scipy.spatial import cKDTree  # on first use: scipy.spatial costs ~0.4 s to import
+
     trees = {side: cKDTree(outlines[members[side][0]]) for side in (LEFT, RIGHT)}
     rest = [int(k) for k in order[1:-1]]
     gaps = {(k, side): trees[side].query(outlines[k], k=1)[0].min() for k in rest for side in (LEFT, RIGHT)}

@@ -1,11 +1,52 @@
-"""Obstacle points: occupied points inside the lane, for the NMPC's avoidance constraints."""
+"""Obstacle points: occupied points of solid bodies inside the lane, for the NMPC's avoidance
+constraints.
+
+Solidity (issue 8): tall grass reaches above ``rows.min_height`` as scattered blade tips, one or
+two voxels each, which the NMPC would swerve or stop for. A body is a connected zone of the
+occupancy grid (8-connected columns of the voxel lattice); it is an obstacle when it is wide
+(the larger side of its bounding box) or tall (the vertical extent of its voxels), else it is
+taken for vegetation. A box or a person is wide, a post or a trunk seen edge-on is tall; a blade
+tip is neither. Unlike an opening, this keeps every voxel of a kept body, thin edges included.
+"""
 
 from __future__ import annotations
 
+import math
+
+import cv2
 import numpy as np
 
 from rowbag.perceive.grid import morphology, occupancy_grid
 from rowbag.types import Line
+
+
+def cells_for(length: float, resolution: float) -> int:
+    """Whole lattice steps needed to span ``length`` metres (0 for ``length`` <= 0)."""
+    return max(0, math.ceil(length / resolution - 1e-6))
+
+
+def solid_bodies(index: np.ndarray, shape: tuple[int, int, int], min_extent: int, min_rise: int) -> np.ndarray:
+    """Mask of the voxels (linear ``index`` in a box of ``shape``) that belong to a solid body.
+
+    Bodies are the 8-connected zones of the occupancy grid. A body is solid when its bounding
+    box spans at least ``min_extent`` cells along x or y, or its voxels span at least
+    ``min_rise`` layers in z (top minus bottom layer plus one). Either <= 1 keeps every voxel
+    (every body spans at least one cell and one layer).
+    """
+    if index.size == 0 or min_extent <= 1 or min_rise <= 1:
+        return np.ones(index.shape, bool)
+    nz = shape[2]
+    cell, layer = np.divmod(index, nz)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(occupancy_grid(index, shape), connectivity=8,
+                                                           ltype=cv2.CV_32S)
+    body = labels.ravel()[cell]
+    top = np.full(n, -1, np.int64)
+    bottom = np.full(n, nz, np.int64)
+    np.maximum.at(top, body, layer)
+    np.minimum.at(bottom, body, layer)
+    extent = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
+    solid = (extent >= min_extent) | (top - bottom + 1 >= min_rise)
+    return solid[body]
 
 
 def solid_cells(index: np.ndarray, shape: tuple[int, int, int], size: int) -> np.ndarray:
@@ -16,6 +57,18 @@ def solid_cells(index: np.ndarray, shape: tuple[int, int, int], size: int) -> np
         return np.ones(index.shape, bool)
     opened = morphology(occupancy_grid(index, shape), close=1, open_=size)  # opening only
     return opened.ravel()[index // shape[2]].astype(bool)
+
+
+def obstacle_voxels(
+    index: np.ndarray, shape: tuple[int, int, int], resolution: float,
+    min_extent: float, min_rise: float, open_size: int,
+) -> np.ndarray:
+    """Mask of the voxels that may be obstacles: in a solid body (``min_extent``, ``min_rise``
+    in metres, see ``solid_bodies``) and, if ``open_size`` > 1, surviving ``solid_cells``."""
+    keep = solid_bodies(index, shape, cells_for(min_extent, resolution), cells_for(min_rise, resolution))
+    if open_size > 1:
+        keep &= solid_cells(index, shape, open_size)
+    return keep
 
 
 def inside_lane(xy: np.ndarray, left: Line, right: Line, margin: float) -> np.ndarray:

@@ -2,9 +2,14 @@
 
 The crop box is voxel-aligned, so "voxelise, then crop" equals "crop the points, voxelise the
 inside" (a voxel is either wholly inside or wholly outside the box); we crop first and voxelise
-only the inside with a sort-based voxel hash, which is much faster than open3d's hash map on
-300k points. The reference count of step 4 (all voxels of the full cloud) is the inside voxels
-plus the distinct voxels of the outside points.
+only the inside: a bitmap over the box's lattice finds the occupied voxels and ``np.bincount``
+sums their points, no sort and no hash map (open3d's ``voxel_down_sample`` takes ~3x as long
+on 300k points). The reference count of step 4 (all voxels of the full cloud) is the inside
+voxels plus the distinct voxels of the outside points (a sort of packed 31-bit keys).
+
+Per point there are only OpenCV calls (affine map, range masks, key packing) and cheap numpy
+ones, run over cache-sized chunks of the cloud; boolean masks are applied to 1-D arrays only
+(row-indexing an (N, 3) array by a mask is several times slower).
 """
 
 from __future__ import annotations
@@ -17,7 +22,17 @@ import numpy as np
 
 from rowbag.config import RowsConfig
 
-_INDEX_BITS = 24  # point index packed under the voxel key while sorting: clouds up to 16.7M points
+# Points are mapped to voxel units plus this offset, so that truncation to int32 is floor for
+# everything in front of the box's corner down to -_OFFSET voxels (-51 m at 5 cm).
+_OFFSET = 1024
+# Points in the "near" block (x, y in [1, 2^11), z in [_OFFSET - 256, _OFFSET + 256) voxels:
+# ±51 m, ±12.8 m at 5 cm) get one packed 31-bit key (11 | 11 | 9 bits); the box lies inside it
+# (``_MAX_BOX``), so the key also gives the box index. The rest is counted exactly but slowly.
+_NEAR_LO = (1, 1, _OFFSET - 256)
+_NEAR_HI = (2**11 - 1, 2**11 - 1, _OFFSET + 255)
+_KEY_SHIFT = (20, 9)
+_NEAR_KEY = np.array([[2.0**20, 2.0**9, 1.0, -(2.0**20 * _NEAR_LO[0] + 2.0**9 * _NEAR_LO[1] + _NEAR_LO[2])]])
+_MAX_BOX = tuple(h + 1 - _OFFSET for h in _NEAR_HI)  # voxels per axis: 1024, 1024, 256
 
 
 @dataclass(frozen=True)
@@ -39,7 +54,16 @@ class VoxelBox:
         if r <= 0 or any(h <= l for l, h in zip(lo, hi)):
             raise ValueError("rows: need voxel_size > 0, max_range > min_x, max_lateral > 0, max_height > min_height")
         shape = tuple(max(1, math.ceil((h - l) / r - 1e-9)) for l, h in zip(lo, hi))
+        if any(n > m for n, m in zip(shape, _MAX_BOX)):
+            raise ValueError(
+                f"rows: the crop box is {' x '.join(map(str, shape))} voxels, at most "
+                f"{' x '.join(map(str, _MAX_BOX))} (x, y, z): use a larger voxel_size or a smaller box"
+            )
         return cls(origin=lo, shape=shape, resolution=r)  # type: ignore[arg-type]
+
+    @property
+    def cells(self) -> int:
+        return math.prod(self.shape)
 
 
 @dataclass
@@ -52,73 +76,123 @@ class Voxels:
     n_reference: int  # thesis step 4: voxels of the whole cloud (inside + outside the box)
 
 
+def voxel_units(xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, scale: float, box: VoxelBox) -> np.ndarray:
+    """(N, 1, 3) float32 rover-frame coordinates in voxels from the box corner, plus ``_OFFSET``:
+    one affine pass (OpenCV) for metres, rover frame and lattice. ``floor`` of it is the voxel."""
+    p = np.ascontiguousarray(xyz_sensor, dtype=np.float32).reshape(-1, 1, 3)  # a view for float32 input
+    t = np.asarray(sensor_to_base, dtype=np.float64)
+    affine = np.empty((3, 4))
+    affine[:, :3] = t[:3, :3] * (scale / box.resolution)
+    affine[:, 3] = (t[:3, 3] - np.asarray(box.origin)) / box.resolution + _OFFSET
+    return cv2.transform(p, affine.astype(np.float32))
+
+
+# Points per pass of the per-point steps after the affine map: a chunk's arrays (~1 MB) stay in
+# the L2 cache, ~15 % faster than whole-cloud passes. (The map itself is one whole-cloud call:
+# OpenCV rounds the last few points of a call differently, so chunking it would move voxels.)
+_CHUNK = 32768
+
+
+@dataclass
+class _Split:
+    """One chunk's points sorted into the box, the rest of the near block, and beyond it."""
+
+    inside_key: np.ndarray  # (I,) int32 near keys of the points inside the box
+    inside_q: list[np.ndarray]  # x, y (and z) voxel units of those points, float32
+    outside_key: np.ndarray  # (O,) int32 near keys of the other near points
+    far_q: np.ndarray  # (F, 3) float32 voxel units of the other points (non-finite ones included)
+
+
+def _split(q: np.ndarray, box: VoxelBox, axes: int) -> _Split:
+    """``q``: (n, 1, 3) voxel units (``voxel_units``)."""
+    with np.errstate(invalid="ignore"):  # NaN/inf -> INT_MIN: outside every range below
+        qi = q.astype(np.int32)  # truncation == floor: q >= 1 wherever it is used
+    nx, ny, nz = box.shape
+    inside = cv2.inRange(qi, (_OFFSET,) * 3, (_OFFSET + nx - 1, _OFFSET + ny - 1, _OFFSET + nz - 1)).ravel() != 0
+    key = cv2.transform(qi, _NEAR_KEY).ravel()  # exact: OpenCV computes integer transforms in double
+    q = q.reshape(-1, 3)
+    inside_q = [q[:, k][inside] for k in range(axes)]
+    near = _near(qi)
+    if near is None:  # every point is finite and near
+        return _Split(key[inside], inside_q, key[~inside], q[:0])
+    return _Split(key[inside], inside_q, key[near & ~inside], np.compress(~near, q, axis=0))
+
+
 def voxelise(
     xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, scale: float, box: VoxelBox, with_z: bool = False
 ) -> Voxels:
     """Steps 1-5: scale to metres, map into the rover frame, voxel-down-sample, crop to ``box``.
 
     Centroids are the mean of the points in each voxel, as open3d's ``voxel_down_sample``.
-    Non-finite points are ignored. One affine pass (OpenCV) maps points straight into voxel
-    units, offset so that truncation is floor for everything within ±51 m of the box.
+    Non-finite points are ignored.
     """
-    p = np.ascontiguousarray(xyz_sensor, dtype=np.float32).reshape(-1, 1, 3)
-    res = box.resolution
-    t = np.asarray(sensor_to_base, dtype=np.float64)
-    affine = np.empty((3, 4))
-    affine[:, :3] = t[:3, :3] * (scale / res)
-    affine[:, 3] = (t[:3, 3] - np.asarray(box.origin)) / res + _KEY_OFFSET
-    q = cv2.transform(p, affine.astype(np.float32)).reshape(-1, 3)  # voxel units + offset
-    with np.errstate(invalid="ignore"):  # NaN/inf -> INT_MIN: fails every range test below
-        qi = q.astype(np.int32).view(np.uint32)
-    ux, uy, uz = qi[:, 0], qi[:, 1], qi[:, 2]
-    nx, ny, nz = box.shape
-    off = np.uint32(_KEY_OFFSET)
-    ix, iy, iz = ux - off, uy - off, uz - off  # uint32 wrap: negatives become huge
-    inside = (ix < nx) & (iy < ny) & (iz < nz)
-    n_outside = _distinct_outside(q, ux, uy, uz, inside)
-    idx_in = np.flatnonzero(inside)
-    if idx_in.size == 0:
-        z0 = np.zeros(0, np.float32) if with_z else None
-        return Voxels(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), z0, n_outside)
-    if idx_in.size >= 1 << _INDEX_BITS:
-        raise ValueError(f"cloud too large to voxelise ({idx_in.size} points)")
-    lin = (ix[idx_in].astype(np.int64) * ny + iy[idx_in]) * nz + iz[idx_in]
-    packed = np.sort((lin << _INDEX_BITS) | np.arange(idx_in.size, dtype=np.int64))
-    lin_sorted = packed >> _INDEX_BITS
-    order = idx_in[packed & ((1 << _INDEX_BITS) - 1)]
-    starts = np.flatnonzero(np.diff(lin_sorted)) + 1
-    starts = np.concatenate([np.zeros(1, np.int64), starts])
-    counts = np.diff(starts, append=lin_sorted.size).astype(np.float32)
-    r32 = np.float32(res)
+    q = voxel_units(xyz_sensor, sensor_to_base, scale, box)
+    axes = 3 if with_z else 2
+    parts = [_split(q[i : i + _CHUNK], box, axes) for i in range(0, q.shape[0], _CHUNK)]
+    if not parts:
+        return _no_voxels(0, with_z)
+    n_outside = _distinct(np.concatenate([c.outside_key for c in parts]))
+    n_outside += _distinct_far(np.concatenate([c.far_q for c in parts]))
+    lin = _box_index(np.concatenate([c.inside_key for c in parts]), box)
+    if lin.size == 0:
+        return _no_voxels(n_outside, with_z)
+    occupied, voxel = _compact(lin, box.cells)
+    counts = np.bincount(voxel, minlength=occupied.size)
 
     def centroid(axis: int) -> np.ndarray:
-        mean = np.add.reduceat(q[order, axis], starts) / counts
-        return mean * r32 + np.float32(box.origin[axis] - _KEY_OFFSET * res)
+        units = np.concatenate([c.inside_q[axis] for c in parts])
+        mean = np.bincount(voxel, units, minlength=occupied.size) / counts  # float64 sums
+        return ((mean - _OFFSET) * box.resolution + box.origin[axis]).astype(np.float32)
 
     xy = np.column_stack([centroid(0), centroid(1)])
     z = centroid(2) if with_z else None
-    return Voxels(lin_sorted[starts], xy, z, n_outside + starts.size)
+    return Voxels(occupied.astype(np.int64, copy=False), xy, z, n_outside + occupied.size)
 
 
-_KEY_OFFSET = 1024  # voxels; packed keys: 11 bits x, y (±51 m at 5 cm), 10 bits z (±25 m)
+def _no_voxels(n_reference: int, with_z: bool) -> Voxels:
+    z = np.zeros(0, np.float32) if with_z else None
+    return Voxels(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), z, n_reference)
 
 
-def _distinct_outside(q: np.ndarray, ux: np.ndarray, uy: np.ndarray, uz: np.ndarray, inside: np.ndarray) -> int:
-    """Distinct voxels of the finite points outside the box (for the step-4 reference count)."""
-    half = np.uint32(_KEY_OFFSET // 2)
-    uzz = uz - half
-    near = (ux < 2 * _KEY_OFFSET) & (uy < 2 * _KEY_OFFSET) & (uzz < _KEY_OFFSET)
-    keys = np.sort(((ux << 21) | (uy << 10) | uzz)[near & ~inside])
-    n = int(keys.size and 1 + np.count_nonzero(keys[1:] != keys[:-1]))
-    far = np.flatnonzero(~near)
-    if far.size:  # beyond the packed range (or non-finite): exact floor and 64-bit keys
-        f = np.take(q, far, axis=0)
-        f = f[np.isfinite(f).all(axis=1)]  # NaN rows of organized clouds end here
-        if f.shape[0]:
-            fk = np.floor(f).astype(np.int64) & 0x1FFFFF  # float32 floor is exact
-            k64 = np.sort((fk[:, 0] << 42) | (fk[:, 1] << 21) | fk[:, 2])
-            n += int(1 + np.count_nonzero(k64[1:] != k64[:-1]))
-    return n
+def _compact(lin: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted distinct values of ``lin`` (in ``[0, cells)``) and each element's rank among them."""
+    seen = np.zeros(cells, bool)
+    seen[lin] = True
+    occupied = np.flatnonzero(seen)
+    rank = np.empty(cells, np.int32)  # only the occupied entries are written and read
+    rank[occupied] = np.arange(occupied.size, dtype=np.int32)
+    return occupied, rank[lin]
+
+
+def _box_index(key: np.ndarray, box: VoxelBox) -> np.ndarray:
+    """Linear box index ((ix * ny) + iy) * nz + iz of the near keys of points inside the box."""
+    sx, sy = _KEY_SHIFT
+    ix = (key >> sx) + (_NEAR_LO[0] - _OFFSET)
+    iy = ((key >> sy) & (2 ** (sx - sy) - 1)) + (_NEAR_LO[1] - _OFFSET)
+    iz = (key & (2**sy - 1)) + (_NEAR_LO[2] - _OFFSET)
+    _, ny, nz = box.shape
+    return (ix * ny + iy) * nz + iz
+
+
+def _near(qi: np.ndarray) -> np.ndarray | None:
+    """Mask of the points in the near block, or None when all are (one min/max pass decides
+    that for clouds within the block's tightest axis range, ±12.8 m at 5 cm: camera clouds)."""
+    lo, hi, _, _ = cv2.minMaxLoc(qi.reshape(1, -1))  # NaN/inf points are INT_MIN
+    if lo >= max(_NEAR_LO) and hi <= min(_NEAR_HI):
+        return None
+    return cv2.inRange(qi, _NEAR_LO, _NEAR_HI).ravel() != 0
+
+
+def _distinct(keys: np.ndarray) -> int:
+    """Number of distinct values (sorts ``keys`` in place)."""
+    keys.sort()
+    return int(keys.size and 1 + np.count_nonzero(keys[1:] != keys[:-1]))
+
+
+def _distinct_far(q: np.ndarray) -> int:
+    """Distinct voxels of the finite points among ``q`` (N, 3): exact floor, distinct rows."""
+    f = q[np.isfinite(q).all(axis=1)]  # NaN rows of organized clouds end here
+    return int(np.unique(np.floor(f), axis=0).shape[0]) if f.shape[0] else 0
 
 
 def lattice_inliers(index: np.ndarray, box: VoxelBox, std_ratio: float) -> np.ndarray:
@@ -127,19 +201,20 @@ def lattice_inliers(index: np.ndarray, box: VoxelBox, std_ratio: float) -> np.nd
     open3d's rule (drop points whose mean k-NN distance exceeds mean + std_ratio * std over the
     cloud) with the k-NN distance replaced by its lattice estimate: on a foliage surface the
     neighbour spacing scales as density^-1/2, so each voxel's statistic is
-    1 / sqrt(1 + occupied voxels among its 26 neighbours). O(box) numpy work, no k-d tree.
+    1 / sqrt(1 + occupied voxels among its 26 neighbours). O(box) work (an OpenCV box filter),
+    no k-d tree.
     """
     if index.size == 0:
         return np.zeros(0, bool)
     nx, ny, nz = box.shape
-    occ = np.zeros((nx + 2, ny + 2, nz + 2), np.uint8)
+    occ = np.zeros((nx, ny, nz + 2), np.uint8)  # z padded; x, y padded by the filter's border
     ix, rem = np.divmod(index, ny * nz)
     iy, iz = np.divmod(rem, nz)
-    occ[ix + 1, iy + 1, iz + 1] = 1
-    s = occ[:-2] + occ[1:-1] + occ[2:]
-    s = s[:, :-2] + s[:, 1:-1] + s[:, 2:]
-    s = s[:, :, :-2] + s[:, :, 1:-1] + s[:, :, 2:]
-    spacing = 1.0 / np.sqrt(s[ix, iy, iz].astype(np.float32))  # the sum includes the voxel itself
+    occ[ix, iy, iz + 1] = 1
+    # 3 x 3 sums over (x, y), one channel per z layer (OpenCV: up to 512 channels), then over z
+    s = cv2.boxFilter(occ, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    n = s[ix, iy, iz] + s[ix, iy, iz + 1] + s[ix, iy, iz + 2]
+    spacing = 1.0 / np.sqrt(n.astype(np.float32))  # the sum includes the voxel itself
     return spacing <= spacing.mean() + std_ratio * spacing.std()
 
 

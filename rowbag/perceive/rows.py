@@ -45,6 +45,32 @@ class _Clock:
         self._t = now
 
 
+@dataclass
+class ReducedCloud:
+    """One cloud after steps 1-6 (``RowDetector.reduce_cloud``): small and picklable."""
+
+    index: np.ndarray  # (M,) int64 linear voxel index of the kept voxels (reduce.Voxels)
+    xy: np.ndarray  # (M, 2) float32 their centroids in the rover frame
+    n_reference: int  # step 4: voxels of the whole cloud (0: no finite point)
+    n_input: int  # points handed in
+    kept_points: np.ndarray | None = None  # (M, 3) float32 x, y, z when asked for (debug)
+    step_ms: dict[str, float] = field(default_factory=dict)  # wall time of the steps done
+
+
+def _checked_cloud(xyz_sensor: np.ndarray) -> np.ndarray:
+    xyz = np.asarray(xyz_sensor)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise InputError(f"row detection needs an (N, 3) point array, got shape {xyz.shape}")
+    return xyz
+
+
+def _checked_transform(sensor_to_base: np.ndarray) -> np.ndarray:
+    t = np.asarray(sensor_to_base, dtype=np.float64)
+    if t.shape != (4, 4) or not np.isfinite(t).all():
+        raise InputError("row detection needs a finite 4x4 sensor-to-base transform")
+    return t
+
+
 class RowDetector:
     """Stateful row detector; ``detect`` once per cloud, ``reset`` between rows or bags."""
 
@@ -83,26 +109,41 @@ class RowDetector:
         self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False
     ) -> RowResult:
         """Borders, lane lines and obstacles of one cloud given in the sensor frame."""
-        xyz = np.asarray(xyz_sensor)
-        if xyz.ndim != 2 or xyz.shape[1] != 3:
-            raise InputError(f"row detection needs an (N, 3) point array, got shape {xyz.shape}")
-        t = np.asarray(sensor_to_base, dtype=np.float64)
-        if t.shape != (4, 4) or not np.isfinite(t).all():
-            raise InputError("row detection needs a finite 4x4 sensor-to-base transform")
+        xyz, t = _checked_cloud(xyz_sensor), _checked_transform(sensor_to_base)
         clock = _Clock()
-        result = self._detect(xyz, t, float(stamp), clock, debug)
+        reduced = self._reduce_cloud(xyz, t, clock, debug)
+        return self._finish(reduced, t, float(stamp), clock, debug)
+
+    def reduce_cloud(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, debug: bool = False) -> ReducedCloud:
+        """The stateless first part of ``detect`` (steps 1-6): no ``RowState`` is read or written,
+        so another process may compute it ahead; ``detect_reduced`` does the rest."""
+        clock = _Clock()
+        return self._reduce_cloud(_checked_cloud(xyz_sensor), _checked_transform(sensor_to_base), clock, debug)
+
+    def detect_reduced(
+        self, reduced: ReducedCloud, sensor_to_base: np.ndarray, stamp: float, debug: bool = False
+    ) -> RowResult:
+        """``detect`` from the output of ``reduce_cloud`` (same ``sensor_to_base``): identical result."""
+        clock = _Clock()
+        clock.ms.update(reduced.step_ms)
+        return self._finish(reduced, _checked_transform(sensor_to_base), float(stamp), clock, debug)
+
+    def _finish(self, reduced: ReducedCloud, t: np.ndarray, stamp: float, clock: _Clock, debug: bool) -> RowResult:
+        result = self._detect(reduced, t, stamp, clock, debug)
         self.last_step_ms = clock.ms
         if result.debug is not None:
             result.debug.step_ms = dict(clock.ms)
         return result
 
     # ------------------------------------------------------------------------------ pipeline
-    def _detect(self, xyz: np.ndarray, t: np.ndarray, stamp: float, clock: _Clock, debug: bool) -> RowResult:
+    def _detect(self, reduced: ReducedCloud, t: np.ndarray, stamp: float, clock: _Clock, debug: bool) -> RowResult:
         cfg, box, width = self.cfg, self.box, self.state.width
         dbg = RowDebug(grid_origin=(box.origin[0], box.origin[1]), grid_resolution=box.resolution) if debug else None
-        if xyz.shape[0] == 0:  # nothing in front of the sensor: an empty row (issue 4)
+        if dbg is not None and reduced.kept_points is not None:
+            dbg.kept_points = reduced.kept_points
+        if reduced.n_input == 0:  # nothing in front of the sensor: an empty row (issue 4)
             return RowResult(stamp, RowStatus.EMPTY, width=width, debug=dbg)
-        index, xy, n_reference = self._reduce(xyz, t, clock, dbg)
+        index, xy, n_reference = reduced.index, reduced.xy, reduced.n_reference
         if n_reference == 0:  # no finite point
             return RowResult(stamp, RowStatus.EMPTY, width=width, debug=dbg)
         if reduce.is_empty(index.size, n_reference, cfg):
@@ -112,30 +153,30 @@ class RowDetector:
         result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
         clock.lap("lines")
         if result.status.usable and result.left is not None and result.right is not None:
-            solid = obstacles.solid_cells(index, box.shape, cfg.obstacle_open)
+            solid = obstacles.obstacle_voxels(index, box.shape, box.resolution, cfg.obstacle_min_extent,
+                                              cfg.obstacle_min_rise, cfg.obstacle_open)
             result.obstacles = obstacles.lane_obstacles(
                 xy[solid], result.left, result.right, cfg.obstacle_margin, cfg.max_obstacles
             )
         clock.lap("obstacles")
         return result
 
-    def _reduce(
-        self, xyz: np.ndarray, t: np.ndarray, clock: _Clock, dbg: RowDebug | None
-    ) -> tuple[np.ndarray, np.ndarray, int]:
+    def _reduce_cloud(self, xyz: np.ndarray, t: np.ndarray, clock: _Clock, debug: bool) -> ReducedCloud:
         """Steps 1-6 of the first list: kept voxel indices, their (x, y), reference count."""
         cfg, box = self.cfg, self.box
-        vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=dbg is not None or cfg.outlier_method == "open3d")
+        if xyz.shape[0] == 0:
+            return ReducedCloud(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), 0, 0)
+        vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d")
         clock.lap("voxel_crop")
         if vox.index.size == 0:
-            return vox.index, vox.xy, vox.n_reference
+            return ReducedCloud(vox.index, vox.xy, vox.n_reference, xyz.shape[0], step_ms=dict(clock.ms))
         if cfg.outlier_method == "open3d":
             keep = reduce.open3d_inliers(np.column_stack([vox.xy, vox.z]), cfg.outlier_neighbors, cfg.outlier_std_ratio)
         else:
             keep = reduce.lattice_inliers(vox.index, box, cfg.outlier_std_ratio)
         clock.lap("outliers")
-        if dbg is not None and vox.z is not None:
-            dbg.kept_points = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32)
-        return vox.index[keep], vox.xy[keep], vox.n_reference
+        kept = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32) if debug and vox.z is not None else None
+        return ReducedCloud(vox.index[keep], vox.xy[keep], vox.n_reference, xyz.shape[0], kept, dict(clock.ms))
 
     def _crop_mask(self, index: np.ndarray) -> np.ndarray:
         """Voxels at or above ``rows.crop_min_height`` (voxel centre): the crop rows; the lower
@@ -206,4 +247,4 @@ class RowDetector:
                          width=st.width, n_points=n_kept, debug=dbg)
 
 
-__all__ = ["RowDetector", "RowState"]
+__all__ = ["ReducedCloud", "RowDetector", "RowState"]
