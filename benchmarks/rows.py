@@ -109,9 +109,9 @@ def _into_lane(got: Line, want: Line, side: str, x: float = 2.5) -> float:
 def border_bias(sensor: str, noise: float) -> dict[str, float]:
     """Mean signed border error (mm, + into the lane) over ``BIAS_POSES``, one frame each."""
     errors: dict[str, list[float]] = {"left": [], "right": []}
+    make = d435_cloud if sensor == "d435" else vlp16_cloud
     for offset, yaw in BIAS_POSES:
         scene = vineyard(width=2.5, offset=offset, yaw_deg=yaw)
-        make = d435_cloud if sensor == "d435" else vlp16_cloud
         xyz, t = make(scene, noise=noise)
         res = RowDetector(RowsConfig()).detect(xyz, t, 0.0)
         if res.left is None or res.right is None:

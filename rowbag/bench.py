@@ -606,6 +606,11 @@ def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, ke
     return record
 
 
+def mid_line(lane_left: Any, lane_right: Any) -> tuple[float, float]:
+    """(a, b) of the mid line y = a x + b between the two lane lines (rover frame)."""
+    return (lane_left.a + lane_right.a) / 2.0, (lane_left.b + lane_right.b) / 2.0
+
+
 def path_obstacle(lane_left: Any, lane_right: Any, obstacles: np.ndarray, radius: float, reach: float) -> bool:
     """Whether an obstacle point lies on the lane's path ahead: within ``radius`` of the mid
     line between the lane lines (y = a_avg x + b_mid, rover frame) and ``0 < x < reach``, i.e.
@@ -613,7 +618,7 @@ def path_obstacle(lane_left: Any, lane_right: Any, obstacles: np.ndarray, radius
     pts = np.asarray(obstacles, float).reshape(-1, 2)
     if lane_left is None or lane_right is None or len(pts) == 0:
         return False
-    a, b = (lane_left.a + lane_right.a) / 2.0, (lane_left.b + lane_right.b) / 2.0
+    a, b = mid_line(lane_left, lane_right)
     lateral = np.abs(pts[:, 1] - a * pts[:, 0] - b) / np.hypot(1.0, a)
     return bool(np.any((pts[:, 0] > 0) & (pts[:, 0] < reach) & (lateral < radius)))
 
@@ -640,8 +645,7 @@ class NmpcFrameProbe:
         self.frames += 1
         row = frame.row
         self.blocked += path_obstacle(row.lane_left, row.lane_right, row.obstacles, self.radius, self.reach)
-        a = (row.lane_left.a + row.lane_right.a) / 2.0
-        b = (row.lane_left.b + row.lane_right.b) / 2.0
+        a, b = mid_line(row.lane_left, row.lane_right)
         self.lanes.append((frame.stamp, b / np.hypot(1.0, a), float(np.arctan(a))))
 
     @property

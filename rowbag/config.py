@@ -142,10 +142,12 @@ class NmpcConfig:
     # Closed loop (simulated straight 20 m row, D435, no grass): K_ang 0.5 → 2 takes omega_std
     # from 0.045 to 0.037 rad/s (MAE 0.025 m either way). Raising K_orientation / K_lane to 4 damps
     # more (0.013 m, 0.018 rad/s) but slows convergence from a 0.2 m offset (8 s → ~16 s).
-    # With the simulator's tall grass (default) omega_std on straight rows is 0.08-0.16 rad/s:
-    # grass blades above rows.min_height reach the NMPC as obstacle points on the lane path in
-    # ~20 % of frames and it detours or slows for them (rowbag bench "why"); without grass
-    # (sim.grass_patches 0) 0.013 / 0.030 / 0.029 rad/s (VLP-16 / D435 / D455, 20 m, seed 0).
+    # Before the obstacle solidity test (rows.obstacle_min_extent / obstacle_min_rise), with the
+    # simulator's tall grass (default) omega_std on straight rows was 0.08-0.16 rad/s: grass
+    # blades above rows.min_height reached the NMPC as obstacle points on the lane path in ~20 %
+    # of frames and it detoured or slowed for them (rowbag bench "why"; that test took them to
+    # 0, see RowsConfig); without grass (sim.grass_patches 0) 0.013 / 0.030 / 0.029 rad/s
+    # (VLP-16 / D435 / D455, 20 m, seed 0).
     # Not controller chatter: scaling the du_0 R-term by (dt / frame period)^2 (the command is
     # applied for one frame, not one step) gave 0.035 rad/s on the cameras, no better.
     k_lane: float = 1.0  # K_lane, eq. 5.16

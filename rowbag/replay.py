@@ -19,6 +19,7 @@ work; the outputs are byte-identical to the serial replay.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import signal
@@ -68,31 +69,21 @@ class _Held:
         return self.value if now - self.log_time <= max_gap else None
 
 
-class _DebugRows:
-    """Wraps a row detector so that every call fills RowResult.debug (for the Rerun view)."""
+class _ReplayRows:
+    """Wraps a RowDetector for the navigator: ``debug`` fills RowResult.debug on every call (for
+    the Rerun view); a cloud whose steps 1-6 a prefetch worker did is queued with
+    ``use(reduced)`` before ``Navigator.on_cloud`` and finished by ``detect_reduced``."""
 
-    def __init__(self, inner: Any) -> None:
+    def __init__(self, inner: Any, debug: bool = False) -> None:
         self.inner = inner
-
-    def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False) -> Any:
-        return self.inner.detect(xyz_sensor, sensor_to_base, stamp, debug=True)
-
-    def reset(self) -> None:
-        self.inner.reset()
-
-
-class _PrereducedRows:
-    """Wraps a RowDetector for the navigator: a cloud whose steps 1-6 a prefetch worker did is
-    queued with ``use(reduced)`` before ``Navigator.on_cloud`` and finished by ``detect_reduced``."""
-
-    def __init__(self, inner: Any) -> None:
-        self.inner = inner
+        self.debug = debug
         self._reduced: Any = None
 
     def use(self, reduced: Any) -> None:
         self._reduced = reduced
 
     def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False) -> Any:
+        debug = debug or self.debug
         reduced, self._reduced = self._reduced, None
         if reduced is None:
             return self.inner.detect(xyz_sensor, sensor_to_base, stamp, debug=debug)
@@ -200,16 +191,15 @@ class Replayer:
         self._static_tf = self._load_static_tf()
         self.prefetcher: Any = None  # rowbag.replay_prefetch.ChunkPrefetcher when pipelined
         self.prefetch_misses = 0  # pipelined clouds the main process had to reduce itself
-        self._rows: _PrereducedRows | None = None
+        self._rows: _ReplayRows | None = None
         if navigator is None:
             from rowbag.perceive.rows import RowDetector
 
-            inner = RowDetector(cfg.rows)
-            self._rows = None if debug else _PrereducedRows(inner)
-            if self._rows is not None and self._pipelined(pipeline):
+            self._rows = _ReplayRows(RowDetector(cfg.rows), debug=debug)
+            if not debug and self._pipelined(pipeline):  # debug frames need the points
                 self.prefetcher = self._start_prefetch()  # the workers boot while the NMPC is built
             try:
-                navigator = self._navigator(_DebugRows(inner) if debug else self._rows)
+                navigator = self._navigator(self._rows)
             except BaseException:  # a bad config, Ctrl-C: no worker outlives the failure
                 self.close(wait=False)
                 raise
@@ -265,17 +255,20 @@ class Replayer:
         if mode == "on":
             return True
         rc = self.cfg.replay
-        plan = self.bag.chunk_plan(self.topics, self.start, self.end)
-        if (os.cpu_count() or 1) < 2 or sum(ci.uncompressed_size for ci in plan.chunks) / 1e6 < rc.pipeline_min_mb:
+        if (os.cpu_count() or 1) < 2 or sum(ci.uncompressed_size for ci in self._chunk_plan.chunks) / 1e6 < rc.pipeline_min_mb:
             return False
         idle = idle_cpus() if rc.pipeline_min_idle_cpus > 0 else None
         return idle is None or idle >= rc.pipeline_min_idle_cpus
 
+    @functools.cached_property
+    def _chunk_plan(self) -> Any:
+        """The chunks ``frames()`` reads (rowbag.io.reader.ChunkPlan; indexed MCAP bags only)."""
+        return self.bag.chunk_plan(self.topics, self.start, self.end)
+
     def _start_prefetch(self) -> Any:
         from rowbag.replay_prefetch import ChunkPrefetcher, PrefetchSpec
 
-        spec = PrefetchSpec(str(self.bag.path), self.cfg, self.roles, self.bag.chunk_plan(self.topics, self.start, self.end),
-                            tuple(self._static_tf))
+        spec = PrefetchSpec(str(self.bag.path), self.cfg, self.roles, self._chunk_plan, tuple(self._static_tf))
         return ChunkPrefetcher(spec, self.cfg.replay.workers, self.cfg.replay.prefetch_chunks, local_bag=self.bag)
 
     def close(self, wait: bool = True) -> None:
@@ -373,19 +366,18 @@ class Replayer:
 
     def _frame(self, value: Any, now: float, cmd: _Held, odom: _Held, pose: Pose2D | None,
                pending: list[MissionEvent], gap: float) -> ReplayFrame:
-        if self.prefetcher is not None and not isinstance(value, Cloud):  # a PrefetchedCloud
-            s2b = self._sensor_to_base(value.frame_id, value.stamp)
-            if value.reduced is not None and np.array_equal(s2b, value.sensor_to_base) and self._rows is not None:
+        s2b = self._sensor_to_base(value.frame_id, value.stamp)  # a re-read cloud has the same frame and stamp
+        if not isinstance(value, Cloud):  # a PrefetchedCloud (pipelined replay: self._rows is set)
+            if value.reduced is not None and np.array_equal(s2b, value.sensor_to_base):
                 cloud = Cloud(value.stamp, value.frame_id, np.zeros((0, 3), np.float32))
-                self._rows.use(value.reduced)
+                self._rows.use(value.reduced)  # type: ignore[union-attr]
                 result = self.nav.on_cloud(cloud, s2b)
                 worker_ms = sum(value.reduced.step_ms.values())
-                result.timings_ms["rows"] = result.timings_ms.get("rows", 0.0) + worker_ms
-                result.timings_ms["total"] = result.timings_ms.get("total", 0.0) + worker_ms
+                result.timings_ms["rows"] += worker_ms
+                result.timings_ms["total"] += worker_ms
                 return self._record(result, cloud, s2b, now, cmd, odom, pose, pending, gap)
             self.prefetch_misses += 1  # the worker guessed another transform: detect here
             value = self._reread(value)
-        s2b = self._sensor_to_base(value.frame_id, value.stamp)
         cloud = scaled(value, self.cfg.frames.cloud_scale)
         result = self.nav.on_cloud(cloud, s2b)
         return self._record(result, cloud, s2b, now, cmd, odom, pose, pending, gap)

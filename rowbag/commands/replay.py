@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import typer
 
@@ -43,8 +44,8 @@ def register(app: typer.Typer) -> None:
         gps_topic: GpsTopicOption = None,
         no_mcap: bool = typer.Option(False, "--no-mcap", help="Do not write replay.mcap."),
         no_timings: bool = typer.Option(False, "--no-timings", help="Leave frames.csv timing columns empty (byte-identical files)."),
-        pipeline: str = typer.Option(None, "--pipeline", metavar="auto|on|off",
-                                     help="Read and reduce clouds ahead in worker processes (replay.pipeline; outputs identical)."),
+        pipeline: Optional[str] = typer.Option(None, "--pipeline", metavar="auto|on|off",
+                                               help="Read and reduce clouds ahead in worker processes (replay.pipeline; outputs identical)."),
     ) -> None:
         """Replay bags in open loop (rows → NMPC → mission): frames.csv, events.jsonl, summary.json, replay.mcap."""
         from rowbag.replay import collect_bags, replay_bag, replay_many

@@ -167,6 +167,13 @@ def detour_controls(cfg: NmpcConfig, lanes: obj.Lanes, points: np.ndarray, side:
     return out
 
 
+def _rover_to_odom(pose: Pose2D) -> tuple[np.ndarray, np.ndarray]:
+    """(rotation (2, 2), origin (2,)) of the rover frame at ``pose`` in the odometry frame:
+    odom = rover @ rotation.T + origin, rover = (odom - origin) @ rotation."""
+    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+    return np.array([[c, -s], [s, c]]), np.array([pose.x, pose.y])
+
+
 class ObstacleMemory:
     """Obstacle points kept in the odometry frame across frames (NmpcConfig.obstacle_memory_cell).
 
@@ -183,9 +190,7 @@ class ObstacleMemory:
         self._world = np.zeros((0, 2))
 
     def update(self, points: np.ndarray, pose: Pose2D) -> np.ndarray:
-        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-        rot = np.array([[c, -s], [s, c]])  # rover -> odometry
-        origin = np.array([pose.x, pose.y])
+        rot, origin = _rover_to_odom(pose)
         world = np.vstack([np.asarray(points, float).reshape(-1, 2) @ rot.T + origin, self._world])
         local = (world - origin) @ rot
         keep = (local[:, 0] >= -self.behind) & (np.hypot(local[:, 0], local[:, 1]) <= self.reach)
@@ -198,8 +203,8 @@ class ObstacleMemory:
     def free_distance(self, pose: Pose2D, radius: float) -> float:
         """How far the rover at ``pose`` can drive straight ahead before a remembered point comes
         within ``radius`` of base_link (inf: none; 0: one is already that close)."""
-        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-        local = (self._world - np.array([pose.x, pose.y])) @ np.array([[c, -s], [s, c]])
+        rot, origin = _rover_to_odom(pose)
+        local = (self._world - origin) @ rot
         if len(local) and (np.hypot(local[:, 0], local[:, 1]) < radius).any():
             return 0.0
         ahead = local[(local[:, 0] > 0) & (np.abs(local[:, 1]) < radius)]

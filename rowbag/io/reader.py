@@ -233,8 +233,8 @@ class Bag(ABC):
                                f"({type(exc).__name__}: {exc})".splitlines()[0])
 
     @abstractmethod
-    def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes]]:
-        """(topic, log_time_ns, serialised bytes) of ``topics`` in [start_ns, end_ns), log-time order."""
+    def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes | memoryview]]:
+        """(topic, log_time_ns, serialised bytes or a view of them) of ``topics`` in [start_ns, end_ns), log-time order."""
 
     def close(self) -> None:
         """Release the file handles."""
@@ -334,8 +334,6 @@ def merge_chunks(chunks: Iterable[ChunkIndex], load: Callable[[ChunkIndex], list
             continue
         for j, (log_time, value) in enumerate(load(item)):
             heapq.heappush(heap, (log_time, offset, j, value))
-
-
 
 
 class McapBag(Bag):
@@ -444,7 +442,7 @@ class McapBag(Bag):
             else:
                 yield rec
 
-    def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes]]:
+    def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes | memoryview]]:
         if not self._linear:
             plan = self._plan(topics, start_ns, end_ns)
             yield from merge_chunks(plan.chunks, lambda ci: self.chunk_messages(ci, plan, self.warnings.warn))

@@ -34,11 +34,6 @@ def box_volume(extent: tuple[float, float, float], floor: float) -> float:
     return math.prod(max(e, floor) for e in extent)
 
 
-def is_truncated(det: TargetDetection) -> bool:
-    """The view is cut off, its extent a lower bound."""
-    return det.truncated
-
-
 def volumes_consistent(vol_a: float, a_lower_bound: bool, vol_b: float, b_lower_bound: bool, ratio: float) -> bool:
     """Two box volumes may belong to one object: within ``ratio`` of each other, or the smaller
     one is only a lower bound of its object's volume."""
@@ -72,13 +67,13 @@ class TargetTracker:
         else the nearest one whose footprint holds the centre of a smaller detection, i.e. a
         fragment of that box (same = False); else (None, False)."""
         floor = self.cfg.min_box_side
-        vol, det_bound = box_volume(det.extent, floor), is_truncated(det)
+        vol = box_volume(det.extent, floor)
         same, same_d, part, part_d = None, math.inf, None, math.inf
         for t in self.targets:
             d = math.hypot(t.position_odom[0] - det.position_odom[0], t.position_odom[1] - det.position_odom[1])
             tv = box_volume(t.extent, floor)
             if d <= self.cfg.match_distance and volumes_consistent(
-                vol, det_bound, tv, not self._whole[t.id], self.cfg.match_volume_ratio
+                vol, det.truncated, tv, not self._whole[t.id], self.cfg.match_volume_ratio
             ):
                 if d < same_d:
                     same, same_d = t, d
@@ -92,7 +87,7 @@ class TargetTracker:
         if not all(math.isfinite(v) for v in det.position_odom):
             raise ValueError("detection has no odometry-frame position")
         t, same = self.match(det)
-        whole = not is_truncated(det)
+        whole = not det.truncated
         if t is None:
             t = Target(
                 id=len(self.targets) + 1,

@@ -202,7 +202,8 @@ class _Leaf(py_trees.behaviour.Behaviour):
             mem.control_ms += (time.perf_counter() - t0) * 1e3
             if result.status != SolveStatus.BAD_INPUT:
                 mem.unusable_since = None
-                mem.last_good_goal = mem.frame_goal if mem.frame_goal is not None else mem.last_good_goal
+                if mem.frame_goal is not None:
+                    mem.last_good_goal = mem.frame_goal
             elif mem.unusable_since is None:
                 mem.unusable_since = stamp
             if mem.unusable_since is not None and stamp - mem.unusable_since >= mem.cfg.fallback_after_s:
@@ -259,7 +260,6 @@ class Topics2BB(_Leaf):
         elif not mem.row_ok and mem.unusable_since is None:
             mem.unusable_since = inp.stamp
         return Status.SUCCESS
-
 
     def _follow_row(self, row: RowResult, pose: Pose2D, stamp: float) -> None:
         """Fix the row frame at the first usable frame after the start, then let its heading

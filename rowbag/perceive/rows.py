@@ -162,7 +162,7 @@ class RowDetector:
         return result
 
     def _reduce_cloud(self, xyz: np.ndarray, t: np.ndarray, clock: _Clock, debug: bool) -> ReducedCloud:
-        """Steps 1-6 of the first list: kept voxel indices, their (x, y), reference count."""
+        """Steps 1-6 of the first list: kept voxel indices, their (x, y), reference count (``ReducedCloud``)."""
         cfg, box = self.cfg, self.box
         if xyz.shape[0] == 0:
             return ReducedCloud(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), 0, 0)
