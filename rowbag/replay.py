@@ -100,21 +100,20 @@ def decode_role_message(roles: Any, topic: str, msgtype: str, msg: Any, log_time
     ``finite_clouds``: full PointCloud2 decoding instead of the zero-copy x, y, z view."""
     from rowbag.io import decode
 
-    r = roles
     compressed = "Compressed" in msgtype
-    if topic == r.odom:
+    if topic == roles.odom:
         return decode.odometry_to_odom(msg)
-    if topic == r.cmd_vel:
+    if topic == roles.cmd_vel:
         return decode.twist_to_twist(msg, log_time)
-    if topic == r.tf:
+    if topic == roles.tf:
         return decode.tf_to_transforms(msg, static=False)
-    if topic == r.camera_info:
+    if topic == roles.camera_info:
         return decode.camera_info_to_intrinsics(msg)
-    if topic == r.rgb:
+    if topic == roles.rgb:
         return (decode.compressed_to_color if compressed else decode.image_to_color)(msg)
-    if topic == r.depth:
+    if topic == roles.depth:
         return (decode.compressed_to_depth if compressed else decode.image_to_depth)(msg)
-    if topic == r.cloud:
+    if topic == roles.cloud:
         return decode.pointcloud2_to_cloud(msg) if finite_clouds else decode.pointcloud2_to_xyz_cloud(msg)
     return None  # start / cancel triggers carry no value
 
@@ -387,7 +386,7 @@ class Replayer:
         from rowbag.io.decode import pointcloud2_to_xyz_cloud
         from rowbag.replay_prefetch import reread_cloud
 
-        return pointcloud2_to_xyz_cloud(reread_cloud(self.bag, self.prefetcher.spec.plan, item))
+        return pointcloud2_to_xyz_cloud(reread_cloud(self.bag, self._chunk_plan, item))
 
     @staticmethod
     def _record(result: Any, cloud: Cloud, s2b: np.ndarray, now: float, cmd: _Held, odom: _Held, pose: Pose2D | None,
