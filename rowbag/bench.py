@@ -112,12 +112,13 @@ REDUCED_TARGET_ROW_LENGTH = 12.0  # m; 3 boxes 2.5 m apart
 
 def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool = False,
                  worlds: Iterable[str] = WORLDS, controllers: Iterable[str] = CONTROLLERS,
-                 target_runs: bool = True) -> list[Case]:
+                 target_runs: bool = True, lanes: Iterable[str] = LANES) -> list[Case]:
     """The navigation matrix plus the target-approach runs, in a fixed order.
 
     SegMin runs only with camera sensors (it needs a depth image) and in the centre lane (it has
     no lane selection). ``reduced``: one seed per cell (the test-suite matrix). Target runs: NMPC,
     D435, straight rows with 3, 4, 5, 3 boxes (15 in all) and odometry drift; one row when reduced.
+    ``worlds`` / ``controllers`` / ``lanes`` select cells (matrix order is kept).
     """
     if reduced:
         seeds = 1
@@ -126,7 +127,7 @@ def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool 
     controllers = [c for c in CONTROLLERS if c in set(controllers)]
     cases: list[Case] = []
     for world in [w for w in WORLDS if w in set(worlds)]:
-        for lane in LANES:
+        for lane in [ln for ln in LANES if ln in set(lanes)]:
             for sensor in SENSORS:
                 for controller in controllers:
                     if controller == "segmin" and (sensor not in CAMERAS or lane != "center"):
@@ -564,9 +565,13 @@ def lane_length(case: Case, cfg: Config, vines_csv: Path | None) -> float:
 
 def run_duration(length: float, case: Case, cfg: Config) -> float:
     """Simulated seconds: from the start pose to 0.5 m past the row's end at 90 % of v_max (a run
-    counts as completed from 1 m before the end), plus each box's pause and 3 s to stop and go."""
+    counts as completed from 1 m before the end), plus each box's pause and 3 s to stop and go;
+    NMPC runs also get the longest standstill recovery of the mission (mission.blocked_after_s
+    of standing still, then a fallback of at most fallback.timeout): a run that needed one is
+    slower (clearance time, v_avg), not cut off."""
     v = 0.9 * min(cfg.nmpc.v_max, cfg.baseline.v_max)
-    return round((cfg.sim.start_backoff + length + 0.5) / v + case.n_boxes * (cfg.mission.pause_s + 3.0), 1)
+    recovery = cfg.mission.blocked_after_s + cfg.fallback.timeout if case.controller == "nmpc" and cfg.mission.blocked_after_s > 0 else 0.0
+    return round((cfg.sim.start_backoff + length + 0.5) / v + case.n_boxes * (cfg.mission.pause_s + 3.0) + recovery, 1)
 
 
 def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, keep_logs: bool) -> dict[str, Any]:

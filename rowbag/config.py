@@ -178,6 +178,14 @@ class NmpcConfig:
     # NMPC, given only this frame's points, then planned straight through the box at 0.4 m/s and
     # hit it (all three sensors). 0 disables the memory.
     obstacle_memory_cell: float = 0.05  # m
+    # A remembered point (one the sensor no longer reports) is used only once it was seen in this
+    # many frames (within 2 cells of each other, odometry frame). Not in the thesis. Closed loop
+    # (rowbag bench, right lanes, 20 m): a single blade of tall grass that passed the solidity
+    # test (rows.obstacle_min_rise) in ONE frame stayed in the memory on the lane path; the NMPC
+    # squeezed between it and the row, then stood still for good (straight vlp16/d435 seeds 1-3).
+    # Real obstacles are seen in tens of frames before they leave the field of view. 1: every
+    # point is remembered (the behaviour before).
+    obstacle_memory_min_views: int = 2
     # Eq. 5.12 is softened with one slack s_k >= 0 per step shared by all obstacles
     # (R^2 - d^2 <= s_k), penalised by slack_weight * sum(s_k) (exact L1 penalty): when a point is
     # already within R the problem stays feasible and the solver pushes away from it; otherwise
@@ -335,6 +343,31 @@ class MissionConfig:
     coast_k_heading: float = 1.0  # 1/s; 0.2 rad off → 0.2 rad/s
     coast_w_max: float = 0.3  # rad/s; the NMPC's typical in-row yaw rates, far below w_max
     coast_max_heading_error_deg: float = 20.0  # deg; beyond this the rover turns before moving on
+    # Standstill guard (not in the thesis, which has none): frames of row navigation ("navigating")
+    # commanding |v| < blocked_speed for blocked_after_s s in a row, with no target approach or
+    # pause, emit a counted "blocked" event and hand over to the fallback: back off to the lane
+    # centre blocked_backoff metres behind the rover and re-align, then the NMPC restarts cold
+    # (its obstacle memory kept). Without drivable lane lines in that frame (e.g. a coast / hold
+    # livelock) the mission fails at once: the fallback to the last accepted lane centre drives
+    # blind, and did hit trunks so (curved 6 m row, D435). In a side lane (rows.lane right / left) the goal and the NMPC's
+    # lane lines are those of the whole row gap (both borders moved in by rows.safety_margin)
+    # until the rover has travelled blocked_clear_distance from the block, so that it may pass
+    # what blocks its half of the gap. More than blocked_recoveries blocks before that distance
+    # fail the mission (reason "blocked"). Fallback frames neither count nor end a standstill (a
+    # coast / hold / fallback livelock is one). Closed loop (rowbag bench, right lanes, 20 m):
+    # the NMPC stood still in front of tall grass taken for an obstacle (the VLP-16 no longer
+    # sees it close in; the memory keeps it) for the rest of the run, state "navigating", no
+    # event. 5 s: well above a hold (fallback_after_s) or a coast turn on the spot (< 2 s);
+    # target pauses are not counted.
+    blocked_after_s: float = 5.0  # s; <= 0 disables the guard
+    blocked_speed: float = 0.02  # m/s; |v| below this counts as standing still
+    blocked_recoveries: int = 1  # fallbacks for a standstill before the mission fails
+    # m; the rover stops ~R = 0.35 m before a point; 1 m back gives the NMPC's 1.6 m horizon room
+    # to plan around it (the fallback reverses over ground it has just driven)
+    blocked_backoff: float = 1.0
+    # m travelled from the block that ends the whole-row pass and resets the count: past a
+    # ~0.5 m body ~1 m ahead of the stop
+    blocked_clear_distance: float = 2.0
     # m; coasting stops when a remembered obstacle point (NMPC obstacle memory) lies within R of
     # the straight path this close ahead: the cameras lose rows and obstacle at ~0.5 m, and the
     # coast drove into the box (closed loop, 20 m rows: 5-13 collisions without this, 0 with it)
@@ -481,6 +514,9 @@ class ReplayConfig:
     pipeline_min_idle_cpus: float = 1.5  # idle CPUs (over 0.1 s at the start) for "auto"; 0: no check
     workers: int = 2  # prefetch worker processes, each reading whole chunks (0: the serial replay)
     prefetch_chunks: int = 3  # chunks in flight per worker (bounds memory: window x chunk results)
+    # Niceness added to the worker processes: the navigator in the main process is the critical
+    # path, the workers run ahead in the CPU time it leaves (0: same priority).
+    worker_nice: int = 5
 
 
 @dataclass

@@ -207,9 +207,13 @@ class Replayer:
         self.cloud_source = "depth" if self.use_depth_cloud else "pointcloud2"
 
     def _navigator(self, rows: Any) -> Any:
+        from rowbag.control.nmpc import NmpcController
         from rowbag.pipeline import Navigator
 
-        return Navigator(self.cfg, wait_for_start=bool(self.roles.start) or self.cfg.mission.start_on_topic, row_detector=rows)
+        nmpc = NmpcController(self.cfg.nmpc)
+        nmpc.warm_up()  # every NLP a solve may need, built before the first frame (~0.5 s), not in it
+        return Navigator(self.cfg, wait_for_start=bool(self.roles.start) or self.cfg.mission.start_on_topic,
+                         row_detector=rows, nmpc=nmpc)
 
     @property
     def topics(self) -> list[str]:

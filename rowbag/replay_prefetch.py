@@ -30,6 +30,7 @@ import ctypes
 import logging
 import multiprocessing
 import multiprocessing.connection
+import os
 import resource
 import signal
 import threading
@@ -183,11 +184,21 @@ def _reuse_freed_memory() -> None:
     mallopt(_M_TRIM_THRESHOLD, 256 << 20)
 
 
+def _lower_priority(increment: int) -> None:
+    """Add ``increment`` to this process's niceness (where the OS has ``nice``)."""
+    if increment > 0 and hasattr(os, "nice"):
+        try:
+            os.nice(increment)
+        except OSError:
+            pass  # not permitted: run at the inherited priority
+
+
 def _worker_main(spec: PrefetchSpec, conn: Any) -> None:
     """A worker process: answers each chunk offset received with ("ok", ChunkResult) or
     ("error", RowbagError); ends at None or when the main process is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
     _reuse_freed_memory()
+    _lower_priority(spec.cfg.replay.worker_nice)
     try:
         worker: ChunkWorker | None = ChunkWorker(spec)
         failure: RowbagError | None = None

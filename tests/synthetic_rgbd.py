@@ -138,7 +138,7 @@ class FakeNmpc:
     def __init__(self, v: float = 0.4) -> None:
         self.v = v
 
-    def reset(self) -> None:
+    def reset(self, keep_obstacles: bool = False) -> None:
         pass
 
     def free_distance(self, pose) -> float:

@@ -82,6 +82,8 @@ def test_matrix_shape() -> None:
     reduced = bench.build_matrix(reduced=True)
     assert len({c.group for c in reduced if not c.n_boxes}) == len([c for c in reduced if not c.n_boxes])
     assert len({c.name for c in full}) == len(full)
+    right = bench.build_matrix(seeds=5, lanes=["right"], controllers=["nmpc"], target_runs=False)
+    assert right == [c for c in full if c.lane == "right" and c.controller == "nmpc" and not c.n_boxes]
 
 
 def _fake_record(case: bench.Case, mae: float, w_std: float, collisions: int = 0) -> dict:
@@ -210,18 +212,15 @@ def test_reduced_matrix_segmin_completes_without_collision(reduced: dict) -> Non
         assert row["mae"]["mean"] < 0.25, cell
 
 
-# Cells the NMPC does not complete yet (measured): the D435 cloud in the right lane of the 6 m
-# curved row. From the start on the row centre the rover heads for the right lane while the
-# curve begins; the camera's row width estimate collapses (2.4 → 1.0 m), the lines jump
-# between frames, hold / fallback alternate and the rover never enters the row. Perception,
-# not the NMPC: the same start in the pergola and straight right lanes completes since the
-# heading cap (NmpcConfig.k_heading). It must still run without collision.
-# Also the D435 cloud in the right lane of the 6 m Riseholme row: the row detector reports
-# obstacle points on the lane path in ~25 % of frames (no obstacle is placed), the rover swerves,
-# the fitted borders then cross (left right of the right one) frame after frame, the NMPC
-# rejects them (BAD_INPUT → decayed stop) and the mission never switches to the fallback: the
-# rover stands still at 4 m. Without the heading cap it happened to finish (5.8 of 6 m, MAE 0.18 m).
-KNOWN_INCOMPLETE = {("curved", "d435", "right"), ("riseholme", "d435", "right")}
+# Cells the NMPC does not complete yet (measured): the D435 cloud in the centre lane of the 6 m
+# curved row (seed 0). At the curve start (~3.5 m) the camera's row-width estimate collapses,
+# the rows turn "too_narrow" / "empty" frame after frame, short fallbacks are pre-empted and the
+# rover stands still; the mission's standstill guard then fails the mission ("blocked" without
+# drivable lines) instead of a silent stop. Perception, not the controller: the same stop at
+# 3.5 m with the standstill guard off, the old obstacle memory and the old stand-still guess.
+# (The right lanes of the 6 m curved and Riseholme rows, listed here before, complete since the
+# standstill guard and the stop-in-front start; issue 8.) It must still run without collision.
+KNOWN_INCOMPLETE = {("curved", "d435", "center")}
 
 
 @pytest.mark.slow

@@ -523,3 +523,168 @@ def test_out_of_range_mission_parameters_are_config_errors(change):
 
     with pytest.raises(ConfigError, match="mission."):
         bare_mission(CFG.replace(mission=change))
+
+
+class StuckNmpc(FakeNmpc):
+    """FakeNmpc that commands v = 0 (a plan that stops in front of something) while ``stuck``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.stuck = True
+
+    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None):
+        from rowbag.types import ControlResult, SolveStatus
+
+        if self.stuck:
+            return ControlResult(0.0, 0.0, SolveStatus.OK, source="nmpc")
+        return super().solve(lane_left, lane_right, obstacles, last_cmd)
+
+
+def _drive(mission, t0, seconds, pose, rows=None):
+    """Tick at 10 Hz for ``seconds`` from ``pose``, the rover following each command exactly
+    (unicycle); returns (outputs, final pose)."""
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Pose2D
+
+    outs = []
+    for k in range(int(round(seconds / 0.1))):
+        out = mission.tick(MissionInput(t0 + 0.1 * k, rows or ok_rows(), pose))
+        outs.append(out)
+        v, w = out.control.v, out.control.w
+        pose = Pose2D(pose.x + 0.1 * v * math.cos(pose.yaw), pose.y + 0.1 * v * math.sin(pose.yaw), pose.yaw + 0.1 * w)
+    return outs, pose
+
+
+def _line_in(pose, b):
+    from rowbag.types import Line
+
+    return Line(-math.tan(pose.yaw), (b - pose.y) / math.cos(pose.yaw))
+
+
+def test_standstill_in_row_navigation_is_blocked_then_fallback_then_failure():
+    """NMPC at v = 0 on usable lines: after mission.blocked_after_s a counted "blocked" event and
+    the fallback (trigger "blocked") backs the rover off by mission.blocked_backoff; standing
+    still again fails the mission (one recovery)."""
+    from rowbag.types import Pose2D
+
+    mission = bare_mission(nmpc=StuckNmpc())
+    after, back = CFG.mission.blocked_after_s, CFG.mission.blocked_backoff
+    outs, pose = _drive(mission, 1.0, after - 0.3, Pose2D(0.0, 0.0, 0.0))
+    assert {o.state for o in outs} == {"navigating"} and "blocked" not in kinds(mission.events.events)
+    outs, pose = _drive(mission, 1.0 + after - 0.3, 12.0, pose)
+    ev = mission.events.events
+    blocked = [e for e in ev if e.kind == "blocked"]
+    assert blocked[0].data == {"count": 1, "recovery": "fallback", "still_s": pytest.approx(after, abs=0.11)}
+    start = next(e for e in ev if e.kind == "fallback_start")
+    assert start.data["trigger"] == "blocked" and start.stamp == blocked[0].stamp
+    assert start.data["goal"] == pytest.approx([-back, 0.0, 0.0], abs=1e-6)
+    assert any(o.control.v < 0 for o in outs if o.state == "fallback")  # it reverses
+    assert "fallback_end" in kinds(ev) and abs(pose.x + back) < CFG.fallback.position_tolerance + 0.02
+    # the NMPC stands still again: the second block fails the mission
+    _drive(mission, 1.0 + after + 11.7, after + 1.0, pose)
+    ev = mission.events.events
+    assert [(e.data["count"], e.data["recovery"]) for e in ev if e.kind == "blocked"] == [(1, "fallback"), (2, "failure")]
+    failure = [e for e in ev if e.kind == "failure"]
+    assert len(failure) == 1 and failure[0].data["reason"].startswith("blocked")
+    assert mission.state == "failed" and mission.finished
+
+
+def test_blocked_count_resets_after_travel_and_a_disabled_guard_never_blocks():
+    from rowbag.types import Pose2D
+
+    nmpc = StuckNmpc()
+    mission = bare_mission(nmpc=nmpc)
+    after = CFG.mission.blocked_after_s
+    _, pose = _drive(mission, 1.0, after + 6.0, Pose2D(0.0, 0.0, 0.0))  # blocked once, backed off (~5 s)
+    assert kinds(mission.events.events)[-1] == "fallback_end"
+    nmpc.stuck = False  # drives on (FakeNmpc: 0.4 m/s) past blocked_clear_distance from the block
+    _, pose = _drive(mission, 1.0 + after + 6.0, 10.0, pose)
+    assert pose.x > CFG.mission.blocked_clear_distance
+    nmpc.stuck = True
+    _drive(mission, 1.0 + after + 16.0, after + 0.5, pose)
+    ev = mission.events.events
+    assert [e.data["count"] for e in ev if e.kind == "blocked"] == [1, 1]  # a new place: count reset
+    assert "failure" not in kinds(ev)
+    # disabled guard: standing still stays a plain standstill
+    quiet = bare_mission(cfg=CFG.replace(mission={"blocked_after_s": 0.0}), nmpc=StuckNmpc())
+    _drive(quiet, 1.0, 3 * after, Pose2D(0.0, 0.0, 0.0))
+    assert "blocked" not in kinds(quiet.events.events) and quiet.state == "navigating"
+
+
+class RecordingStuckNmpc(StuckNmpc):
+    def __init__(self) -> None:
+        super().__init__()
+        self.lanes = []
+
+    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None):
+        self.lanes.append((lane_left.b, lane_right.b))
+        return super().solve(lane_left, lane_right, obstacles, last_cmd, pose)
+
+
+def test_blocked_in_the_right_lane_backs_off_to_the_row_gap_centre_and_drives_the_whole_gap():
+    """Right lane (lane lines: centre line and right border + 0.3 m, rover on the lane centre):
+    the block's fallback goal is the centre of the whole gap (0.475 m left) blocked_backoff
+    behind, and the NMPC then gets the lines of the whole gap (both borders + 0.3 m) until the
+    rover has travelled blocked_clear_distance from the block."""
+    from rowbag.types import Pose2D, RowResult
+
+    def right_lane(pose):  # borders at y = 1.425 and y = -1.075 in the odometry frame
+        return RowResult(0.0, RowStatus.OK, _line_in(pose, 1.425), _line_in(pose, -1.075), _line_in(pose, 0.175),
+                         _line_in(pose, -0.775), 2.5)
+
+    nmpc = RecordingStuckNmpc()
+    mission = bare_mission(nmpc=nmpc)
+    after = CFG.mission.blocked_after_s
+    pose, t = Pose2D(0.0, -0.3, 0.0), 1.0
+    for _ in range(int(round((after + 10.0) / 0.1))):
+        (out,), pose = _drive(mission, t, 0.1, pose, right_lane(pose))
+        t += 0.1
+    ev = mission.events.events
+    (blocked,) = [e for e in ev if e.kind == "blocked"]
+    assert blocked.data["recovery"] == "full_row"
+    start = next(e for e in ev if e.kind == "fallback_start")
+    assert start.data["goal"] == pytest.approx([-CFG.mission.blocked_backoff, 0.175, 0.0], abs=1e-6)
+    k_block = int(round((blocked.stamp - 1.0) / 0.1))
+    assert nmpc.lanes[0] == pytest.approx((0.475, -0.475))
+    assert nmpc.lanes[k_block - 1] == pytest.approx((0.475, -0.475))
+    b_l, b_r = nmpc.lanes[-1]
+    assert b_l - b_r == pytest.approx(1.9, abs=0.01)  # the whole gap: borders 2.5 m apart, 0.3 m in
+    nmpc.stuck = False  # it drives on; once blocked_clear_distance from the block, the right lane is back
+    for _ in range(100):
+        (out,), pose = _drive(mission, t, 0.1, pose, right_lane(pose))
+        t += 0.1
+    assert pose.x > CFG.mission.blocked_clear_distance
+    b_l, b_r = nmpc.lanes[-1]
+    assert b_l - b_r == pytest.approx(0.95, abs=0.05)  # the right lane again (not the 1.9 m gap)
+
+
+def test_row_gap_lanes_undo_the_side_lane_with_the_same_margin():
+    from rowbag.mission.approach import row_gap_lanes
+    from rowbag.perceive.lines import choose_lane, with_margin
+    from rowbag.types import Line
+
+    left, right = Line(0.2, 1.3), Line(0.1, -1.1)
+    middle = with_margin(left, right, 0.3)
+    for lane in ("right", "left", "middle"):
+        wide = row_gap_lanes(left, right, *choose_lane(*middle, lane))
+        assert [v for w in wide for v in (w.a, w.b)] == pytest.approx([v for m in middle for v in (m.a, m.b)]), lane
+
+
+def test_standstill_without_drivable_lines_fails_at_once_without_a_blind_fallback():
+    """Stopped, then coasting at v = 0 with the rows out of view: the block fails the mission
+    (no lane centre to back off to; the fallback would drive blind)."""
+    from rowbag.mission.tree import MissionInput
+    from rowbag.types import Pose2D, RowResult
+
+    mission = bare_mission(nmpc=StuckNmpc())
+    here = Pose2D(0.0, 0.0, 0.0)
+    for k in range(10):
+        mission.tick(MissionInput(1.0 + 0.1 * k, ok_rows(), here))
+    for k in range(int(round(CFG.mission.blocked_after_s / 0.1)) + 2):
+        out = mission.tick(MissionInput(2.0 + 0.1 * k, RowResult(2.0 + 0.1 * k, RowStatus.EMPTY), here))
+    ev = mission.events.events
+    (blocked,) = [e for e in ev if e.kind == "blocked"]
+    assert blocked.data["recovery"] == "failure" and "fallback_start" not in kinds(ev)
+    (failure,) = [e for e in ev if e.kind == "failure"]
+    assert failure.data["reason"] == "blocked: standing still without drivable lane lines"
+    assert out.state == "failed" and out.control.v == 0.0

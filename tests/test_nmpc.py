@@ -279,7 +279,7 @@ def test_obstacle_memory_keeps_unseen_points_in_the_odometry_frame():
     from rowbag.control.nmpc import ObstacleMemory
     from rowbag.types import Pose2D
 
-    mem = ObstacleMemory(cell=0.05, reach=2.0, behind=0.35)
+    mem = ObstacleMemory(cell=0.05, reach=2.0, behind=0.35)  # min_views 1: every point is remembered
     seen = mem.update(np.array([[1.0, 0.0], [1.0, 0.01]]), Pose2D(0.0, 0.0, 0.0))
     assert len(seen) == 1  # the two points share a 5 cm cell
     # the rover moved 0.5 m and turned 90 deg left; the sensor sees nothing now
@@ -298,6 +298,7 @@ def test_solve_with_pose_avoids_a_box_the_sensor_no_longer_sees():
     g = np.linspace(-0.25, 0.25, 11)
     box = np.array([(1.0 + dx, dy) for dx in g for dy in g if max(abs(dx), abs(dy)) > 0.24])
     ctrl.solve(left, right, box, (0.4, 0.0), pose=Pose2D(0.0, 0.0, 0.0))
+    ctrl.solve(left, right, box - [0.05, 0.0], (0.4, 0.0), pose=Pose2D(0.05, 0.0, 0.0))  # seen twice: remembered
     blind = ctrl.solve(left, right, np.zeros((0, 2)), (0.4, 0.0), pose=Pose2D(0.1, 0.0, 0.0))
     path = np.asarray(blind.predicted)[:, :2] + [0.1, 0.0]  # back in the odometry frame
     assert np.linalg.norm(path[:, None] - box[None], axis=2).min() >= CFG.obstacle_radius - 2e-3
@@ -306,6 +307,51 @@ def test_solve_with_pose_avoids_a_box_the_sensor_no_longer_sees():
     assert np.asarray(free.predicted)[-1, 0] > 1.5  # full speed straight on
 
 
+def test_obstacle_memory_uses_an_unseen_point_only_after_min_views_frames():
+    from rowbag.control.nmpc import ObstacleMemory
+    from rowbag.types import Pose2D
+
+    mem = ObstacleMemory(cell=0.05, reach=2.0, behind=0.35, min_views=2)
+    blade, post = np.array([[1.0, 0.0]]), np.array([[1.5, 0.6]])
+    assert len(mem.update(np.vstack([blade, post]), Pose2D(0.0, 0.0, 0.0))) == 2  # this frame's points: all used
+    # next frame, 4 cm on: the post is seen again (3 cm off, noise), the blade is not
+    now = mem.update(post - [0.04, -0.03], Pose2D(0.04, 0.0, 0.0))
+    assert np.linalg.norm(now - (post - [0.04, 0.0]), axis=1).max() < 0.05  # both views of the post, no blade
+    assert mem.free_distance(Pose2D(0.0, 0.0, 0.0), 0.35) == math.inf  # the blade is not an obstacle ahead
+    # the sensor loses both: only the post, seen in two frames, is remembered
+    blind = mem.update(np.zeros((0, 2)), Pose2D(0.5, 0.0, 0.0))
+    assert len(blind) and np.linalg.norm(blind - (post - [0.5, 0.0]), axis=1).max() < 0.05
+    assert mem.free_distance(Pose2D(0.5, 0.6, 0.0), 0.35) == pytest.approx(1.0 - 0.35, abs=0.03)
+
+
 def test_negative_obstacle_memory_cell_is_a_config_error():
     with pytest.raises(ConfigError, match="obstacle_memory_cell"):
         NmpcController(NmpcConfig(obstacle_memory_cell=-0.1))
+    with pytest.raises(ConfigError, match="obstacle_memory_min_views"):
+        NmpcController(NmpcConfig(obstacle_memory_min_views=0))
+
+
+def test_gap_narrower_than_2r_gives_a_clean_stop_not_a_squeeze_on_the_slack():
+    """Right half-lane (lines at +-0.32 m), foliage points along y = -0.55 m and a small cluster
+    ahead on the path (a tall blade of grass taken for an obstacle): the 0.5 m gap between them
+    is narrower than 2R. From the warm start of a straight plan the solver found a local minimum
+    that squeezed through it on the slack (objective ~190, heading into the row); the
+    stop-in-front start (``stop_controls``) finds the clean stop (objective < 0)."""
+    from rowbag.control.nmpc import obstacle_violation, stop_controls
+
+    ctrl = NmpcController(CFG)
+    left, right = Line(0.0, 0.32), Line(0.0, -0.32)
+    foliage = np.column_stack([np.arange(-0.1, 2.0, 0.05), np.full(42, -0.55)])
+    blade = np.array([[1.01, -0.01], [1.05, 0.02], [1.08, 0.04], [1.12, 0.06]])
+    ctrl.solve(left, right, foliage, (0.4, 0.0))  # straight plan beside the row: the warm start
+    r = ctrl.solve(left, right, np.vstack([blade, foliage]), (0.4, 0.0))
+    path = np.asarray(r.predicted)[:, :2]
+    assert r.status is SolveStatus.OK and r.objective < 0.0
+    assert obstacle_violation(path, np.vstack([blade, foliage]), CFG.obstacle_radius).max() < 2e-3
+    assert path[-1, 0] < blade[:, 0].min() - CFG.obstacle_radius + 0.01 and np.abs(path[:, 1]).max() < 0.05
+    # the guess itself: straight on, stopping detour_margin before the first point comes within R
+    U = stop_controls(CFG, blade)
+    travel = np.cumsum(U[0]) * CFG.dt
+    assert np.all(U[1] == 0.0) and travel[0] == pytest.approx(CFG.v_max * CFG.dt)
+    assert travel[-1] == pytest.approx(1.01 - math.sqrt(CFG.obstacle_radius**2 - 0.01**2) - CFG.detour_margin, abs=1e-9)
+    assert np.all(stop_controls(CFG, np.array([[0.2, 0.1]])) == 0.0)  # already within R: stand still

@@ -1,6 +1,8 @@
 """Closed loop: a 0.5 m box on the lane centre of a short simulated row (VLP-16), NMPC with its
 obstacle memory. The lane has no room to pass with R = 0.35 m (foliage points at |y| ~ 0.8 m, box
-|y| <= 0.25 m), so the expected outcome is a clean stop in front of the box, never a collision.
+|y| <= 0.25 m), so the expected outcome is a clean stop in front of the box, never a collision;
+standing there is not silent: the mission's standstill guard reports it ("blocked"), backs off
+and retries, and ends the mission when the rover stands still again.
 
 The VLP-16 (0.75 m mast, lowest beam -15 deg) stops seeing the box's near face within ~1 m; the
 mission passes the odometry pose to ``NmpcController.solve``, which remembers the points; without
@@ -38,7 +40,7 @@ def _body_to_box(truth: dict) -> np.ndarray:
 @pytest.mark.parametrize("sensor", ["vlp16", "d435"])
 def test_box_in_the_lane_gives_a_clean_stop_without_collision(tmp_path, sensor):
     cfg = Config(sim=SimConfig(rows=4, row_length=10.0))
-    opts = SimOptions(world="straight", sensor=sensor, driver="rowbag", duration=30.0, image_mode="cloud",
+    opts = SimOptions(world="straight", sensor=sensor, driver="rowbag", duration=45.0, image_mode="cloud",
                       targets=0, obstacles=1, seed=0, decimation=4)
     truth = json.loads(simulate(opts, cfg, tmp_path / "box.mcap").truth.read_text())
     assert [o["kind"] for o in truth["obstacles"]] == ["box"]
@@ -49,3 +51,5 @@ def test_box_in_the_lane_gives_a_clean_stop_without_collision(tmp_path, sensor):
     # stop-in-front plan ends ~1 m before the points, then creeps; without the memory it hits the box ~20-30 s in)
     assert clearance.min() < 1.2
     assert abs(truth["poses"]["v"][-1]) < 0.05
+    kinds = [e["kind"] for e in truth["mission_events"]]
+    assert "blocked" in kinds and ("failure" in kinds or "end_of_row" in kinds)  # reported, then over

@@ -277,3 +277,13 @@ def test_a_dead_worker_is_replaced_by_the_main_process(tmp_path, caplog):
     assert piped == serial
     assert pf.chunks_read_in_main > 0
     assert "prefetch worker 0 stopped" in caplog.text
+
+
+@pytest.mark.skipif(not hasattr(os, "nice"), reason="no os.nice on this platform")
+def test_workers_run_at_lower_priority():
+    """``replay.worker_nice`` is added to a worker's niceness (checked in a child process: it
+    cannot be undone)."""
+    code = ("import os; from rowbag.replay_prefetch import _lower_priority; base = os.nice(0); "
+            "_lower_priority(3); after = os.nice(0); _lower_priority(0); print(after - base, os.nice(0) - after)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["3", "0"]

@@ -22,6 +22,7 @@ def register(app: typer.Typer) -> None:
         row_length: Optional[float] = typer.Option(None, "--row-length", help="Row length in metres (default 20, reduced 6)."),
         worlds: str = typer.Option("straight,curved,pergola,riseholme", "--worlds", help="Comma-separated worlds."),
         controllers: str = typer.Option("nmpc,segmin", "--controllers", help="Comma-separated: nmpc, segmin."),
+        lanes: str = typer.Option("center,right", "--lanes", help="Comma-separated lanes: center, right."),
         vines: Optional[Path] = typer.Option(None, "--vines", help="Vine-position CSV for the riseholme world (skipped without it)."),
         targets: bool = typer.Option(True, "--targets/--no-targets", help="Also run the fruit-box approach rows."),
         keep_logs: bool = typer.Option(False, "--keep-logs", help="Keep every run's MCAP and truth sidecar."),
@@ -33,6 +34,7 @@ def register(app: typer.Typer) -> None:
         cfg = load_config(config)
         world_list = _choices(worlds, bench.WORLDS, "--worlds")
         ctrl_list = _choices(controllers, bench.CONTROLLERS, "--controllers")
+        lane_list = _choices(lanes, bench.LANES, "--lanes")
         if "riseholme" in world_list and vines is None:
             typer.echo("rowbag bench: riseholme skipped (no --vines CSV given)", err=True)
             world_list = [w for w in world_list if w != "riseholme"]
@@ -40,7 +42,7 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"vines CSV not found: {vines}")
         length = row_length if row_length is not None else (bench.REDUCED_ROW_LENGTH if reduced else bench.FULL_ROW_LENGTH)
         cases = bench.build_matrix(seeds=seeds, row_length=length, reduced=reduced, worlds=world_list,
-                                   controllers=ctrl_list, target_runs=targets)
+                                   controllers=ctrl_list, target_runs=targets, lanes=lane_list)
         report = bench.run_bench(cases, output, cfg, jobs=jobs, vines_csv=vines, keep_logs=keep_logs, progress=True)
         typer.echo(report["markdown"], nl=False)
         typer.echo(f"wrote {output / 'bench.json'} and {output / 'bench.md'}")

@@ -167,6 +167,23 @@ def detour_controls(cfg: NmpcConfig, lanes: obj.Lanes, points: np.ndarray, side:
     return out
 
 
+def stop_controls(cfg: NmpcConfig, points: np.ndarray) -> np.ndarray:
+    """Controls ``(2, N)`` of a guess that drives straight ahead at v_max and stops
+    ``detour_margin`` before the first of ``points`` (rover frame) would come within R (at once
+    if one already is): the "stop in front" local minimum, which a solve from standing still
+    (U = 0) can miss for a plan that squeezes through a gap narrower than 2R on the slack."""
+    out = np.zeros((2, cfg.horizon))
+    r = cfg.obstacle_radius
+    pts = np.asarray(points, float).reshape(-1, 2)
+    ahead = pts[(pts[:, 0] > 0) & (np.abs(pts[:, 1]) < r)]
+    free = float(np.min(ahead[:, 0] - np.sqrt(r * r - ahead[:, 1] ** 2))) - cfg.detour_margin if len(ahead) else math.inf
+    if len(pts) and float(np.min(np.hypot(pts[:, 0], pts[:, 1]))) < r:
+        free = 0.0
+    travelled = np.minimum(np.arange(1, cfg.horizon + 1) * cfg.v_max * cfg.dt, max(free, 0.0))
+    out[0] = np.diff(travelled, prepend=0.0) / cfg.dt
+    return out
+
+
 def _rover_to_odom(pose: Pose2D) -> tuple[np.ndarray, np.ndarray]:
     """(rotation (2, 2), origin (2,)) of the rover frame at ``pose`` in the odometry frame:
     odom = rover @ rotation.T + origin, rover = (odom - origin) @ rotation."""
@@ -178,33 +195,61 @@ class ObstacleMemory:
     """Obstacle points kept in the odometry frame across frames (NmpcConfig.obstacle_memory_cell).
 
     ``update(points (M, 2) rover frame, pose) -> (K, 2)`` rover frame: this frame's points plus
-    the remembered ones, one per grid cell (this frame's first), dropping those behind the rover
-    (x < -``behind``) or farther than ``reach``. Static world assumed: a point that moved away
-    stays until passed or out of reach (a clean stop in front of it, never a collision)."""
+    the remembered ones that were seen in at least ``min_views`` frames, one per grid cell (this
+    frame's first), dropping those behind the rover (x < -``behind``) or farther than ``reach``.
+    A point counts as seen again when a later frame has a point within ``confirm`` metres of it
+    (one grid step of slack for sensor noise and odometry between frames). Static world assumed:
+    a confirmed point that moved away stays until passed or out of reach (a clean stop in front
+    of it, never a collision); a point seen in fewer frames (a blade of grass that passed the
+    solidity test once, a noise blob) is used only in the frame that sees it."""
 
-    def __init__(self, cell: float, reach: float, behind: float):
-        self.cell, self.reach, self.behind = cell, reach, behind
+    def __init__(self, cell: float, reach: float, behind: float, min_views: int = 1):
+        self.cell, self.reach, self.behind, self.min_views = cell, reach, behind, max(int(min_views), 1)
+        self.confirm = 2.0 * cell
         self._world = np.zeros((0, 2))
+        self._views = np.zeros(0, np.int64)
 
     def clear(self) -> None:
         self._world = np.zeros((0, 2))
+        self._views = np.zeros(0, np.int64)
+
+    def _seen_again(self, current: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(views of this frame's points, views of the remembered ones) after this frame: a
+        current point inherits 1 + the views of the nearest remembered point within ``confirm``;
+        a remembered point with a current point within ``confirm`` gains one view."""
+        cur = np.ones(len(current), np.int64)
+        old = self._views.copy()
+        if len(current) and len(self._world):
+            d = np.linalg.norm(current[:, None, :] - self._world[None, :, :], axis=2)  # (M, K)
+            near = d <= self.confirm
+            nearest = np.argmin(d, axis=1)
+            hit = near[np.arange(len(current)), nearest]
+            cur[hit] += old[nearest[hit]]
+            old += near.any(axis=0)
+        cap = self.min_views  # counts above it carry no information
+        return np.minimum(cur, cap), np.minimum(old, cap)
 
     def update(self, points: np.ndarray, pose: Pose2D) -> np.ndarray:
         rot, origin = _rover_to_odom(pose)
-        world = np.vstack([np.asarray(points, float).reshape(-1, 2) @ rot.T + origin, self._world])
+        current = np.asarray(points, float).reshape(-1, 2) @ rot.T + origin
+        cur_views, old_views = self._seen_again(current)
+        world = np.vstack([current, self._world])
+        views = np.concatenate([cur_views, old_views])
         local = (world - origin) @ rot
         keep = (local[:, 0] >= -self.behind) & (np.hypot(local[:, 0], local[:, 1]) <= self.reach)
-        world, local = world[keep], local[keep]
+        is_current = np.arange(len(world)) < len(current)
+        world, local, views, is_current = world[keep], local[keep], views[keep], is_current[keep]
         _, first = np.unique(np.floor(world / self.cell).astype(np.int64), axis=0, return_index=True)
         first = np.sort(first)  # this frame's points first, then memory in insertion order
-        self._world = world[first]
-        return local[first]
+        self._world, self._views = world[first], views[first]
+        used = is_current[first] | (views[first] >= self.min_views)
+        return local[first][used]
 
     def free_distance(self, pose: Pose2D, radius: float) -> float:
         """How far the rover at ``pose`` can drive straight ahead before a remembered point comes
         within ``radius`` of base_link (inf: none; 0: one is already that close)."""
         rot, origin = _rover_to_odom(pose)
-        local = (self._world - origin) @ rot
+        local = ((self._world - origin) @ rot)[self._views >= self.min_views]
         if len(local) and (np.hypot(local[:, 0], local[:, 1]) < radius).any():
             return 0.0
         ahead = local[(local[:, 0] > 0) & (np.abs(local[:, 1]) < radius)]
@@ -231,6 +276,8 @@ class NmpcController:
                               f"got {self.cfg.k_heading} and {self.cfg.heading_cap}")
         if not self.cfg.obstacle_memory_cell >= 0:
             raise ConfigError(f"config key 'nmpc.obstacle_memory_cell' must be >= 0 m, got {self.cfg.obstacle_memory_cell}")
+        if self.cfg.obstacle_memory_min_views < 1:
+            raise ConfigError(f"config key 'nmpc.obstacle_memory_min_views' must be >= 1, got {self.cfg.obstacle_memory_min_views}")
         self._problems: dict[tuple[str, int], Problem] = {}
         self._step = rk4_function(self.cfg.dt)
         # (U, lane params) -> (states, eq. 5.13), without / with obstacle points in reach
@@ -239,14 +286,18 @@ class NmpcController:
         self.last_failure: str | None = None  # why the last solve returned a safe command
         self.last_attempts = 0  # solver starts used by the last solve (multi-start diagnostics)
         self._detour_cooldown = 0  # frames to skip the "slow" multi-start trigger
-        self.memory = ObstacleMemory(self.cfg.obstacle_memory_cell, reach_radius(self.cfg), self.cfg.obstacle_radius)
+        self.memory = ObstacleMemory(self.cfg.obstacle_memory_cell, reach_radius(self.cfg), self.cfg.obstacle_radius,
+                                     self.cfg.obstacle_memory_min_views)
 
     # ------------------------------------------------------------------ public
-    def reset(self) -> None:
-        """Forget the warm start and the obstacle memory (new row, after fallback, after a jump in time)."""
+    def reset(self, keep_obstacles: bool = False) -> None:
+        """Forget the warm start and the obstacle memory (new row, after a jump in time);
+        ``keep_obstacles``: only the warm start (after another branch commanded: the odometry
+        frame, and with it the remembered points, is still valid)."""
         self._prev = None
         self._detour_cooldown = 0
-        self.memory.clear()
+        if not keep_obstacles:
+            self.memory.clear()
 
     def problem(self, per_step: int, solver: str | None = None) -> Problem:
         """The NLP with ``per_step`` obstacle slots per step (0: no obstacle constraints, used
@@ -341,12 +392,12 @@ class NmpcController:
         return U, X, np.maximum(S, _slack_needed(X[:2].T, cand, self.cfg.obstacle_radius))
 
     def _alternatives(self, lanes: obj.Lanes, lane_p: list, blocking: np.ndarray, cand: np.ndarray) -> list[tuple[float, int, tuple]]:
-        """Cheap candidate starts, best first: detour left (+1), detour right (-1), stand still
-        (0), each scored by eq. 5.13 of its rollout + the slack penalty its path would need
-        (one casadi call each, ~20 us): a proxy for the local minimum it leads to."""
+        """Cheap candidate starts, best first: detour left (+1), detour right (-1), stop in front
+        (0, ``stop_controls``), each scored by eq. 5.13 of its rollout + the slack penalty its
+        path would need (one casadi call each, ~20 us): a proxy for the local minimum it leads to."""
         cfg, n = self.cfg, self.cfg.horizon
         out = []
-        for cls, U in ((1, detour_controls(cfg, lanes, blocking, 1)), (-1, detour_controls(cfg, lanes, blocking, -1)), (0, np.zeros((2, n)))):
+        for cls, U in ((1, detour_controls(cfg, lanes, blocking, 1)), (-1, detour_controls(cfg, lanes, blocking, -1)), (0, stop_controls(cfg, cand))):
             X, f = self._rollouts[1](U, lane_p)  # only called with points in reach
             X = np.asarray(X)
             score = float(f) + cfg.slack_weight * float(np.sum(_slack_needed(X[:2, 1:].T, cand, cfg.obstacle_radius)))

@@ -277,9 +277,10 @@ def tf_message(transforms: Sequence[Transform]) -> Any:
 
 def path(stamp: float, frame_id: str, xy_yaw: np.ndarray) -> Any:
     """nav_msgs/Path from an (N, 3) array of x, y, yaw."""
-    poses = [_T["geometry_msgs/msg/PoseStamped"](header=header(stamp, frame_id), pose=_pose(x, y, yaw))
-             for x, y, yaw in np.asarray(xy_yaw, np.float64).reshape(-1, 3)]
-    return _T[PATH](header=header(stamp, frame_id), poses=poses)
+    head = header(stamp, frame_id)  # one instance shared by the poses: serialisation only reads it
+    poses = [_T["geometry_msgs/msg/PoseStamped"](header=head, pose=_pose(x, y, yaw))
+             for x, y, yaw in np.asarray(xy_yaw, np.float64).reshape(-1, 3).tolist()]
+    return _T[PATH](header=head, poses=poses)
 
 
 # ------------------------------------------------------------------------------------ markers
@@ -309,17 +310,22 @@ def marker(
     if points is not None:
         p = np.asarray(points, np.float64)
         p = np.hstack([p, np.zeros((p.shape[0], 1))]) if p.shape[1] == 2 else p
-        pts = [_point(*q) for q in p]
-    tex = _T[COMPRESSED_IMAGE](header=header(0.0, ""), format="", data=np.zeros(0, np.uint8))
-    mesh = _T["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8))
+        point = _T["geometry_msgs/msg/Point"]
+        pts = [point(x=x, y=y, z=z) for x, y, z in p.tolist()]  # Python floats, one conversion
     lsec, lnsec = divmod(to_nanoseconds(lifetime), 1_000_000_000)
     return _T[MARKER](
         header=header(stamp, frame_id), ns=ns, id=int(id), type=int(type), action=int(action),
         pose=_pose(*pose), scale=_vector3(*scale), color=color(*rgba),
         lifetime=_T["builtin_interfaces/msg/Duration"](sec=lsec, nanosec=lnsec), frame_locked=False,
-        points=pts, colors=[], texture_resource="", texture=tex, uv_coordinates=[], text=text,
-        mesh_resource="", mesh_file=mesh, mesh_use_embedded_materials=False,
+        points=pts, colors=[], texture_resource="", texture=_NO_TEXTURE, uv_coordinates=[], text=text,
+        mesh_resource="", mesh_file=_NO_MESH, mesh_use_embedded_materials=False,
     )
+
+
+# The unused texture / mesh fields of every marker: one shared instance each (serialisation
+# only reads them).
+_NO_TEXTURE = _T[COMPRESSED_IMAGE](header=header(0.0, ""), format="", data=np.zeros(0, np.uint8))
+_NO_MESH = _T["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8))
 
 
 MARKER_TYPES = {"arrow": 0, "cube": 1, "sphere": 2, "cylinder": 3, "line_strip": 4, "line_list": 5, "cube_list": 6,

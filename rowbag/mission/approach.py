@@ -76,3 +76,16 @@ def coast_command(v: float, yaw: float, row_heading: float, k: float, w_max: flo
     err = math.remainder(row_heading - yaw, 2.0 * math.pi)
     w = max(-w_max, min(w_max, k * err))
     return (v if abs(err) <= max_error else 0.0), w
+
+
+def row_gap_lanes(left: Line, right: Line, lane_left: Line, lane_right: Line) -> tuple[Line, Line]:
+    """Lane lines spanning the whole row gap: both borders moved in by the safety margin that
+    the (side) lane lines keep from their own border (eq. 5.4 / 5.5 / 5.6 undone for the side).
+    In the middle lane this returns the lane lines themselves; in the right lane the centre line
+    is replaced by the left border moved in by the same margin as the right one (the left lane
+    alike). Used to pass an obstacle that blocks a side lane (MissionConfig.blocked_after_s)."""
+    m_left = (left.b - lane_left.b) / math.sqrt(1.0 + left.a * left.a)
+    m_right = (lane_right.b - right.b) / math.sqrt(1.0 + right.a * right.a)
+    m = min(m_left, m_right)
+    return (Line(left.a, left.b - m * math.sqrt(1.0 + left.a * left.a)),
+            Line(right.a, right.b + m * math.sqrt(1.0 + right.a * right.a)))

@@ -14,6 +14,7 @@ EVENT_KINDS = frozenset(
         "pause_end",
         "fallback_start",
         "fallback_end",
+        "blocked",
         "end_of_row",
         "cancel",
         "failure",

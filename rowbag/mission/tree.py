@@ -16,9 +16,13 @@
         │           │       (select skips a target where the rover already stopped: one stop per box)
         │           ├── Row navigation     NMPC on the lane lines (coasts along the row heading
         │           │                      while rows are absent, holds still during a short
-        │           │                      misaligned blip or a short run of lines the NMPC rejects)
+        │           │                      misaligned blip or a short run of lines the NMPC rejects);
+        │           │                      FAILURE once it stood still for mission.blocked_after_s
         │           └── Fallback           FallbackController to the last lane centre the NMPC
-        │                                  accepted (rows unusable, or rejected, for too long)
+        │                                  accepted (rows unusable, or rejected, for too long); after
+        │                                  a standstill ("blocked") back off to the lane centre
+        │                                  behind, the whole row gap in a side lane; repeated
+        │                                  blocks fail
         └── Idle             v = w = 0 forever; state "idle" | "cancelled" | "failed"
 
 One ``Mission.tick(MissionInput)`` per point-cloud frame. The command of the frame is the one the
@@ -42,7 +46,7 @@ from py_trees.common import Access, ParallelPolicy, Status
 from rowbag.config import MissionConfig
 from rowbag.errors import ConfigError
 from rowbag.control.fallback import lane_centre_pose
-from rowbag.mission.approach import RowFrame, coast_command, lanes_agree, row_heading
+from rowbag.mission.approach import RowFrame, coast_command, lanes_agree, row_gap_lanes, row_heading
 from rowbag.mission.events import EventLog
 from rowbag.mission.tracker import TargetTracker
 from rowbag.types import ControlResult, Line, Pose2D, RowResult, RowStatus, SolveStatus, Target
@@ -62,7 +66,9 @@ class RowController(Protocol):
         """Free straight-ahead distance before a remembered obstacle (inf: none remembered)."""
         ...
 
-    def reset(self) -> None: ...
+    def reset(self, keep_obstacles: bool = False) -> None:
+        """Forget the warm start; and the remembered obstacle points unless ``keep_obstacles``."""
+        ...
 
 
 class RecoveryController(Protocol):
@@ -94,12 +100,18 @@ class MissionOutput:
 
 def check_config(cfg: MissionConfig) -> None:
     """Raise ConfigError for mission parameters outside their meaningful range."""
-    for name in ("coast_k_heading", "coast_w_max", "row_heading_max_rate", "fallback_after_s"):
+    for name in ("coast_k_heading", "coast_w_max", "row_heading_max_rate", "fallback_after_s", "blocked_speed",
+                 "blocked_recoveries", "blocked_backoff", "blocked_clear_distance"):
         if getattr(cfg, name) < 0:
             raise ConfigError(f"config key 'mission.{name}' must be >= 0, got {getattr(cfg, name)}")
     for name in ("max_heading_error_deg", "resume_heading_error_deg", "goal_max_heading_error_deg", "coast_max_heading_error_deg"):
         if not 0 <= getattr(cfg, name) <= 180:
             raise ConfigError(f"config key 'mission.{name}' must be within 0-180 deg, got {getattr(cfg, name)}")
+
+
+def backed_off(goal: Pose2D, distance: float) -> Pose2D:
+    """``goal`` moved ``distance`` metres back along its own heading."""
+    return Pose2D(goal.x - distance * math.cos(goal.yaw), goal.y - distance * math.sin(goal.yaw), goal.yaw)
 
 
 def heading_gain(dt: float, tau: float) -> float:
@@ -142,6 +154,13 @@ class _Memory:
     last_row_v: float = 0.0  # last NMPC forward speed, used to coast through absent frames
     target_id: int | None = None  # the target the target branch is working on
     outcome: str = ""  # "end_of_row" | "cancelled" | "failed"
+    still_since: float | None = None  # first frame of the current standstill in row navigation
+    blocked: bool = False  # a standstill was declared: the fallback runs until its manoeuvre ends
+    blocked_count: int = 0  # blocks since the rover last travelled blocked_clear_distance
+    blocked_pose: Pose2D | None = None  # where the last block was declared
+    full_row_pose: Pose2D | None = None  # a side lane was blocked here: drive the whole row gap
+    blocked_goal: Pose2D | None = None  # the fallback's goal after a block (backed off); None: fail
+    blocked_reason: str = ""  # why a block fails the mission
     control_ms: float = 0.0
     output: MissionOutput | None = None
 
@@ -151,6 +170,67 @@ class _Memory:
         self.last_source = control.source
         if control.source in ("pause", "fallback", "idle"):
             self.nmpc_stale = True
+
+    def track_standstill(self, stamp: float, pose: Pose2D | None) -> None:
+        """After a tick: extend or end the current standstill run (see MissionConfig.blocked_after_s)."""
+        out, cfg = self.output, self.cfg
+        if out is None or out.state == "fallback":
+            return  # fallback frames neither count nor end a run
+        if out.state == "navigating" and abs(out.control.v) < cfg.blocked_speed:
+            if self.still_since is None:
+                self.still_since = stamp
+        else:
+            self.still_since = None
+        if pose is not None and self.blocked_pose is not None and math.hypot(
+            pose.x - self.blocked_pose.x, pose.y - self.blocked_pose.y
+        ) >= cfg.blocked_clear_distance:
+            self.blocked_count, self.blocked_pose, self.full_row_pose = 0, None, None
+
+    def check_blocked(self, stamp: float, row: RowResult, pose: Pose2D | None) -> bool:
+        """True while a standstill hands the rover to the fallback. Declares one (event
+        ``blocked``) once the current run lasts ``blocked_after_s``: the fallback backs off to
+        the lane centre ``blocked_backoff`` behind the rover; in a side lane to the centre of
+        the whole row gap, whose lines the NMPC then drives (``row_lanes``) until
+        ``blocked_clear_distance`` of travel, so it may pass what blocks its half of the gap.
+        Without drivable lines this frame, or after ``blocked_recoveries`` such fallbacks, the
+        mission fails (``blocked_goal`` None)."""
+        cfg = self.cfg
+        if self.blocked:
+            return True
+        if cfg.blocked_after_s <= 0 or self.still_since is None or stamp - self.still_since < cfg.blocked_after_s:
+            return False
+        still_s = round(stamp - self.still_since, 6)
+        self.still_since = None
+        self.blocked, self.blocked_count = True, self.blocked_count + 1
+        if self.blocked_pose is None:
+            self.blocked_pose = pose
+        lines_ok = pose is not None and self.row_ok  # this frame's lines are drivable
+        self.blocked_goal, recovery = None, "failure"
+        if self.blocked_count > cfg.blocked_recoveries:
+            self.blocked_reason = f"standing still {self.blocked_count} times within {cfg.blocked_clear_distance} m"
+        elif not lines_ok:  # e.g. a coast / hold livelock: no lane centre to back off to, no blind moves
+            self.blocked_reason = "standing still without drivable lane lines"
+        else:
+            recovery = "fallback"
+            if self._side_lane(row):
+                self.full_row_pose, recovery = pose, "full_row"
+            self.blocked_goal = backed_off(lane_centre_pose(*self.row_lanes(row), pose), cfg.blocked_backoff)
+        self.events.emit(stamp, "blocked", still_s=still_s, count=self.blocked_count, recovery=recovery)
+        return True
+
+    @staticmethod
+    def _side_lane(row: RowResult) -> bool:
+        """The lane lines are a side lane of the row gap (rows.lane right / left)."""
+        if not row.has_lanes or row.left is None or row.right is None:
+            return False
+        wide_left, wide_right = row_gap_lanes(row.left, row.right, row.lane_left, row.lane_right)
+        return abs(wide_left.b - row.lane_left.b) > 0.01 or abs(wide_right.b - row.lane_right.b) > 0.01
+
+    def row_lanes(self, row: RowResult) -> tuple[Line, Line]:
+        """The lane lines to drive: the row's, or the whole row gap after a side lane was blocked."""
+        if self.full_row_pose is not None and row.left is not None and row.right is not None:
+            return row_gap_lanes(row.left, row.right, row.lane_left, row.lane_right)
+        return row.lane_left, row.lane_right
 
     def heading_ok(self, pose: Pose2D | None) -> bool:
         """The rover faces along the row frame (always true before the frame is fixed); during a
@@ -192,13 +272,15 @@ class _Leaf(py_trees.behaviour.Behaviour):
         ``mission.fallback_after_s``."""
         row: RowResult = self.bb.row
         mem, stamp = self.mem, self.bb.stamp
+        if mem.check_blocked(stamp, row, self.bb.pose):
+            return None  # a standstill: the fallback branch takes over
         if mem.row_ok:
-            if mem.nmpc_stale:
-                mem.nmpc.reset()
+            if mem.nmpc_stale:  # the plan is stale; the remembered obstacles (odometry frame) are not
+                mem.nmpc.reset(keep_obstacles=True)
                 mem.nmpc_stale = False
             t0 = time.perf_counter()
             # the odometry pose lets the NMPC remember obstacle points the sensor stops seeing close in
-            result = mem.nmpc.solve(row.lane_left, row.lane_right, row.obstacles, mem.last_cmd, pose=self.bb.pose)
+            result = mem.nmpc.solve(*mem.row_lanes(row), row.obstacles, mem.last_cmd, pose=self.bb.pose)
             mem.control_ms += (time.perf_counter() - t0) * 1e3
             if result.status != SolveStatus.BAD_INPUT:
                 mem.unusable_since = None
@@ -472,12 +554,14 @@ class Fallback(_Leaf):
             mem.set_output(command(0.0, 0.0, "fallback"), "fallback")
             return Status.RUNNING
         if self.t0 is None:
-            if mem.last_good_goal is None:
+            if mem.blocked and mem.blocked_goal is None:
+                return self._fail(f"blocked: {mem.blocked_reason}")
+            goal = mem.blocked_goal if mem.blocked else mem.last_good_goal
+            if goal is None:
                 return self._fail("no lane centre seen yet to fall back to")
-            mem.fallback.start(mem.last_good_goal, pose, self.bb.stamp)
+            mem.fallback.start(goal, pose, self.bb.stamp)
             self.t0 = self.bb.stamp
-            goal = mem.last_good_goal
-            trigger = "nmpc_bad_input" if mem.row_ok else ("heading" if self.bb.row.has_lanes else "rows_unusable")
+            trigger = "blocked" if mem.blocked else "nmpc_bad_input" if mem.row_ok else ("heading" if self.bb.row.has_lanes else "rows_unusable")
             mem.events.emit(self.t0, "fallback_start", trigger=trigger, status=self.bb.row.status.value, heading_ok=mem.heading_ok(pose), goal=[round(goal.x, 6), round(goal.y, 6), round(goal.yaw, 6)])
         t0 = time.perf_counter()
         v, w, done = mem.fallback.step(pose, self.bb.stamp)
@@ -487,6 +571,7 @@ class Fallback(_Leaf):
         if done:
             mem.events.emit(self.bb.stamp, "fallback_end", reason="done")
             self.t0, self.finished, self.t_done = None, True, self.bb.stamp
+            mem.blocked = False  # the row navigation may take over again
         mem.set_output(command(v, w, "fallback"), "fallback")
         return Status.RUNNING
 
@@ -601,6 +686,7 @@ class Mission:
         self.mem.control_ms = 0.0
         self.mem.output = None
         self.root.tick_once()
+        self.mem.track_standstill(inp.stamp, inp.pose)
         out = self.mem.output
         if out is None:  # every path through the tree sets an output; guard against a silent stop
             out = MissionOutput(command(0.0, 0.0, "safe"), "failed")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from rowbag.perceive.grid import Shadow
@@ -93,21 +94,39 @@ def _merge_into_extremes(clusters: list[np.ndarray], outlines: list[np.ndarray],
     """Seed: "the remaining contours are iteratively united with the closest one" (of the two
     extremes as they grow); distance = nearest pair of outline cells."""
     members = {LEFT: [int(order[0])], RIGHT: [int(order[-1])]}
-    from scipy.spatial import cKDTree  # on first use: scipy.spatial costs ~0.4 s to import
-
-    trees = {side: cKDTree(outlines[members[side][0]]) for side in (LEFT, RIGHT)}
+    reach = {side: OutlineDistance(outlines, members[side][0]) for side in (LEFT, RIGHT)}
     rest = [int(k) for k in order[1:-1]]
-    gaps = {(k, side): trees[side].query(outlines[k], k=1)[0].min() for k in rest for side in (LEFT, RIGHT)}
+    gaps = {(k, side): reach[side].to(outlines[k]) for k in rest for side in (LEFT, RIGHT)}
     while rest:
         k, side = min(((k, side) for k in rest for side in (LEFT, RIGHT)), key=lambda ks: (gaps[ks], ks))
         members[side].append(k)
         rest.remove(k)
-        trees[side] = cKDTree(np.vstack([outlines[m] for m in members[side]]))
+        reach[side].add(outlines[k])
         for j in rest:
-            gaps[(j, side)] = trees[side].query(outlines[j], k=1)[0].min()
+            gaps[(j, side)] = reach[side].to(outlines[j])
     left = np.sort(np.concatenate([clusters[k] for k in members[LEFT]]))
     right = np.sort(np.concatenate([clusters[k] for k in members[RIGHT]]))
     return Sides(left, right, "many")
+
+
+class OutlineDistance:
+    """Euclidean distance (in cells) from any grid cell to the nearest cell of a growing set of
+    outlines: OpenCV's exact distance transform (``DIST_MASK_PRECISE``) over the outlines'
+    bounding grid, recomputed when an outline is added. ``to(outline)`` is the nearest pair
+    distance between that outline and the set (what a k-d tree query would return, without
+    scipy.spatial's 0.4 s import in the middle of a replay)."""
+
+    def __init__(self, outlines: list[np.ndarray], first: int) -> None:
+        ij = np.vstack(outlines)
+        self._free = np.full(tuple(int(v) for v in ij.max(axis=0) + 1), 255, np.uint8)
+        self.add(outlines[first])
+
+    def add(self, outline: np.ndarray) -> None:
+        self._free[outline[:, 0], outline[:, 1]] = 0
+        self._dist = cv2.distanceTransform(self._free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+
+    def to(self, outline: np.ndarray) -> float:
+        return float(self._dist[outline[:, 0], outline[:, 1]].min())
 
 
 def _split_on_hole(
