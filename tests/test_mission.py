@@ -688,3 +688,35 @@ def test_standstill_without_drivable_lines_fails_at_once_without_a_blind_fallbac
     (failure,) = [e for e in ev if e.kind == "failure"]
     assert failure.data["reason"] == "blocked: standing still without drivable lane lines"
     assert out.state == "failed" and out.control.v == 0.0
+
+
+def test_fallback_frames_pause_the_standstill_clock():
+    """3 s standing still in row navigation, 4 s of fallback frames, then standing still again:
+    only the row-navigation frames count, so the block comes 2 s after the fallback, not in it
+    (a clock started with the standstill would fire 2 s into the fallback)."""
+    from rowbag.mission.tree import MissionOutput, command
+
+    mission = bare_mission(nmpc=StuckNmpc())
+    mem, row = mission.mem, ok_rows()
+    mem.row_ok = True
+    t = 1.0
+
+    def frames(n: int, state: str, v: float = 0.0) -> list[bool]:
+        nonlocal t
+        fired = []
+        for _ in range(n):
+            mem.output = MissionOutput(command(v, 0.0, "nmpc" if state == "navigating" else state), state)
+            mem.track_standstill(t, None)
+            fired.append(mem.check_blocked(t, row, None))
+            t += 0.1
+        return fired
+
+    assert not any(frames(31, "navigating"))  # 3.0 s counted
+    assert not any(frames(40, "fallback"))
+    assert mem.still_s == pytest.approx(3.0)
+    fired = frames(21, "navigating")
+    assert fired.index(True) == 20  # 3.0 s + 20 frames of 0.1 s
+    (blocked,) = [e for e in mission.events.events if e.kind == "blocked"]
+    assert blocked.data["still_s"] == pytest.approx(CFG.mission.blocked_after_s)
+    mem.blocked = False
+    assert not any(frames(10, "navigating", v=0.3)) and mem.still_s == 0.0  # moving ends the run

@@ -154,7 +154,8 @@ class _Memory:
     last_row_v: float = 0.0  # last NMPC forward speed, used to coast through absent frames
     target_id: int | None = None  # the target the target branch is working on
     outcome: str = ""  # "end_of_row" | "cancelled" | "failed"
-    still_since: float | None = None  # first frame of the current standstill in row navigation
+    still_s: float = 0.0  # standing still in row navigation, summed over the current run (s)
+    still_stamp: float | None = None  # last frame counted into still_s (None: the run is paused or over)
     blocked: bool = False  # a standstill was declared: the fallback runs until its manoeuvre ends
     blocked_count: int = 0  # blocks since the rover last travelled blocked_clear_distance
     blocked_pose: Pose2D | None = None  # where the last block was declared
@@ -175,12 +176,14 @@ class _Memory:
         """After a tick: extend or end the current standstill run (see MissionConfig.blocked_after_s)."""
         out, cfg = self.output, self.cfg
         if out is None or out.state == "fallback":
-            return  # fallback frames neither count nor end a run
+            self.still_stamp = None  # fallback frames neither count nor end a run: it pauses
+            return
         if out.state == "navigating" and abs(out.control.v) < cfg.blocked_speed:
-            if self.still_since is None:
-                self.still_since = stamp
+            if self.still_stamp is not None:
+                self.still_s += stamp - self.still_stamp
+            self.still_stamp = stamp
         else:
-            self.still_since = None
+            self.still_s, self.still_stamp = 0.0, None
         if pose is not None and self.blocked_pose is not None and math.hypot(
             pose.x - self.blocked_pose.x, pose.y - self.blocked_pose.y
         ) >= cfg.blocked_clear_distance:
@@ -197,10 +200,10 @@ class _Memory:
         cfg = self.cfg
         if self.blocked:
             return True
-        if cfg.blocked_after_s <= 0 or self.still_since is None or stamp - self.still_since < cfg.blocked_after_s:
+        if cfg.blocked_after_s <= 0 or self.still_s < cfg.blocked_after_s - 1e-9:
             return False
-        still_s = round(stamp - self.still_since, 6)
-        self.still_since = None
+        still_s = round(self.still_s, 6)
+        self.still_s, self.still_stamp = 0.0, None
         self.blocked, self.blocked_count = True, self.blocked_count + 1
         if self.blocked_pose is None:
             self.blocked_pose = pose
@@ -529,11 +532,12 @@ class Fallback(_Leaf):
     def __init__(self, name: str, mem: _Memory, namespace: str) -> None:
         super().__init__(name, mem, namespace)
         self.t0: float | None = None  # stamp the manoeuvre started (None when not manoeuvring)
+        self.for_block = False  # the manoeuvre is the recovery from a standstill ("blocked")
         self.finished = False  # manoeuvre done, waiting for usable rows
         self.t_done = 0.0
 
     def initialise(self) -> None:
-        self.t0, self.finished = None, False
+        self.t0, self.finished, self.for_block = None, False, False
 
     def _fail(self, reason: str) -> Status:
         mem = self.mem
@@ -553,7 +557,14 @@ class Fallback(_Leaf):
                 return self._fail("rows still unusable after the fallback manoeuvre")
             mem.set_output(command(0.0, 0.0, "fallback"), "fallback")
             return Status.RUNNING
+        if mem.blocked and self.t0 is not None and not self.for_block:
+            # a standstill declared during another manoeuvre (its time excludes the fallback's
+            # frames) replaces it: its goal, or the mission's failure
+            mem.fallback.cancel()
+            mem.events.emit(self.bb.stamp, "fallback_end", reason="blocked")
+            self.t0 = None
         if self.t0 is None:
+            self.for_block = mem.blocked
             if mem.blocked and mem.blocked_goal is None:
                 return self._fail(f"blocked: {mem.blocked_reason}")
             goal = mem.blocked_goal if mem.blocked else mem.last_good_goal
