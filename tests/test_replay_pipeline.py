@@ -189,7 +189,8 @@ def _descendants(pid: int) -> list[int]:
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs /proc")
 def test_ctrl_c_stops_the_replay_and_its_workers(tmp_path):
-    bag = write_bag(tmp_path / "long.mcap", frames=600, points=20000, chunk_size=256 * 1024)
+    # many small frames: the replay lasts ~10 s (per-frame NMPC), well past the interrupt below
+    bag = write_bag(tmp_path / "long.mcap", frames=3000, points=2000, chunk_size=256 * 1024)
     cfg = tmp_path / "on.yaml"
     cfg.write_text("replay:\n  pipeline: 'on'\n")
     proc = subprocess.Popen([sys.executable, "-m", "rowbag", "replay", str(bag), "-o", str(tmp_path / "out"), "-c", str(cfg)],
