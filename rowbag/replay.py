@@ -416,7 +416,11 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
     from rowbag.outputs.summary import SummaryAccumulator, build_summary, write_json
 
     outdir.mkdir(parents=True, exist_ok=True)
-    with open_bag(path) as bag, Replayer(bag, cfg, start=start, end=end, pipeline=pipeline) as rep:
+    # Ctrl-C is deferred to frame boundaries from here on, setup included (casadi would swallow
+    # a KeyboardInterrupt raised inside an NLP build or solve)
+    with FrameBoundaryInterrupts() as interrupts, open_bag(path) as bag, \
+            Replayer(bag, cfg, start=start, end=end, pipeline=pipeline) as rep:
+        interrupts.check()  # one during the setup
         wall0 = time.perf_counter()  # throughput excludes imports and building the NMPC
         t0 = bag.start_time
         acc = SummaryAccumulator()
@@ -424,8 +428,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
                 EventsJsonlWriter(outdir / "events.jsonl") as ew, \
                 (ReplayMcapWriter(outdir / "replay.mcap", cfg.frames.base_frame, line_length=cfg.rows.max_range)
                  if mcap else _NullWriter()) as mw, \
-                ProgressBar(progress, rep.expected_frames, Path(path).name) as advance, \
-                FrameBoundaryInterrupts() as interrupts:
+                ProgressBar(progress, rep.expected_frames, Path(path).name) as advance:
             for fr in rep.frames():
                 rec = frame_record(fr.result, t0, fr.rec_cmd, fr.odom_twist)
                 fw.write(rec)
