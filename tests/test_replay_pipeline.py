@@ -194,7 +194,10 @@ def test_ctrl_c_stops_the_replay_and_its_workers(tmp_path):
     cfg = tmp_path / "on.yaml"
     cfg.write_text("replay:\n  pipeline: 'on'\n")
     proc = subprocess.Popen([sys.executable, "-m", "rowbag", "replay", str(bag), "-o", str(tmp_path / "out"), "-c", str(cfg)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            # as from a terminal: a test run started in the background (`cmd &`)
+                            # passes SIGINT on ignored, and Python then installs no handler
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 60
         while len(_descendants(proc.pid)) < 3 and time.monotonic() < deadline and proc.poll() is None:
@@ -203,11 +206,7 @@ def test_ctrl_c_stops_the_replay_and_its_workers(tmp_path):
         assert len(workers) >= 3, "prefetch workers did not start"  # 2 workers + the process they fork from
         time.sleep(1.0)
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole process group
-        try:
-            _, err = proc.communicate(timeout=5)
-        except subprocess.TimeoutExpired:  # a first Ctrl-C can be lost in a fresh venv (cause open): press again
-            os.killpg(proc.pid, signal.SIGINT)
-            _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
