@@ -416,8 +416,8 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
     from rowbag.outputs.summary import SummaryAccumulator, build_summary, write_json
 
     outdir.mkdir(parents=True, exist_ok=True)
-    # Ctrl-C is deferred to frame boundaries from here on, setup included (casadi would swallow
-    # a KeyboardInterrupt raised inside an NLP build or solve)
+    # Ctrl-C is deferred to frame boundaries from here on, setup included (a Ctrl-C 1 s into the
+    # setup was lost before; raised inside an NMPC solve, casadi swallows it)
     with FrameBoundaryInterrupts() as interrupts, open_bag(path) as bag, \
             Replayer(bag, cfg, start=start, end=end, pipeline=pipeline) as rep:
         interrupts.check()  # one during the setup
