@@ -95,6 +95,20 @@ class RowsConfig:
     weight_range: float = 0.3  # 1/m
     weight_width: float = 200.0  # 1/m^2; 5 cm off the width costs as much as 1.7 m of range
     fit_iterations: int = 2  # re-weighting passes of the width term
+    # Short-border refit (lines.fit_pair; our addition): borders fitted more than
+    # parallel_spread_deg apart in direction, the shorter of which spreads less than
+    # short_border_x_std along x (weighted std; an evenly seen border of length L: L / sqrt(12)),
+    # are refitted as a parallel pair whose one slope the longer border sets. Target run seed 100
+    # (20 m row, D435, odometry drift), 2.9 m before the row end: the left border was the last
+    # vine's canopy edge (0.45 m, a = 0.30) plus five tall-grass points 1 m ahead (x std 0.2 m);
+    # the left line tilted to a = 0.26-0.57 against the right row's 0.10-0.16, the rover swerved
+    # and later hit a trunk. Borders > 5 deg apart: 3.2 % of that run's two-sided frames (median
+    # shorter-border std 0.21 m), 8 % on curved/vlp16/center seed 0 (median 0.74 m: the two
+    # sides of a curve, left alone). Refitting every frame > 5 deg apart raised omega_std of
+    # that curved run in open loop from 0.033 to 0.042 rad/s; a hard width gate in the refit
+    # (weight 0 beyond 0.35 m of the side's median) to 0.072, so there is none.
+    parallel_spread_deg: float = 5.0  # deg; 5 = mission.row_heading_max_spread_deg
+    short_border_x_std: float = 0.35  # m; 0 = never refit (the thesis' independent fits)
     safety_margin: float = 0.30  # R_m in eq. 5.4 (m)
     lane: str = "middle"  # "middle" | "right" | "left" (eq. 5.5 / 5.6)
     max_line_angle_deg: float = 55.0  # misaligned when a border is steeper than this from x

@@ -167,3 +167,16 @@ def test_circular_run_around_a_bin():
     assert borders._run_around(m, 0) == (-1, 1)  # wraps: bins 8, 0, 1
     assert borders._run_around(m, 8) == (8, 10)
     assert borders._run_around(np.ones(6, bool), 2) == (-1, 4)
+
+
+def test_two_zones_on_the_same_side_of_the_remembered_lines_are_that_side():
+    """End of a row, rover turned towards the right row: the row and a post beyond it are the
+    two zones. The seed's rule (larger y = left) would make the row the left border."""
+    row, post = _wall(-0.5, 1.6, 3.0), _wall(-1.9, 3.4, 3.8)
+    assert _assign(np.vstack([row, post])).how == "two"  # no memory: the seed's rule
+    mem = borders.SideMemory(last_side="right", last_left=Line(0.2, 0.9), last_right=Line(0.2, -0.9))
+    s = _assign(np.vstack([row, post]), mem)
+    assert s.how == "memory" and len(s.left) == 0 and len(s.right) == len(row) + len(post)
+    # two zones that straddle the remembered lane stay left and right
+    s = _assign(np.vstack([_wall(1.2), _wall(-1.3)]), mem)
+    assert s.how == "two" and np.all(np.vstack([_wall(1.2), _wall(-1.3)])[s.left, 1] > 0)

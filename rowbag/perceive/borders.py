@@ -86,8 +86,31 @@ def assign_sides(
     mean_y = np.array([xy[c, 1].mean() for c in clusters])
     order = np.argsort(-mean_y, kind="stable")  # left (largest y) first
     if len(clusters) == 2:
-        return Sides(clusters[order[0]], clusters[order[1]], "two")
+        return _two_sides(xy, clusters[order[0]], clusters[order[1]], memory)
     return _merge_into_extremes(clusters, [contours[k - 1] for k in ids], order)
+
+
+def _two_sides(xy: np.ndarray, upper: np.ndarray, lower: np.ndarray, memory: SideMemory) -> Sides:
+    """Two clusters: the seed's left (larger y) and right, unless the previous frame's border
+    lines put both nearer the same one; then both are that side (our addition). The rover moves
+    centimetres between frames, so the nearer line is the better guess: at the end of a row, with
+    the rover turned towards the right row, the right row and a post beyond it were the two
+    clusters; the row became the "left" border, memory kept it there and the lane moved into the
+    next row gap."""
+    if memory.last_left is not None and memory.last_right is not None:
+        sides = [_nearer_line(xy[c], memory) for c in (upper, lower)]
+        if sides[0] == sides[1]:
+            both = np.sort(np.concatenate([upper, lower]))
+            return Sides(both, np.zeros(0, np.int64), "memory") if sides[0] == LEFT else Sides(np.zeros(0, np.int64), both, "memory")
+    return Sides(upper, lower, "two")
+
+
+def _nearer_line(xy: np.ndarray, memory: SideMemory) -> str:
+    """LEFT or RIGHT: which of the previous frame's border lines the points lie nearer (median)."""
+    assert memory.last_left is not None and memory.last_right is not None
+    dl = np.median(np.abs(xy[:, 1] - memory.last_left.y(xy[:, 0])))
+    dr = np.median(np.abs(xy[:, 1] - memory.last_right.y(xy[:, 0])))
+    return LEFT if dl <= dr else RIGHT
 
 
 def _merge_into_extremes(clusters: list[np.ndarray], outlines: list[np.ndarray], order: np.ndarray) -> Sides:
@@ -187,9 +210,7 @@ def _side_of_single(xy: np.ndarray, memory: SideMemory) -> tuple[str, str]:
     camera lost the other, the next lone cluster (the other row) inherited the wrong side, the
     lines flipped across the rover and it turned into the row (right-lane starts)."""
     if memory.last_left is not None and memory.last_right is not None:
-        dl = np.median(np.abs(xy[:, 1] - memory.last_left.y(xy[:, 0])))
-        dr = np.median(np.abs(xy[:, 1] - memory.last_right.y(xy[:, 0])))
-        return (LEFT if dl <= dr else RIGHT), "memory"
+        return _nearer_line(xy, memory), "memory"
     if memory.last_side in (LEFT, RIGHT):
         return memory.last_side, "memory"
     if np.ptp(xy[:, 0]) > 1e-6:

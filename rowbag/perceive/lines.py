@@ -93,15 +93,61 @@ def median_width(left: np.ndarray, right: np.ndarray, weights: Weights) -> float
     return float(np.median(w))
 
 
-def fit_pair(left: np.ndarray, right: np.ndarray, width: float, weights: Weights, iterations: int) -> tuple[Line, Line]:
-    """Both borders with range and width-consistency weights, re-weighted ``iterations`` times."""
+def fit_parallel(left: np.ndarray, wl: np.ndarray, right: np.ndarray, wr: np.ndarray) -> tuple[Line, Line]:
+    """Weighted least squares of two parallel lines y = a x + b_l, y = a x + b_r: one slope from
+    both borders' points about their own weighted means, so the border whose points spread
+    farther along x (and weigh more) sets it."""
+    sides = []
+    sxx = sxy = 0.0
+    for pts, w in ((left, wl), (right, wr)):
+        x, y, w = pts[:, 0].astype(np.float64), pts[:, 1].astype(np.float64), w.astype(np.float64)
+        mx, my = (w * x).sum() / w.sum(), (w * y).sum() / w.sum()
+        sxx += float((w * (x - mx) ** 2).sum())
+        sxy += float((w * (x - mx) * (y - my)).sum())
+        sides.append((mx, my))
+    a = sxy / sxx if sxx > 1e-12 else 0.0
+    (mxl, myl), (mxr, myr) = sides
+    return Line(float(a), float(myl - a * mxl)), Line(float(a), float(myr - a * mxr))
+
+
+def x_spread(x: np.ndarray, w: np.ndarray) -> float:
+    """Weighted standard deviation of x: how far along the row a border's (weighted) points
+    reach; an evenly covered border of length L has L / sqrt(12)."""
+    w = w.astype(np.float64)
+    x = x.astype(np.float64)
+    mean = (w * x).sum() / w.sum()
+    return float(math.sqrt((w * (x - mean) ** 2).sum() / w.sum()))
+
+
+def fit_pair(left: np.ndarray, right: np.ndarray, width: float, weights: Weights, iterations: int,
+             max_spread_deg: float = math.inf, short_x_std: float = 0.0) -> tuple[Line, Line]:
+    """Both borders with range and width-consistency weights, re-weighted ``iterations`` times.
+
+    Our addition (defaults = the thesis' independent fits): rows are parallel (the tracked width
+    and eq. 5.2 / 5.3 rest on it), so when the borders point more than ``max_spread_deg`` apart
+    and the shorter one's points spread less than ``short_x_std`` along x (``x_spread``), that
+    border cannot hold its own direction: both are refitted as a parallel pair (``fit_parallel``,
+    whose slope the longer border sets), re-weighted ``iterations`` times again. At the end of a
+    row the last half metre of one row's canopy plus a few tall-grass points beside the rover
+    otherwise tilt that border across the lane: the width term gives the grass tiny weights, but
+    nothing else supports the short border's slope. Long borders that disagree (both sides of a
+    curve) keep their own fits."""
     lx, ly, rx, ry = left[:, 0], left[:, 1], right[:, 0], right[:, 1]
-    fl = fit_line(lx, ly, weights.of(lx, ly))
-    fr = fit_line(rx, ry, weights.of(rx, ry))
+    wl, wr = weights.of(lx, ly), weights.of(rx, ry)
+    fl, fr = fit_line(lx, ly, wl), fit_line(rx, ry, wr)
     for _ in range(iterations):
         dev_l = distance_to(fr, lx, ly) - width
         dev_r = distance_to(fl, rx, ry) - width
-        fl, fr = fit_line(lx, ly, weights.of(lx, ly, dev_l)), fit_line(rx, ry, weights.of(rx, ry, dev_r))
+        wl, wr = weights.of(lx, ly, dev_l), weights.of(rx, ry, dev_r)
+        fl, fr = fit_line(lx, ly, wl), fit_line(rx, ry, wr)
+    if abs(math.atan(fl.a) - math.atan(fr.a)) <= math.radians(max_spread_deg):
+        return fl, fr
+    if min(x_spread(lx, wl), x_spread(rx, wr)) >= short_x_std:
+        return fl, fr
+    for _ in range(max(iterations, 1)):
+        dev_l = distance_to(fr, lx, ly) - width
+        dev_r = distance_to(fl, rx, ry) - width
+        fl, fr = fit_parallel(left, weights.of(lx, ly, dev_l), right, weights.of(rx, ry, dev_r))
     return fl, fr
 
 

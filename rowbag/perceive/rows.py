@@ -225,7 +225,8 @@ class RowDetector:
             if med < cfg.min_width:
                 return RowResult(stamp, RowStatus.TOO_NARROW, width=st.width, n_points=n_kept, debug=dbg)
             st.width = lines.update_width(st.width, med, cfg.width_gain)
-            left, right = lines.fit_pair(left_pts, right_pts, st.width, self.weights, cfg.fit_iterations)
+            left, right = lines.fit_pair(left_pts, right_pts, st.width, self.weights, cfg.fit_iterations,
+                                         cfg.parallel_spread_deg, cfg.short_border_x_std)
             side, status = borders.BOTH, RowStatus.OK
         elif has_r:
             right = lines.fit_single(right_pts, self.weights)
