@@ -200,6 +200,17 @@ class NmpcConfig:
     # Real obstacles are seen in tens of frames before they leave the field of view. 1: every
     # point is remembered (the behaviour before).
     obstacle_memory_min_views: int = 2
+    # Radius (m) of the straight-ahead guard (NmpcController.free_distance: how far the rover may
+    # drive straight on before a remembered point comes this close to base_link; the mission's
+    # coast stops on it, mission.coast_stop_distance). Not in the thesis. Smaller than R: R is the
+    # clearance the NMPC keeps over a 4 s plan, the guard only has to stop the body (Jackal
+    # half-width 0.215 m) in front of what a camera lost close in (a box on the path). Closed loop
+    # (rowbag bench, curved/d435/right seed 1, 20 m): with R the coast at the row end stopped for
+    # leaves of the curving wall 0.33-0.35 m beside the straight path, 1.1 m before the end, and
+    # the run did not complete (with the parallel-refit row detector: stopped at 19.2 m, 20.5 m
+    # with 0.30); right lanes 60/60 complete, 0 collisions with it; the closed-loop box test still
+    # stops cleanly. 0 = R.
+    guard_radius: float = 0.30
     # Eq. 5.12 is softened with one slack s_k >= 0 per step shared by all obstacles
     # (R^2 - d^2 <= s_k), penalised by slack_weight * sum(s_k) (exact L1 penalty): when a point is
     # already within R the problem stays feasible and the solver pushes away from it; otherwise

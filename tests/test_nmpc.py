@@ -324,6 +324,31 @@ def test_obstacle_memory_uses_an_unseen_point_only_after_min_views_frames():
     assert mem.free_distance(Pose2D(0.5, 0.6, 0.0), 0.35) == pytest.approx(1.0 - 0.35, abs=0.03)
 
 
+def test_straight_ahead_guard_stops_for_the_body_not_for_leaves_beside_it():
+    """Issue 8 (curved/d435/right): the mission's coast stops on ``free_distance``. Leaves of a
+    curving wall 0.33 m beside the straight path (inside R, outside the body) stopped it 1.1 m
+    before the row end; the guard (``guard_radius``) only stops for what the body would meet."""
+    from rowbag.types import Pose2D
+
+    ctrl = NmpcController(CFG)
+    left, right = Line(0.0, 0.32), Line(0.0, -0.32)
+    leaves = np.column_stack([np.arange(0.6, 1.6, 0.05), np.full(20, -0.33)])
+    box = np.array([[1.2, dy] for dy in np.linspace(-0.2, 0.2, 9)])
+    with_r = NmpcController(NmpcConfig(guard_radius=0.0))  # the guard at R, as before
+    for c in (ctrl, with_r):
+        for x in (0.0, 0.04):  # seen in two frames: remembered
+            c.solve(left, right, leaves - [x, 0.0], (0.4, 0.0), pose=Pose2D(x, 0.0, 0.0))
+    assert CFG.guard_radius < 0.33 < CFG.obstacle_radius
+    assert ctrl.free_distance(Pose2D(0.04, 0.0, 0.0)) == math.inf
+    assert with_r.free_distance(Pose2D(0.04, 0.0, 0.0)) < 0.6
+    ctrl.reset()
+    for x in (0.0, 0.04):
+        ctrl.solve(left, right, box - [x, 0.0], (0.4, 0.0), pose=Pose2D(x, 0.0, 0.0))
+    assert ctrl.free_distance(Pose2D(0.04, 0.0, 0.0)) == pytest.approx(1.2 - 0.04 - CFG.guard_radius, abs=0.03)
+    with pytest.raises(ConfigError, match="guard_radius"):
+        NmpcController(NmpcConfig(guard_radius=0.5))
+
+
 def test_negative_obstacle_memory_cell_is_a_config_error():
     with pytest.raises(ConfigError, match="obstacle_memory_cell"):
         NmpcController(NmpcConfig(obstacle_memory_cell=-0.1))

@@ -274,6 +274,8 @@ class NmpcController:
         if self.cfg.k_heading < 0 or not 0 < self.cfg.heading_cap <= math.pi / 2:
             raise ConfigError("config keys 'nmpc.k_heading' must be >= 0 and 'nmpc.heading_cap' in (0, pi/2] rad, "
                               f"got {self.cfg.k_heading} and {self.cfg.heading_cap}")
+        if not 0 <= self.cfg.guard_radius <= self.cfg.obstacle_radius:
+            raise ConfigError(f"config key 'nmpc.guard_radius' must be in [0, nmpc.obstacle_radius] m, got {self.cfg.guard_radius}")
         if not self.cfg.obstacle_memory_cell >= 0:
             raise ConfigError(f"config key 'nmpc.obstacle_memory_cell' must be >= 0 m, got {self.cfg.obstacle_memory_cell}")
         if self.cfg.obstacle_memory_min_views < 1:
@@ -339,8 +341,8 @@ class NmpcController:
 
     def free_distance(self, pose: Pose2D) -> float:
         """How far the rover at ``pose`` can drive straight ahead before a remembered obstacle
-        point comes within R (inf: none remembered)."""
-        return self.memory.free_distance(pose, self.cfg.obstacle_radius)
+        point comes within ``guard_radius`` (R if 0; inf: none remembered)."""
+        return self.memory.free_distance(pose, self.cfg.guard_radius or self.cfg.obstacle_radius)
 
     def solve_from(self, lane_left: Line, lane_right: Line, obstacles, last_cmd, controls: np.ndarray) -> ControlResult:
         """ONE start of the primary solver from ``controls (N, 2)`` (screening and verification as
