@@ -212,15 +212,12 @@ def test_reduced_matrix_segmin_completes_without_collision(reduced: dict) -> Non
         assert row["mae"]["mean"] < 0.25, cell
 
 
-# Cells the NMPC does not complete yet (measured): the D435 cloud in the centre lane of the 6 m
-# curved row (seed 0). At the curve start (~3.5 m) the camera's row-width estimate collapses,
-# the rows turn "too_narrow" / "empty" frame after frame, short fallbacks are pre-empted and the
-# rover stands still; the mission's standstill guard then fails the mission ("blocked" without
-# drivable lines) instead of a silent stop. Perception, not the controller: the same stop at
-# 3.5 m with the standstill guard off, the old obstacle memory and the old stand-still guess.
-# (The right lanes of the 6 m curved and Riseholme rows, listed here before, complete since the
-# standstill guard and the stop-in-front start; issue 8.) It must still run without collision.
-KNOWN_INCOMPLETE = {("curved", "d435", "center")}
+# Cells the NMPC does not complete yet (measured): none. The last one, the D435 cloud in the
+# centre lane of the 6 m curved row (seed 0: the camera's row-width estimate collapsed at the
+# curve start and the standstill guard failed the mission), completes since the changes of
+# issue 8, session 4 (the row detector's short-border refit and two-zone side memory,
+# nmpc.guard_radius); which one did it was not isolated.
+KNOWN_INCOMPLETE: set[tuple[str, str, str]] = set()
 
 
 @pytest.mark.slow
