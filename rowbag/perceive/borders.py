@@ -100,8 +100,8 @@ def _two_sides(xy: np.ndarray, upper: np.ndarray, lower: np.ndarray, memory: Sid
     if memory.last_left is not None and memory.last_right is not None:
         sides = [_nearer_line(xy[c], memory) for c in (upper, lower)]
         if sides[0] == sides[1]:
-            both = np.sort(np.concatenate([upper, lower]))
-            return Sides(both, np.zeros(0, np.int64), "memory") if sides[0] == LEFT else Sides(np.zeros(0, np.int64), both, "memory")
+            both, empty = np.sort(np.concatenate([upper, lower])), np.zeros(0, np.int64)
+            return Sides(both, empty, "memory") if sides[0] == LEFT else Sides(empty, both, "memory")
     return Sides(upper, lower, "two")
 
 

@@ -93,30 +93,32 @@ def median_width(left: np.ndarray, right: np.ndarray, weights: Weights) -> float
     return float(np.median(w))
 
 
+def _weighted_mean(v: np.ndarray, w: np.ndarray) -> float:
+    return float((w * v).sum() / w.sum())
+
+
 def fit_parallel(left: np.ndarray, wl: np.ndarray, right: np.ndarray, wr: np.ndarray) -> tuple[Line, Line]:
     """Weighted least squares of two parallel lines y = a x + b_l, y = a x + b_r: one slope from
     both borders' points about their own weighted means, so the border whose points spread
     farther along x (and weigh more) sets it."""
-    sides = []
+    means = []
     sxx = sxy = 0.0
     for pts, w in ((left, wl), (right, wr)):
         x, y, w = pts[:, 0].astype(np.float64), pts[:, 1].astype(np.float64), w.astype(np.float64)
-        mx, my = (w * x).sum() / w.sum(), (w * y).sum() / w.sum()
+        mx, my = _weighted_mean(x, w), _weighted_mean(y, w)
         sxx += float((w * (x - mx) ** 2).sum())
         sxy += float((w * (x - mx) * (y - my)).sum())
-        sides.append((mx, my))
+        means.append((mx, my))
     a = sxy / sxx if sxx > 1e-12 else 0.0
-    (mxl, myl), (mxr, myr) = sides
+    (mxl, myl), (mxr, myr) = means
     return Line(float(a), float(myl - a * mxl)), Line(float(a), float(myr - a * mxr))
 
 
 def x_spread(x: np.ndarray, w: np.ndarray) -> float:
     """Weighted standard deviation of x: how far along the row a border's (weighted) points
     reach; an evenly covered border of length L has L / sqrt(12)."""
-    w = w.astype(np.float64)
-    x = x.astype(np.float64)
-    mean = (w * x).sum() / w.sum()
-    return float(math.sqrt((w * (x - mean) ** 2).sum() / w.sum()))
+    x, w = x.astype(np.float64), w.astype(np.float64)
+    return math.sqrt(_weighted_mean((x - _weighted_mean(x, w)) ** 2, w))
 
 
 def fit_pair(left: np.ndarray, right: np.ndarray, width: float, weights: Weights, iterations: int,
@@ -140,9 +142,8 @@ def fit_pair(left: np.ndarray, right: np.ndarray, width: float, weights: Weights
         dev_r = distance_to(fl, rx, ry) - width
         wl, wr = weights.of(lx, ly, dev_l), weights.of(rx, ry, dev_r)
         fl, fr = fit_line(lx, ly, wl), fit_line(rx, ry, wr)
-    if abs(math.atan(fl.a) - math.atan(fr.a)) <= math.radians(max_spread_deg):
-        return fl, fr
-    if min(x_spread(lx, wl), x_spread(rx, wr)) >= short_x_std:
+    agree = abs(math.atan(fl.a) - math.atan(fr.a)) <= math.radians(max_spread_deg)
+    if agree or min(x_spread(lx, wl), x_spread(rx, wr)) >= short_x_std:
         return fl, fr
     for _ in range(max(iterations, 1)):
         dev_l = distance_to(fr, lx, ly) - width
