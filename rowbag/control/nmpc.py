@@ -167,18 +167,26 @@ def detour_controls(cfg: NmpcConfig, lanes: obj.Lanes, points: np.ndarray, side:
     return out
 
 
+def straight_free_distance(points: np.ndarray, radius: float) -> float:
+    """How far the rover can drive straight ahead (+x) before one of ``points`` (rover frame,
+    (M, 2)) comes within ``radius`` of base_link (inf: none on the way; 0: one already is)."""
+    if len(points) and (np.hypot(points[:, 0], points[:, 1]) < radius).any():
+        return 0.0
+    ahead = points[(points[:, 0] > 0) & (np.abs(points[:, 1]) < radius)]
+    if len(ahead) == 0:
+        return math.inf
+    return max(float(np.min(ahead[:, 0] - np.sqrt(radius**2 - ahead[:, 1] ** 2))), 0.0)
+
+
 def stop_controls(cfg: NmpcConfig, points: np.ndarray) -> np.ndarray:
     """Controls ``(2, N)`` of a guess that drives straight ahead at v_max and stops
     ``detour_margin`` before the first of ``points`` (rover frame) would come within R (at once
     if one already is): the "stop in front" local minimum, which a solve from standing still
     (U = 0) can miss for a plan that squeezes through a gap narrower than 2R on the slack."""
     out = np.zeros((2, cfg.horizon))
-    r = cfg.obstacle_radius
-    pts = np.asarray(points, float).reshape(-1, 2)
-    ahead = pts[(pts[:, 0] > 0) & (np.abs(pts[:, 1]) < r)]
-    free = float(np.min(ahead[:, 0] - np.sqrt(r * r - ahead[:, 1] ** 2))) - cfg.detour_margin if len(ahead) else math.inf
-    if len(pts) and float(np.min(np.hypot(pts[:, 0], pts[:, 1]))) < r:
-        free = 0.0
+    free = straight_free_distance(np.asarray(points, float).reshape(-1, 2), cfg.obstacle_radius)
+    if free > 0.0:
+        free -= cfg.detour_margin
     travelled = np.minimum(np.arange(1, cfg.horizon + 1) * cfg.v_max * cfg.dt, max(free, 0.0))
     out[0] = np.diff(travelled, prepend=0.0) / cfg.dt
     return out
@@ -249,13 +257,7 @@ class ObstacleMemory:
         """How far the rover at ``pose`` can drive straight ahead before a remembered point comes
         within ``radius`` of base_link (inf: none; 0: one is already that close)."""
         rot, origin = _rover_to_odom(pose)
-        local = ((self._world - origin) @ rot)[self._views >= self.min_views]
-        if len(local) and (np.hypot(local[:, 0], local[:, 1]) < radius).any():
-            return 0.0
-        ahead = local[(local[:, 0] > 0) & (np.abs(local[:, 1]) < radius)]
-        if len(ahead) == 0:
-            return math.inf
-        return max(float(np.min(ahead[:, 0] - np.sqrt(radius**2 - ahead[:, 1] ** 2))), 0.0)
+        return straight_free_distance(((self._world - origin) @ rot)[self._views >= self.min_views], radius)
 
 
 class NmpcController:

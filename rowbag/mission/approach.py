@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from rowbag.perceive.lines import with_margin
 from rowbag.types import Line, Pose2D
 
 
@@ -86,6 +87,4 @@ def row_gap_lanes(left: Line, right: Line, lane_left: Line, lane_right: Line) ->
     alike). Used to pass an obstacle that blocks a side lane (MissionConfig.blocked_after_s)."""
     m_left = (left.b - lane_left.b) / math.sqrt(1.0 + left.a * left.a)
     m_right = (lane_right.b - right.b) / math.sqrt(1.0 + right.a * right.a)
-    m = min(m_left, m_right)
-    return (Line(left.a, left.b - m * math.sqrt(1.0 + left.a * left.a)),
-            Line(right.a, right.b + m * math.sqrt(1.0 + right.a * right.a)))
+    return with_margin(left, right, min(m_left, m_right))
