@@ -409,6 +409,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
                pipeline: bool | str | None = None) -> dict[str, Any]:
     """Replay one bag into ``outdir`` (frames.csv, events.jsonl, summary.json, replay.mcap).
     ``pipeline``: see ``Replayer`` (default ``cfg.replay.pipeline``); the outputs are the same."""
+    from rowbag.identity import bag_sha256, bag_size
     from rowbag.io.reader import open_bag
     from rowbag.outputs.events_jsonl import EventsJsonlWriter
     from rowbag.outputs.frames_csv import FramesCsvWriter, frame_record
@@ -444,7 +445,8 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
         warnings.update({f"pipeline: {k}": v for k, v in getattr(rep.nav, "warnings", {}).items()})
         summary = build_summary(
             acc,
-            bag={"name": Path(path).name, "format": bag.format, "start_time": bag.start_time,
+            bag={"name": Path(path).name, "sha256": bag_sha256(path), "size_bytes": bag_size(path),
+                 "format": bag.format, "start_time": bag.start_time,
                  "duration_s": bag.duration, "replayed_s": replayed, "cloud_source": rep.cloud_source},
             roles=dict(sorted(rep.roles.as_dict().items())),
             config_hash=cfg.hash(), events=ew.kinds, warnings=warnings, max_lag_s=cfg.evaluate.max_lag,
