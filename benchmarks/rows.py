@@ -40,24 +40,33 @@ BIAS_POSES = ((0.0, 0.0), (0.2, 4.0), (-0.15, -6.0))  # (offset m, yaw deg)
 
 
 def run(xyz: np.ndarray, t: np.ndarray, frames: int, cfg: RowsConfig) -> dict:
-    det = RowDetector(cfg)
-    det.detect(xyz, t, 0.0)  # warm caches (ray grids)
-    total, steps = [], {}
+    return run_side_by_side(xyz, t, frames, {"main": cfg})["main"]
+
+
+def run_side_by_side(xyz: np.ndarray, t: np.ndarray, frames: int, cfgs: dict[str, RowsConfig]) -> dict[str, dict]:
+    """Each configuration's detector on the same cloud, frames interleaved (same machine load)."""
+    dets = {k: RowDetector(c) for k, c in cfgs.items()}
+    for det in dets.values():
+        det.detect(xyz, t, 0.0)  # warm caches (ray grids)
+    total: dict[str, list[float]] = {k: [] for k in dets}
+    steps: dict[str, dict[str, list[float]]] = {k: {} for k in dets}
+    last = {}
     for k in range(frames):
-        t0 = time.perf_counter()
-        res = det.detect(xyz, t, float(k))
-        total.append((time.perf_counter() - t0) * 1e3)
-        for name, ms in det.last_step_ms.items():
-            steps.setdefault(name, []).append(ms)
-    return {
+        for name, det in dets.items():
+            t0 = time.perf_counter()
+            last[name] = det.detect(xyz, t, float(k + 1))
+            total[name].append((time.perf_counter() - t0) * 1e3)
+            for step, ms in det.last_step_ms.items():
+                steps[name].setdefault(step, []).append(ms)
+    return {name: {
         "points": int(xyz.shape[0]),
-        "kept_voxels": res.n_points,
-        "status": res.status.value,
-        "median_ms": round(float(np.median(total)), 3),
-        "p95_ms": round(float(np.percentile(total, 95)), 3),
-        "min_ms": round(float(np.min(total)), 3),
-        "steps_median_ms": {k: round(float(np.median(v)), 3) for k, v in steps.items()},
-    }
+        "kept_voxels": last[name].n_points,
+        "status": last[name].status.value,
+        "median_ms": round(float(np.median(total[name])), 3),
+        "p95_ms": round(float(np.percentile(total[name], 95)), 3),
+        "min_ms": round(float(np.min(total[name])), 3),
+        "steps_median_ms": {k: round(float(np.median(v)), 3) for k, v in steps[name].items()},
+    } for name in dets}
 
 
 def open3d_reduce(xyz: np.ndarray, t: np.ndarray, cfg: RowsConfig) -> dict[str, float]:
@@ -90,8 +99,18 @@ def run_open3d(xyz: np.ndarray, t: np.ndarray, frames: int, cfg: RowsConfig) -> 
     return {k: round(float(np.median(v)), 3) for k, v in steps.items()}
 
 
+# the default (row tracking, points behind the sensor too) beside the thesis' per-frame pipeline
+# on the same crop, and beside rowbag's configuration before row tracking (ahead of the sensor only)
+SIDE_BY_SIDE = {"tracking_off": {"tracking": "off"}, "before_tracking": {"tracking": "off", "min_x": 0.0}}
+
+
 def compare(xyz: np.ndarray, t: np.ndarray, frames: int, cfg: RowsConfig, o3d_frames: int) -> dict:
-    ours = run(xyz, t, frames, cfg)
+    runs = run_side_by_side(xyz, t, frames, {"default": cfg, **{k: dataclasses.replace(cfg, **v)
+                                                                for k, v in SIDE_BY_SIDE.items()}})
+    ours = runs.pop("default")
+    for name, r in runs.items():
+        ours[name] = {k: r[k] for k in ("median_ms", "p95_ms", "status")}
+        ours[f"default_over_{name}"] = round(ours["median_ms"] / r["median_ms"], 3)
     o3d_steps = run_open3d(xyz, t, o3d_frames, cfg)
     with_o3d_outliers = run(xyz, t, o3d_frames, dataclasses.replace(cfg, outlier_method="open3d"))
     ours_reduce = ours["steps_median_ms"]["voxel_crop"] + ours["steps_median_ms"]["outliers"]
@@ -137,7 +156,7 @@ def main() -> None:
         "one_core": True,
         "d435": compare(d435, cam, args.frames, cfg, args.open3d_frames),
         "vlp16": compare(vlp, lidar, args.frames, cfg, args.open3d_frames),
-        "targets_ms": {"d435": 10.0, "vlp16": 3.0},
+        "targets_ms": {"d435": 7.0, "vlp16": 2.5},
         "border_bias_mm": {
             sensor: {f"noise_{noise:g}m": border_bias(sensor, noise) for noise in (0.0, 0.01)}
             for sensor in ("d435", "vlp16")

@@ -74,7 +74,10 @@ class RowsConfig:
     # band (low crops).
     crop_min_height: float = 0.55
     max_height: float = 1.80  # m; "sky" crop — keeps the pergola canopy out of the grid
-    min_x: float = 0.0  # m; points behind the rover are ignored
+    # m; points behind this x are ignored. Behind the sensor too: a 360-degree or side-mounted
+    # LIDAR sees the row beside and behind the rover (real VLP-16 orchard scans: a slice of about
+    # +-0.65 m of row, half of it behind); a camera simply has no points there.
+    min_x: float = -1.0
     outlier_neighbors: int = 16  # statistical outlier removal: neighbours considered (open3d)
     outlier_std_ratio: float = 2.0  # ... and the std multiplier
     # "lattice": neighbour-count statistic on the voxel lattice (fast, see perceive/reduce.py);
@@ -109,6 +112,37 @@ class RowsConfig:
     # (weight 0 beyond 0.35 m of the side's median) to 0.072, so there is none.
     parallel_spread_deg: float = 5.0  # deg; 5 = mission.row_heading_max_spread_deg
     short_border_x_std: float = 0.35  # m; 0 = never refit (the thesis' independent fits)
+    # Row tracking (not in the thesis; perceive/tracking.py, docs/row-tracking.md): "on" fits each
+    # border robustly, checks it is physically possible, gates it against the previous frame's
+    # lines carried forward by the motion, and tracks the lines (EKF); "off" is the thesis' pipeline.
+    tracking: str = "on"
+    fit_scale_floor: float = 0.04  # m; smallest residual scale of the robust border fit
+    min_inlier_fraction: float = 0.5  # a border fit explaining less (weighted) is not a row line
+    min_border_length: float = 0.3  # m; nor is one whose inliers span less along x,
+    min_border_coverage: float = 0.3  # cover less of that span (inlier grid rows x voxel / span),
+    max_border_sigma: float = 0.25  # m; or scatter more about it (robust residual scale)
+    footprint_half_length: float = 0.30  # m; the rover's footprint (|x|, |y|), which no border
+    footprint_half_width: float = 0.25  # m; may cross; points inside it are the rover's own
+    track_gate: float = 13.8  # squared Mahalanobis distance of a border fit (chi2, 2 dof, 99.9 %)
+    track_max_coast_s: float = 1.0  # s; lines predicted this long without an accepted border
+    track_reinit_frames: int = 8  # frames in a row with every border gated out: start a new track
+    track_heading_per_m: float = 0.02  # rad/sqrt(m); row-direction random walk along the row
+    track_heading_per_s: float = 0.03  # rad/s; yaw that odometry misses
+    track_offset_per_m: float = 0.03  # m/sqrt(m); lateral offset random walk
+    track_width_per_m: float = 0.01  # m/sqrt(m); the row width changes slowly
+    track_delta_per_m: float = 0.005  # rad/sqrt(m); non-parallel borders build up over metres
+    track_curvature_per_m: float = 0.01  # 1/m per sqrt(m)
+    track_command_factor: float = 3.0  # motion noise x this when only the command is known
+    track_fit_inflation: float = 8.0  # border-fit variance x this: canopy roughness correlates over ~0.4 m = 8 cells
+    track_min_angle_sigma_deg: float = 0.5  # deg; floor of a border fit's angle sigma
+    track_min_offset_sigma: float = 0.02  # m; floor of a border fit's offset sigma
+    track_delta_sigma_deg: float = 1.0  # deg; prior: the two borders of a row are near parallel
+    track_width_sigma: float = 0.5  # m; prior sigma of the width at the start of a track
+    # confidence = exp(-(s_dir / confidence_angle_deg)^2 / 2 - (s_offset / confidence_offset)^2 / 2)
+    # from the tracked lines' sigmas; below min_confidence the mission applies mission.low_confidence
+    confidence_angle_deg: float = 3.0
+    confidence_offset: float = 0.10  # m
+    min_confidence: float = 0.5
     safety_margin: float = 0.30  # R_m in eq. 5.4 (m)
     lane: str = "middle"  # "middle" | "right" | "left" (eq. 5.5 / 5.6)
     max_line_angle_deg: float = 55.0  # misaligned when a border is steeper than this from x
@@ -329,6 +363,11 @@ class MissionConfig:
     end_of_row_distance: float = 2.5
     end_of_row_time: float = 8.0  # s without a row in view → end of row (2.5 m at 0.4 m/s + margin)
     start_on_topic: bool = False  # wait for the start topic even when the bag has none
+    # What the mission does with tracked lines below rows.min_confidence: "slow" drives the NMPC on
+    # them at most low_confidence_v, "coast" drives on them as if measured, "fallback" treats them
+    # as unusable (hold, then the fallback controller)
+    low_confidence: str = "slow"
+    low_confidence_v: float = 0.2  # m/s
     fallback_after_s: float = 0.2  # s; rows misaligned / too narrow, or lane lines the NMPC rejects
     # (bad_input, e.g. crossed borders), this long start the fallback; shorter blips hold the rover
     # still (v = w = 0; the NMPC's own safe command on bad_input) instead of reversing it
@@ -674,6 +713,8 @@ _CHOICES = {
     ("baseline", "empty_action"): ["stop", "straight"],
     ("rows", "outlier_method"): ["lattice", "open3d"],
     ("replay", "pipeline"): ["auto", "on", "off"],
+    ("rows", "tracking"): ["on", "off"],
+    ("mission", "low_confidence"): ["slow", "coast", "fallback"],
 }
 
 

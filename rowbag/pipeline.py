@@ -28,6 +28,7 @@ from rowbag.mission.odom_buffer import OdomBuffer
 from rowbag.mission.targets import TargetDetector
 from rowbag.mission.tracker import TargetTracker
 from rowbag.mission.tree import Mission, MissionInput, RecoveryController, RowController
+from rowbag.perceive.tracking import Motion
 from rowbag.types import (
     CameraIntrinsics,
     Cloud,
@@ -36,13 +37,15 @@ from rowbag.types import (
     DepthImage,
     MissionEvent,
     Odometry,
+    Pose2D,
     RowResult,
     Twist,
 )
 
 
 class RowDetecting(Protocol):
-    def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False) -> RowResult: ...
+    def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
+               motion: Motion | None = None) -> RowResult: ...
 
     def reset(self) -> None: ...
 
@@ -105,6 +108,7 @@ class Navigator:
         self.warnings: Counter[str] = Counter()  # counted, never raised: "what → how many"
         self.rgbd_timings_ms: dict[str, float] = {}  # last on_rgbd call
         self.last_frame: FrameResult | None = None  # last on_cloud result (closed-loop diagnostics)
+        self._last_pose: Pose2D | None = None  # odometry pose at the previous cloud
 
     # ------------------------------------------------------------------ inputs
     def on_odometry(self, odom: Odometry) -> None:
@@ -149,9 +153,10 @@ class Navigator:
     def on_cloud(self, cloud: Cloud, sensor_to_base: np.ndarray) -> FrameResult:
         """One navigation frame: row detection, the behaviour tree tick, the command."""
         t0 = time.perf_counter()
-        row = self.row_detector.detect(cloud.xyz, sensor_to_base, cloud.stamp)
-        t1 = time.perf_counter()
         pose = self.odom.pose_at(cloud.stamp, self.cfg.targets.max_pose_age)  # same bracketing rule
+        row = self.row_detector.detect(cloud.xyz, sensor_to_base, cloud.stamp, motion=self._motion(cloud.stamp, pose))
+        self._last_pose = pose
+        t1 = time.perf_counter()
         if pose is None and len(self.odom):
             self.warnings["mission: no odometry at the cloud stamp"] += 1
         out = self.mission.tick(MissionInput(cloud.stamp, row, pose))
@@ -172,6 +177,18 @@ class Navigator:
             },
         )
         return self.last_frame
+
+    def _motion(self, stamp: float, pose: Pose2D | None) -> Motion | None:
+        """The rover's motion since the previous cloud: from odometry when both poses are known,
+        else the last command held over the interval; None for the first cloud."""
+        last = self.last_frame
+        if last is None:
+            return None
+        dt = max(stamp - last.stamp, 0.0)
+        if pose is not None and self._last_pose is not None:
+            p0 = self._last_pose
+            return Motion.between(p0.x, p0.y, p0.yaw, pose.x, pose.y, pose.yaw, dt)
+        return Motion.from_twist(last.command.v, last.command.w, dt)
 
     @property
     def mission_state(self) -> str:

@@ -144,11 +144,13 @@ class RowStatus(str, enum.Enum):
     TOO_NARROW = "too_narrow"  # median width below the threshold
     MISALIGNED = "misaligned"  # a line too perpendicular to the direction of motion → fallback
     NO_DATA = "no_data"  # no usable border at all (e.g. cloud empty before reduction)
+    NO_ROW = "no_row"  # points in view, but no border forms a row line (the reason says why)
+    PREDICTED = "predicted"  # no border accepted this frame: the tracked lines, carried forward
 
     @property
     def usable(self) -> bool:
         """Lines can be handed to the NMPC."""
-        return self in (RowStatus.OK, RowStatus.ONE_SIDE)
+        return self in (RowStatus.OK, RowStatus.ONE_SIDE, RowStatus.PREDICTED)
 
 
 @dataclass
@@ -177,6 +179,13 @@ class RowResult:
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
     n_points: int = 0  # points kept after reduction
     debug: RowDebug | None = None
+    confidence: float = float("nan")  # row tracking: 0..1 from the tracked lines' uncertainty (NaN: tracking off)
+    reason: str = ""  # why borders were rejected or the confidence is low ("" when all is well)
+
+    @property
+    def low_confidence(self) -> bool:
+        """Tracked lines whose confidence fell below ``rows.min_confidence`` (set by the detector)."""
+        return self.reason.endswith("low confidence")
 
     @property
     def has_lanes(self) -> bool:

@@ -99,9 +99,12 @@ def test_pergola_canopy_overhead_does_not_break_detection():
     assert_line(res.right, scene.right)
 
 
+THESIS = dataclasses.replace(RowsConfig(), tracking="off")  # the thesis' per-frame pipeline
+
+
 def test_only_right_side_visible_uses_tracked_width():
     both = vineyard(width=2.1, neighbours=False)
-    det, res = detect(both, "vlp16", frames=40)
+    det, res = detect(both, "vlp16", frames=40, cfg=THESIS)
     assert res.status is RowStatus.OK and res.width == pytest.approx(2.1, abs=0.03)
     right_only = vineyard(width=2.1, left=False, neighbours=False)
     xyz, t = vlp16_cloud(right_only, seed=1)
@@ -118,7 +121,7 @@ def test_only_right_side_visible_uses_tracked_width():
 
 def test_only_left_side_visible_after_both_uses_previous_lines():
     both = vineyard(width=2.5)
-    det, _ = detect(both, "d435", frames=3)
+    det, _ = detect(both, "d435", frames=3, cfg=THESIS)
     left_only = vineyard(width=2.5, right=False, neighbours=False, offset=-0.6)
     xyz, t = d435_cloud(left_only)
     res = det.detect(xyz, t, 5.0)
@@ -255,7 +258,7 @@ def test_debug_products_only_on_request():
     res = RowDetector().detect(xyz, t, 0.0, debug=True)
     d = res.debug
     assert d.kept_points.shape[1] == 3 and d.kept_points.shape[0] == res.n_points
-    assert d.grid.shape == (100, 160) and d.grid.dtype == np.uint8
+    assert d.grid.shape == det.box.shape[:2] == (120, 160) and d.grid.dtype == np.uint8
     assert len(d.contours) >= 2 and all(c.shape[1] == 2 for c in d.contours)
     assert d.left_border.shape[0] >= 5 and d.right_border.shape[0] >= 5
     assert np.all(d.left_border[:, 1] > 0) and np.all(d.right_border[:, 1] < 0)

@@ -46,5 +46,7 @@ def test_simulated_lane_is_found(world_view, sensor):
     for b in (res.left.b, -res.right.b):  # lane-facing foliage lies between row centre and lane centre
         assert half - foliage - 0.45 < b < half
     assert abs((res.left.b + res.right.b) / 2) < 0.2
-    assert world.lane.width - foliage - 0.45 < res.width < world.lane.width - foliage + 0.1
+    # tracked width: the distance between the two tracked lines themselves
+    assert world.lane.width - foliage - 0.45 < res.width < world.lane.width - foliage + 0.15
+    assert res.width == pytest.approx(res.left.b - res.right.b, abs=0.02)
     assert res.lane_left.b < res.left.b and res.lane_right.b > res.right.b

@@ -32,6 +32,7 @@ with the real NMPC / fallback or with test doubles.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -53,7 +54,7 @@ from rowbag.types import ControlResult, Line, Pose2D, RowResult, RowStatus, Solv
 
 # Row statuses meaning "no row in view" (end of row / open field / no data): the rover coasts
 # straight and the end-of-row counters run. The others (misaligned, too narrow) trigger fallback.
-ABSENT = frozenset({RowStatus.EMPTY, RowStatus.NO_DATA})
+ABSENT = frozenset({RowStatus.EMPTY, RowStatus.NO_DATA, RowStatus.NO_ROW})
 
 
 class RowController(Protocol):
@@ -293,6 +294,8 @@ class _Leaf(py_trees.behaviour.Behaviour):
                 mem.unusable_since = stamp
             if mem.unusable_since is not None and stamp - mem.unusable_since >= mem.cfg.fallback_after_s:
                 return None
+            if row.low_confidence and mem.cfg.low_confidence == "slow" and result.v > mem.cfg.low_confidence_v:
+                result = dataclasses.replace(result, v=mem.cfg.low_confidence_v)
             mem.last_row_v = result.v
             return result
         if row.status in ABSENT and mem.last_good_goal is not None:
@@ -333,7 +336,8 @@ class Topics2BB(_Leaf):
             raise RuntimeError("Topics2BB ticked outside Mission.tick")
         self.bb.stamp, self.bb.row, self.bb.pose = inp.stamp, inp.row, inp.pose
         row, pose = inp.row, inp.pose
-        mem.row_ok = row.has_lanes and mem.heading_ok(pose)
+        mem.row_ok = row.has_lanes and mem.heading_ok(pose) and not (
+            row.low_confidence and mem.cfg.low_confidence == "fallback")
         mem.drive_decided = False
         if pose is not None and mem.row_ok:
             self._follow_row(row, pose, inp.stamp)

@@ -18,7 +18,8 @@ FRAME_COLUMNS: tuple[str, ...] = (
     "row_status", "solve_status", "control_source", "mission_state",
     "a_l", "b_l", "a_r", "b_r",  # fitted borders y = a x + b (rover frame)
     "lane_a_l", "lane_b_l", "lane_a_r", "lane_b_r",  # lane lines handed to the NMPC
-    "width", "n_points", "n_obstacles", "iterations", "n_events",
+    "width", "row_confidence", "row_reason",  # row tracking: confidence 0..1, why it is low / borders rejected
+    "n_points", "n_obstacles", "iterations", "n_events",
     "solve_ms", "frame_ms",
 )
 TIMING_COLUMNS: tuple[str, ...] = ("solve_ms", "frame_ms")
@@ -61,6 +62,8 @@ class FrameRecord:
     lane_a_r: float
     lane_b_r: float
     width: float
+    row_confidence: float
+    row_reason: str
     n_points: int
     n_obstacles: int
     iterations: int
@@ -93,7 +96,8 @@ def frame_record(result: Any, t0: float, rec_cmd: tuple[float, float], odom: tup
         row_status=_value(row.status), solve_status=_value(ctl.status), control_source=str(ctl.source),
         mission_state=str(result.mission_state),
         a_l=a_l, b_l=b_l, a_r=a_r, b_r=b_r, lane_a_l=la_l, lane_b_l=lb_l, lane_a_r=la_r, lane_b_r=lb_r,
-        width=float(row.width), n_points=int(row.n_points), n_obstacles=int(len(row.obstacles)),
+        width=float(row.width), row_confidence=float(getattr(row, "confidence", math.nan)),
+        row_reason=str(getattr(row, "reason", "")), n_points=int(row.n_points), n_obstacles=int(len(row.obstacles)),
         iterations=int(ctl.iterations), n_events=len(result.events),
         solve_ms=float(ctl.solve_ms), frame_ms=float(timings.get("total", sum(timings.values()))),
     )

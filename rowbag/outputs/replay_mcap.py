@@ -51,6 +51,7 @@ class ReplayMcapWriter:
             else:
                 markers.append(m.marker(st, self.base_frame, name, i, _LINE, line_points(line, self.line_length),
                                         scale=(0.03, 0.03, 0.03), rgba=_COLORS[name]))
+        markers.append(self._confidence_marker(st, result.row))
         self._w.write(TOPIC_ROWS, m.MARKER_ARRAY, m.marker_array(markers), log_time)
         obs = np.asarray(result.row.obstacles, np.float64).reshape(-1, 2)
         self._w.write(TOPIC_OBSTACLES, m.MARKER_ARRAY, m.marker_array([
@@ -66,6 +67,18 @@ class ReplayMcapWriter:
                 self._targets[tid] = pos
         if changed:
             self._write_targets(st, log_time)
+
+    def _confidence_marker(self, stamp: float, row: Any) -> Any:
+        """A text above the rover: row status, tracking confidence and the reason when low."""
+        conf = float(getattr(row, "confidence", float("nan")))
+        text = str(getattr(row.status, "value", row.status))
+        if conf == conf:  # not NaN
+            text += f" {conf:.2f}"
+        if getattr(row, "reason", ""):
+            text += f": {row.reason}"
+        ok = not getattr(row, "low_confidence", False)
+        return m.marker(stamp, self.base_frame, "row_confidence", 0, m.MARKER_TYPES["text"], pose=(0.0, 0.0, 0.0),
+                        scale=(0.15, 0.15, 0.15), rgba=(0.2, 0.9, 0.2, 1.0) if ok else (1.0, 0.6, 0.0, 1.0), text=text)
 
     def _write_targets(self, stamp: float, log_time: float) -> None:
         markers = []

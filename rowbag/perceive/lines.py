@@ -155,3 +155,84 @@ def fit_pair(left: np.ndarray, right: np.ndarray, width: float, weights: Weights
 def fit_single(border: np.ndarray, weights: Weights) -> Line:
     """One border with the range weight only (the one-side case of the seed)."""
     return fit_line(border[:, 0], border[:, 1], weights.of(border[:, 0], border[:, 1]))
+
+
+@dataclass(frozen=True)
+class BorderFit:
+    """A robust border fit and how well the points determine it (``robust_fit``)."""
+
+    line: Line
+    cov: np.ndarray  # (2, 2) covariance of (a, b)
+    sigma: float  # robust residual scale (m), at least the floor given to the fit
+    inliers: float  # weighted fraction of the points within 2.5 sigma of the line
+    x_lo: float  # x extent of the inliers
+    x_hi: float
+    n: int  # points fitted
+    n_inliers: int  # points within 2.5 sigma
+
+
+def _theil_sen_start(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> Line:
+    """A start that stray points cannot tilt: the median slope of the pairs (i, i + n/2) of the
+    x-sorted points, and the weighted median intercept."""
+    order = np.argsort(x, kind="stable")
+    xs, ys = x[order], y[order]
+    h = xs.size // 2
+    dx = xs[h:2 * h] - xs[:h]
+    ok = dx > 1e-6
+    a = float(np.median((ys[h:2 * h][ok] - ys[:h][ok]) / dx[ok])) if ok.any() else 0.0
+    return Line(a, weighted_median(y - a * x, w))
+
+
+def weighted_median(v: np.ndarray, w: np.ndarray) -> float:
+    order = np.argsort(v, kind="stable")
+    cw = np.cumsum(w[order])
+    return float(v[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), v.size - 1)])
+
+
+def _median(v: np.ndarray) -> float:
+    """Median (lower middle for even sizes): one partition, cheaper than np.median on ~100 values."""
+    k = (v.size - 1) // 2
+    return float(np.partition(v, k)[k])
+
+
+def robust_fit(x: np.ndarray, y: np.ndarray, w: np.ndarray, scale_floor: float, iterations: int = 8,
+               start: Line | None = None, tukey_c: float = 4.685) -> BorderFit:
+    """Weighted M-estimate of y = a x + b: iteratively re-weighted least squares with Tukey's
+    biweight on the residuals (scale: 1.4826 x median |residual|, at least ``scale_floor``), the
+    prior weights ``w`` (range, width) multiplied in, until the line moves less than 0.1 mm.
+    Starts from ``start`` (e.g. the tracked prediction) or a Theil-Sen estimate, so a few stray
+    points in the corridor get weight 0 instead of a say in the slope. ``cov`` is the weighted
+    least-squares covariance at the final weights."""
+    x, y, w = x.astype(np.float64), y.astype(np.float64), w.astype(np.float64)
+    xx, xy = x * x, x * y
+    line = start if start is not None else _theil_sen_start(x, y, w)
+    a, b = line.a, line.b
+    sigma, rw = scale_floor, w
+    for _ in range(iterations):
+        r = y - (a * x + b)
+        sigma = max(1.4826 * _median(np.abs(r)), scale_floor)
+        u = r * (1.0 / (tukey_c * sigma))
+        u = np.clip(1.0 - u * u, 0.0, None)
+        rw = w * (u * u)
+        sw, sx, sy, sxx, sxy = rw.sum(), rw @ x, rw @ y, rw @ xx, rw @ xy
+        det = sw * sxx - sx * sx
+        if sw <= 1e-12 or det <= 1e-12 * max(1.0, sw * sxx):
+            rw = w
+            break
+        a_new = (sw * sxy - sx * sy) / det
+        b_new = (sy - a_new * sx) / sw
+        done = abs(a_new - a) < 1e-4 and abs(b_new - b) < 1e-4
+        a, b = float(a_new), float(b_new)
+        if done:
+            break
+    line = Line(a, b)
+    r = y - (a * x + b)
+    inl = np.abs(r) <= 2.5 * sigma
+    # covariance of the weighted fit with unit-mean weights: sigma^2 (X^T W X)^-1
+    wn = rw * (max(np.count_nonzero(rw), 1) / max(float(rw.sum()), 1e-12))
+    sxx, sx, s0 = float(wn @ xx), float(wn @ x), float(wn.sum())
+    det = s0 * sxx - sx * sx
+    cov = (sigma * sigma / det) * np.array([[s0, -sx], [-sx, sxx]]) if det > 1e-9 else np.diag([1e6, 1e6])
+    xi = x[inl] if inl.any() else x
+    return BorderFit(line, cov, sigma, float(w[inl].sum() / max(w.sum(), 1e-12)),
+                     float(xi.min()), float(xi.max()), int(x.size), int(inl.sum()))

@@ -11,6 +11,7 @@ Frame-to-frame memory is the explicit ``RowState``.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -20,7 +21,8 @@ from rowbag.config import RowsConfig
 from rowbag.errors import ConfigError, InputError
 from rowbag.perceive import borders, grid, lines, obstacles, reduce
 from rowbag.perceive.depth import depth_to_points
-from rowbag.types import CameraIntrinsics, DepthImage, RowDebug, RowResult, RowStatus
+from rowbag.perceive.tracking import LEFT, RIGHT, Motion, RowTrack, TrackNoise, through_footprint
+from rowbag.types import CameraIntrinsics, DepthImage, Line, RowDebug, RowResult, RowStatus
 
 _OUTLIER_METHODS = ("lattice", "open3d")
 _LANES = ("middle", "right", "left")
@@ -32,6 +34,7 @@ class RowState:
 
     width: float  # tracked row width ŵ (eq. 5.1)
     memory: borders.SideMemory = field(default_factory=borders.SideMemory)
+    track: RowTrack | None = None  # rows.tracking: the tracked lines (None: the thesis' pipeline)
 
 
 class _Clock:
@@ -86,11 +89,25 @@ class RowDetector:
         except ValueError as exc:
             raise ConfigError(f"config section 'rows': {exc}") from None
         self.weights = lines.Weights(self.cfg.weight_range, self.cfg.weight_width)
-        self.state = RowState(width=self.cfg.width_init)
+        self.state = self._new_state()
         self.last_step_ms: dict[str, float] = {}  # per-step wall time of the last call
 
+    def _new_state(self) -> RowState:
+        c = self.cfg
+        if c.tracking != "on":
+            return RowState(width=c.width_init)
+        noise = TrackNoise(
+            heading_per_m=c.track_heading_per_m, heading_per_s=c.track_heading_per_s,
+            offset_per_m=c.track_offset_per_m, width_per_m=c.track_width_per_m,
+            delta_per_m=c.track_delta_per_m, curvature_per_m=c.track_curvature_per_m,
+            command_factor=c.track_command_factor, fit_inflation=c.track_fit_inflation,
+            min_angle_sigma=math.radians(c.track_min_angle_sigma_deg), min_offset_sigma=c.track_min_offset_sigma,
+            delta_sigma=math.radians(c.track_delta_sigma_deg), width_sigma=c.track_width_sigma,
+        )
+        return RowState(width=c.width_init, track=RowTrack(noise, c.width_init, c.track_gate))
+
     def reset(self) -> None:
-        self.state = RowState(width=self.cfg.width_init)
+        self.state = self._new_state()
 
     # ------------------------------------------------------------------------------ inputs
     def detect_depth(
@@ -100,19 +117,22 @@ class RowDetector:
         cam_to_base: np.ndarray,
         stride: int = 1,
         debug: bool = False,
+        motion: Motion | None = None,
     ) -> RowResult:
         """Same as ``detect`` on the cloud reconstructed from a depth image (thesis 3.4)."""
         xyz = depth_to_points(depth, intr, stride=stride)
-        return self.detect(xyz, cam_to_base, depth.stamp, debug=debug)
+        return self.detect(xyz, cam_to_base, depth.stamp, debug=debug, motion=motion)
 
     def detect(
-        self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False
+        self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
+        motion: Motion | None = None,
     ) -> RowResult:
-        """Borders, lane lines and obstacles of one cloud given in the sensor frame."""
+        """Borders, lane lines and obstacles of one cloud given in the sensor frame. ``motion``:
+        the rover's motion since the previous call (row tracking carries its lines with it)."""
         xyz, t = _checked_cloud(xyz_sensor), _checked_transform(sensor_to_base)
         clock = _Clock()
         reduced = self._reduce_cloud(xyz, t, clock, debug)
-        return self._finish(reduced, t, float(stamp), clock, debug)
+        return self._finish(reduced, t, float(stamp), clock, debug, motion)
 
     def reduce_cloud(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, debug: bool = False) -> ReducedCloud:
         """The stateless first part of ``detect`` (steps 1-6): no ``RowState`` is read or written,
@@ -121,14 +141,21 @@ class RowDetector:
         return self._reduce_cloud(_checked_cloud(xyz_sensor), _checked_transform(sensor_to_base), clock, debug)
 
     def detect_reduced(
-        self, reduced: ReducedCloud, sensor_to_base: np.ndarray, stamp: float, debug: bool = False
+        self, reduced: ReducedCloud, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
+        motion: Motion | None = None,
     ) -> RowResult:
         """``detect`` from the output of ``reduce_cloud`` (same ``sensor_to_base``): identical result."""
         clock = _Clock()
         clock.ms.update(reduced.step_ms)
-        return self._finish(reduced, _checked_transform(sensor_to_base), float(stamp), clock, debug)
+        return self._finish(reduced, _checked_transform(sensor_to_base), float(stamp), clock, debug, motion)
 
-    def _finish(self, reduced: ReducedCloud, t: np.ndarray, stamp: float, clock: _Clock, debug: bool) -> RowResult:
+    def _finish(self, reduced: ReducedCloud, t: np.ndarray, stamp: float, clock: _Clock, debug: bool,
+                motion: Motion | None = None) -> RowResult:
+        track = self.state.track
+        if track is not None:
+            track.predict(motion)
+            if track.active and track.coast_s > self.cfg.track_max_coast_s + 1e-9:
+                track.reset()
         result = self._detect(reduced, t, stamp, clock, debug)
         self.last_step_ms = clock.ms
         if result.debug is not None:
@@ -148,9 +175,12 @@ class RowDetector:
             return RowResult(stamp, RowStatus.EMPTY, width=width, debug=dbg)
         if reduce.is_empty(index.size, n_reference, cfg):
             return RowResult(stamp, RowStatus.EMPTY, width=width, n_points=int(index.size), debug=dbg)
-        crop = self._crop_mask(index)
+        crop = self._crop_mask(index) & ~self._in_footprint(xy)
         left_pts, right_pts = self._borders(index[crop], xy[crop], (float(t[0, 3]), float(t[1, 3])), clock, dbg)
-        result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
+        if self.state.track is None:
+            result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
+        else:
+            result = self._tracked_lines(stamp, left_pts, right_pts, int(index.size), dbg)
         clock.lap("lines")
         if result.status.usable and result.left is not None and result.right is not None:
             solid = obstacles.obstacle_voxels(index, box.shape, box.resolution, cfg.obstacle_min_extent,
@@ -177,6 +207,11 @@ class RowDetector:
         clock.lap("outliers")
         kept = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32) if debug and vox.z is not None else None
         return ReducedCloud(vox.index[keep], vox.xy[keep], vox.n_reference, xyz.shape[0], kept, dict(clock.ms))
+
+    def _in_footprint(self, xy: np.ndarray) -> np.ndarray:
+        """Voxels inside the rover's footprint: the rover's own body (a mast LIDAR sees it)."""
+        hl, hw = self.cfg.footprint_half_length, self.cfg.footprint_half_width
+        return (np.abs(xy[:, 0]) < hl) & (np.abs(xy[:, 1]) < hw)
 
     def _crop_mask(self, index: np.ndarray) -> np.ndarray:
         """Voxels at or above ``rows.crop_min_height`` (voxel centre): the crop rows; the lower
@@ -246,6 +281,80 @@ class RowDetector:
         lane_left, lane_right = lines.choose_lane(*lines.with_margin(left, right, cfg.safety_margin), cfg.lane)
         return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right,
                          width=st.width, n_points=n_kept, debug=dbg)
+
+    def _border_fit(self, side: str, pts: np.ndarray, start: Line | None) -> tuple[lines.BorderFit | None, str]:
+        """The robust fit of one border's points and "" , or None and why it is no row line."""
+        cfg = self.cfg
+        if pts.shape[0] <= cfg.min_border_points:
+            return None, ""
+        x, y = pts[:, 0], pts[:, 1]
+        fit = lines.robust_fit(x, y, self.weights.of(x, y), cfg.fit_scale_floor, start=start)
+        if fit.inliers < cfg.min_inlier_fraction:
+            return None, f"{side}: not a line ({fit.inliers:.0%} inliers)"
+        span = fit.x_hi - fit.x_lo
+        if fit.sigma > cfg.max_border_sigma:
+            return None, f"{side}: not a line ({fit.sigma:.2f} m scatter)"
+        if span < cfg.min_border_length:
+            return None, f"{side}: too short ({span:.2f} m)"
+        if fit.n_inliers * cfg.voxel_size / (span + cfg.voxel_size) < cfg.min_border_coverage:
+            return None, f"{side}: too sparse ({fit.n_inliers} points over {span:.1f} m)"
+        if through_footprint(fit.line, side, cfg.footprint_half_length, cfg.footprint_half_width):
+            return None, f"{side}: through the rover's footprint"
+        return fit, ""
+
+    def _tracked_lines(
+        self, stamp: float, left_pts: np.ndarray, right_pts: np.ndarray, n_kept: int, dbg: RowDebug | None
+    ) -> RowResult:
+        """Robust fits of the borders, plausibility checks, gating against the tracked lines and
+        the track's update (rows.tracking: on)."""
+        cfg, st = self.cfg, self.state
+        track = st.track
+        assert track is not None
+        starts = track.lines() if track.active else (None, None)
+        fits: dict[str, lines.BorderFit] = {}
+        reasons: list[str] = []
+        for side, pts, start in ((LEFT, left_pts, starts[0]), (RIGHT, right_pts, starts[1])):
+            fit, why = self._border_fit(side, pts, start)
+            if fit is not None:
+                fits[side] = fit
+            elif why:
+                reasons.append(why)
+        if not track.active:
+            if not fits:
+                status = RowStatus.NO_ROW if reasons else RowStatus.NO_DATA
+                return RowResult(stamp, status, width=track.width, n_points=n_kept, debug=dbg,
+                                 reason="; ".join(reasons))
+            track.start(fits)
+            accepted = dict.fromkeys(fits, True)
+        else:
+            upd = track.update(fits)
+            accepted = upd.accepted
+            reasons += [f"{k}: off the tracked line ({math.sqrt(d):.1f} sigma)" for k, d in upd.mahalanobis.items()
+                        if not accepted[k]]
+            if fits and not any(accepted.values()) and track.rejected_frames >= cfg.track_reinit_frames:
+                track.start(fits)  # the measurements have disagreed with the track for too long
+                accepted = dict.fromkeys(fits, True)
+                reasons.append("new track")
+        n_acc = sum(accepted.values())
+        status = RowStatus.OK if n_acc == 2 else RowStatus.ONE_SIDE if n_acc == 1 else RowStatus.PREDICTED
+        if status == RowStatus.PREDICTED:
+            reasons.append(f"predicted for {track.coast_s:.1f} s")
+        left, right = track.lines()
+        st.width = track.width
+        s_dir, s_off = track.sigmas()
+        conf = math.exp(-0.5 * ((s_dir / math.radians(cfg.confidence_angle_deg)) ** 2
+                                + (s_off / cfg.confidence_offset) ** 2))
+        if conf < cfg.min_confidence:
+            reasons.append("low confidence")
+        common = dict(width=st.width, n_points=n_kept, debug=dbg, confidence=conf, reason="; ".join(reasons))
+        if st.width < cfg.min_width:
+            return RowResult(stamp, RowStatus.TOO_NARROW, left=left, right=right, **common)
+        if lines.is_misaligned(left, cfg.max_line_angle_deg) or lines.is_misaligned(right, cfg.max_line_angle_deg):
+            return RowResult(stamp, RowStatus.MISALIGNED, left=left, right=right, **common)
+        side = borders.BOTH if n_acc == 2 else (LEFT if accepted.get(LEFT) else RIGHT if accepted.get(RIGHT) else None)
+        st.memory = borders.SideMemory(side if side is not None else st.memory.last_side, left, right)
+        lane_left, lane_right = lines.choose_lane(*lines.with_margin(left, right, cfg.safety_margin), cfg.lane)
+        return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right, **common)
 
 
 __all__ = ["ReducedCloud", "RowDetector", "RowState"]

@@ -1,0 +1,240 @@
+"""Row geometry tracked over frames: an extended Kalman filter around the thesis' per-frame fits.
+
+The state is the row seen from the rover, ``[theta, delta, c, w, kappa]``: the two borders point
+at ``theta ± delta`` from the rover's x axis, lie ``c ± w / 2`` from the rover (perpendicular
+offsets, left +), and the row's direction turns by ``kappa`` rad per metre driven along it. A
+border is measured as (angle, offset) by a robust fit of its points (``lines.robust_fit``); each
+frame the track is carried into the new rover frame with the motion since the last frame
+(odometry, or the commanded motion), every border fit is gated against that prediction, and the
+accepted ones update it. ``delta`` has a small prior and drifts slowly, so the two borders stay
+near parallel unless several frames keep saying otherwise (a curve); ``w`` drifts slowly too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rowbag.perceive.lines import BorderFit
+from rowbag.types import Line
+
+LEFT, RIGHT = "left", "right"
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Rigid motion of the rover since the previous frame, in that frame's axes."""
+
+    dx: float
+    dy: float
+    dyaw: float
+    dt: float
+    measured: bool  # from odometry (True) or from the commanded twist (False)
+
+    @classmethod
+    def from_twist(cls, v: float, w: float, dt: float) -> Motion:
+        """Unicycle motion of a constant (v, w) over ``dt`` (midpoint heading)."""
+        yaw = w * dt
+        return cls(v * dt * math.cos(yaw / 2.0), v * dt * math.sin(yaw / 2.0), yaw, dt, False)
+
+    @classmethod
+    def between(cls, x0: float, y0: float, yaw0: float, x1: float, y1: float, yaw1: float, dt: float) -> Motion:
+        """Motion from pose 0 to pose 1 (same fixed frame), in pose 0's axes."""
+        c, s = math.cos(yaw0), math.sin(yaw0)
+        ex, ey = x1 - x0, y1 - y0
+        return cls(c * ex + s * ey, -s * ex + c * ey, math.remainder(yaw1 - yaw0, 2 * math.pi), dt, True)
+
+
+@dataclass(frozen=True)
+class TrackNoise:
+    """Process and measurement noise of the row track (``RowsConfig.track_*``)."""
+
+    heading_per_m: float  # rad of row-direction change per metre driven (1 sigma)
+    heading_per_s: float  # rad/s: yaw the motion estimate misses (odometry)
+    offset_per_m: float  # m of lateral offset change per metre
+    width_per_m: float  # m of width change per metre
+    delta_per_m: float  # rad of border non-parallelism change per metre
+    curvature_per_m: float  # 1/m of curvature change per metre
+    command_factor: float  # the heading / offset noise grows by this when motion is only commanded
+    fit_inflation: float  # variance factor on a border fit (neighbouring border points are correlated)
+    min_angle_sigma: float  # rad, floor of a border fit's angle sigma
+    min_offset_sigma: float  # m, floor of a border fit's offset sigma
+    delta_sigma: float  # rad, prior sigma of delta (borders near parallel)
+    width_sigma: float  # m, prior sigma of the width at the start of a track
+
+
+def line_to_polar(line: Line) -> tuple[float, float]:
+    """(angle from x, signed perpendicular offset from the origin, + to the left)."""
+    phi = math.atan(line.a)
+    return phi, line.b * math.cos(phi)
+
+
+def polar_to_line(phi: float, rho: float) -> Line:
+    return Line(math.tan(phi), rho / math.cos(phi))
+
+
+def _polar_cov(fit: BorderFit, noise: TrackNoise) -> np.ndarray:
+    """Covariance of (angle, offset) from the (a, b) covariance of a fit (first order)."""
+    a, b = fit.line.a, fit.line.b
+    k = 1.0 + a * a
+    jac = np.array([[1.0 / k, 0.0], [-a * b / k**1.5, 1.0 / math.sqrt(k)]])
+    cov = noise.fit_inflation * (jac @ fit.cov @ jac.T)
+    cov[0, 0] = max(cov[0, 0], noise.min_angle_sigma**2)
+    cov[1, 1] = max(cov[1, 1], noise.min_offset_sigma**2)
+    return cov
+
+
+_H = {LEFT: np.array([[1.0, 1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.5, 0.0]]),
+      RIGHT: np.array([[1.0, -1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, -0.5, 0.0]])}
+
+
+def _moved(s: np.ndarray, m: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """The state carried into the new rover frame and its Jacobian. Each border (angle phi,
+    offset rho) moves exactly: phi' = phi - dyaw, rho' = rho + sin(phi) dx - cos(phi) dy; the row
+    direction also turns by kappa per metre driven."""
+    theta, delta, c, w, kappa = (float(v) for v in s)
+    ds = abs(m.dx)
+    pl, pr = theta + delta, theta - delta
+    rho_l = c + w / 2.0 + math.sin(pl) * m.dx - math.cos(pl) * m.dy
+    rho_r = c - w / 2.0 + math.sin(pr) * m.dx - math.cos(pr) * m.dy
+    gl = math.cos(pl) * m.dx + math.sin(pl) * m.dy  # d rho_l' / d phi_l
+    gr = math.cos(pr) * m.dx + math.sin(pr) * m.dy
+    moved = np.array([theta - m.dyaw + kappa * ds, delta, (rho_l + rho_r) / 2.0, rho_l - rho_r, kappa])
+    jac = np.array([
+        [1.0, 0.0, 0.0, 0.0, ds],
+        [0.0, 1.0, 0.0, 0.0, 0.0],
+        [(gl + gr) / 2.0, (gl - gr) / 2.0, 1.0, 0.0, 0.0],
+        [gl - gr, gl + gr, 0.0, 1.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0, 1.0],
+    ])
+    return moved, jac
+
+
+@dataclass
+class Update:
+    """What one frame's measurements did to the track."""
+
+    accepted: dict[str, bool]
+    mahalanobis: dict[str, float]  # squared, per measured border
+
+
+class RowTrack:
+    """The EKF. ``predict`` once per frame, then ``update`` with the border fits that passed the
+    plausibility checks; ``lines()`` are the tracked borders."""
+
+    def __init__(self, noise: TrackNoise, width_init: float, gate: float) -> None:
+        self.noise = noise
+        self.width_init = width_init
+        self.gate = gate
+        self.s: np.ndarray | None = None
+        self.P = np.zeros((5, 5))
+        self.coast_s = 0.0  # time since a border was last accepted
+        self.rejected_frames = 0  # consecutive frames whose every measured border was gated out
+
+    @property
+    def active(self) -> bool:
+        return self.s is not None
+
+    def reset(self) -> None:
+        self.s, self.coast_s, self.rejected_frames = None, 0.0, 0
+
+    def lines(self) -> tuple[Line, Line]:
+        assert self.s is not None
+        theta, delta, c, w, _ = self.s
+        return polar_to_line(theta + delta, c + w / 2.0), polar_to_line(theta - delta, c - w / 2.0)
+
+    @property
+    def width(self) -> float:
+        return float(self.s[3]) if self.s is not None else self.width_init
+
+    def sigmas(self) -> tuple[float, float]:
+        """1-sigma of the row direction (rad) and of the lane centre offset (m)."""
+        return math.sqrt(max(self.P[0, 0], 0.0)), math.sqrt(max(self.P[2, 2], 0.0))
+
+    def predict(self, m: Motion | None) -> None:
+        if self.s is None:
+            return
+        if m is None:
+            m = Motion(0.0, 0.0, 0.0, 0.0, False)
+        n = self.noise
+        base, f = _moved(self.s, m)
+        ds = abs(m.dx)
+        g = 1.0 if m.measured else n.command_factor
+        # random walks along the row (variance per metre driven) plus what the motion estimate
+        # misses per second (heading, and the offset it moves in half a metre)
+        miss = (g * n.heading_per_s * m.dt) ** 2
+        q = np.array([
+            n.heading_per_m**2 * ds + miss,
+            n.delta_per_m**2 * ds + 1e-8,
+            n.offset_per_m**2 * ds + 0.25 * miss,
+            n.width_per_m**2 * ds + 1e-8,
+            n.curvature_per_m**2 * ds + 1e-10,
+        ])
+        self.s = base
+        self.P = f @ self.P @ f.T + np.diag(q)
+        self.coast_s += m.dt
+
+    def start(self, fits: dict[str, BorderFit]) -> None:
+        """A new track from this frame's fits and the priors (near-parallel borders, width)."""
+        n = self.noise
+        meas = {side: self._measurement(f) for side, f in fits.items()}
+        self.s = np.array([float(np.mean([z[0] for z, _ in meas.values()])), 0.0, 0.0, self.width_init, 0.0])
+        self.P = np.diag([math.radians(60.0) ** 2, n.delta_sigma**2, 4.0, n.width_sigma**2, 0.02**2])
+        if LEFT in meas and RIGHT in meas:
+            self.s[2] = 0.5 * (meas[LEFT][0][1] + meas[RIGHT][0][1])
+        else:
+            (side, (z, _)), = meas.items()
+            self.s[2] = z[1] - (0.5 if side == LEFT else -0.5) * self.width_init
+        self._correct(meas)
+        self.coast_s, self.rejected_frames = 0.0, 0
+
+    def _measurement(self, fit: BorderFit) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(line_to_polar(fit.line)), _polar_cov(fit, self.noise)
+
+    def update(self, fits: dict[str, BorderFit]) -> Update:
+        """Gate each border fit against the prediction (squared Mahalanobis distance of its
+        2-D innovation <= ``gate``), then correct with the accepted ones."""
+        assert self.s is not None
+        accepted: dict[str, bool] = {}
+        d2: dict[str, float] = {}
+        keep = {}
+        for side, fit in fits.items():
+            z, r = self._measurement(fit)
+            h = _H[side]
+            nu = z - h @ self.s
+            sm = h @ self.P @ h.T + r
+            det = sm[0, 0] * sm[1, 1] - sm[0, 1] * sm[1, 0]
+            d2[side] = float((sm[1, 1] * nu[0] ** 2 - 2.0 * sm[0, 1] * nu[0] * nu[1] + sm[0, 0] * nu[1] ** 2) / det)
+            accepted[side] = d2[side] <= self.gate
+            if accepted[side]:
+                keep[side] = (z, r)
+        if keep:
+            self._correct(keep)
+            self.coast_s, self.rejected_frames = 0.0, 0
+        elif fits:
+            self.rejected_frames += 1
+        return Update(accepted, d2)
+
+    def _correct(self, meas: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+        assert self.s is not None
+        sides = list(meas)
+        h = np.vstack([_H[k] for k in sides])
+        z = np.concatenate([meas[k][0] for k in sides])
+        r = np.zeros((h.shape[0], h.shape[0]))
+        for i, k in enumerate(sides):
+            r[2 * i:2 * i + 2, 2 * i:2 * i + 2] = meas[k][1]
+        ph = self.P @ h.T
+        gain = np.linalg.solve(h @ ph + r, ph.T).T
+        self.s = self.s + gain @ (z - h @ self.s)
+        ikh = np.eye(5) - gain @ h
+        self.P = ikh @ self.P @ ikh.T + gain @ r @ gain.T  # Joseph form: stays symmetric positive
+        self.s[0] = math.remainder(self.s[0], 2 * math.pi)
+
+
+def through_footprint(line: Line, side: str, half_length: float, half_width: float) -> bool:
+    """The border line enters the rover's footprint rectangle (|x| <= half_length,
+    |y| <= half_width): a left border must stay above it, a right one below."""
+    ys = (line.y(-half_length), line.y(half_length))
+    return min(ys) < half_width if side == LEFT else max(ys) > -half_width

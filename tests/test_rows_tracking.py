@@ -1,0 +1,205 @@
+"""Row tracking (rows.tracking: on): robust border fits, plausibility, gating against the
+prediction, confidence, and the real LFuji orchard frames."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rowbag.config import Config, RowsConfig
+from rowbag.perceive import RowDetector
+from rowbag.perceive.lines import fit_line, robust_fit
+from rowbag.perceive.tracking import Motion, through_footprint
+from rowbag.types import Line, RowStatus
+from tests.synthetic_rows import Box, vineyard, vlp16_cloud
+
+LFUJI = Path(__file__).resolve().parents[1].parent / "shared" / "field" / "lfuji" / "lfuji_vlp16.mcap"
+SLOPE_TOL_DEG = 2.0
+
+
+def slope_err_deg(line: Line, want: Line) -> float:
+    return abs(math.degrees(math.atan(line.a) - math.atan(want.a)))
+
+
+def test_robust_fit_ignores_stray_points_that_tilt_least_squares():
+    rng = np.random.default_rng(3)
+    a, b = math.tan(math.radians(5.0)), 1.1
+    x = np.arange(0.3, 4.5, 0.05)
+    y = a * x + b + rng.normal(0.0, 0.03, x.size)
+    near = np.flatnonzero(x < 1.5)
+    stray = rng.choice(near, size=near.size // 2, replace=False)
+    y[stray] -= rng.uniform(0.4, 0.9, stray.size)  # branches reaching into the lane beside the rover
+    w = 1.0 / (1.0 + 0.3 * np.hypot(x, y))
+    plain = fit_line(x, y, w)
+    robust = robust_fit(x, y, w, scale_floor=0.04)
+    assert slope_err_deg(plain, Line(a, b)) > SLOPE_TOL_DEG  # the case is hard for least squares
+    assert slope_err_deg(robust.line, Line(a, b)) < SLOPE_TOL_DEG
+    assert robust.inliers > 0.75 and robust.cov.shape == (2, 2)
+
+
+def test_stray_branches_in_the_corridor_do_not_set_the_slope():
+    branches = tuple(Box((x0, 0.55, 0.6), (x0 + 0.05, 1.25, 1.2)) for x0 in (1.0, 1.6))  # from the left wall
+    scene = vineyard(width=2.5, boxes=branches, neighbours=False)
+    xyz, t = vlp16_cloud(scene)
+    det = RowDetector()
+    for k in range(5):
+        res = det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    assert res.status is RowStatus.OK
+    assert slope_err_deg(res.left, scene.left) < SLOPE_TOL_DEG
+    assert slope_err_deg(res.right, scene.right) < SLOPE_TOL_DEG
+    assert abs(res.left.b - scene.left.b) < 0.1
+
+
+def test_one_sided_short_view_keeps_the_tracked_slope():
+    scene = vineyard(width=2.5, yaw_deg=4.0, neighbours=False)
+    det = RowDetector()
+    xyz, t = vlp16_cloud(scene)
+    for k in range(10):
+        det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    # then only 1.2 m of the right row in view, canopy-edge noise on it
+    short = vineyard(width=2.5, yaw_deg=4.0, left=False, neighbours=False,
+                     right_gaps=((-9.0, 0.8), (2.0, 20.0)))
+    xyz, t = vlp16_cloud(short, noise=0.03, seed=5)
+    for k in range(10, 16):
+        res = det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+        assert res.status.usable
+        assert slope_err_deg(res.left, scene.left) < SLOPE_TOL_DEG
+        assert slope_err_deg(res.right, scene.right) < SLOPE_TOL_DEG
+
+
+def test_a_border_through_the_rover_footprint_is_rejected():
+    scene = vineyard(width=2.5, neighbours=False)
+    det = RowDetector()
+    xyz, t = vlp16_cloud(scene)
+    for k in range(5):
+        det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    # a hedge that starts at the rover's right side and cuts across the corridor
+    cutting = dataclasses.replace(scene, walls=(scene.walls[0],
+                                                dataclasses.replace(scene.walls[1], line=Line(0.45, -0.3))))
+    xyz, t = vlp16_cloud(cutting)
+    res = det.detect(xyz, t, 0.5, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    assert res.status.usable
+    assert "right" in res.reason
+    assert slope_err_deg(res.right, scene.right) < SLOPE_TOL_DEG
+    assert not through_footprint(res.right, "right", 0.3, 0.25)
+    assert through_footprint(Line(0.45, -0.3), "right", 0.3, 0.25)
+
+
+def test_rotation_is_predicted_with_the_motion_and_a_jump_without_it_is_gated():
+    det = RowDetector()
+    xyz, t = vlp16_cloud(vineyard(width=2.5, neighbours=False))
+    for k in range(5):
+        det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    turned = vineyard(width=2.5, yaw_deg=12.0, neighbours=False)  # the rover turned 12 deg left
+    xyz2, t2 = vlp16_cloud(turned)
+    res = det.detect(xyz2, t2, 0.5, motion=Motion(0.0, 0.0, math.radians(12.0), 0.1, True))
+    assert res.status is RowStatus.OK and res.reason == ""
+    assert slope_err_deg(res.left, turned.left) < 1.0
+    det2 = RowDetector()
+    for k in range(5):
+        det2.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    res2 = det2.detect(xyz2, t2, 0.5, motion=Motion(0.0, 0.0, 0.0, 0.1, True))  # told it did not move
+    assert res2.status is RowStatus.PREDICTED and "off the tracked line" in res2.reason
+    assert slope_err_deg(res2.left, Line(0.0, 1.25)) < 1.0
+
+
+def test_the_track_restarts_when_measurements_keep_disagreeing():
+    cfg = RowsConfig()
+    det = RowDetector(cfg)
+    xyz, t = vlp16_cloud(vineyard(width=2.5, neighbours=False))
+    for k in range(5):
+        det.detect(xyz, t, 0.01 * k, motion=Motion(0.0, 0.0, 0.0, 0.01, True))
+    turned = vineyard(width=2.5, yaw_deg=25.0, neighbours=False)
+    xyz2, t2 = vlp16_cloud(turned)
+    statuses = [det.detect(xyz2, t2, 0.1 + 0.01 * k, motion=Motion(0.0, 0.0, 0.0, 0.01, True))
+                for k in range(cfg.track_reinit_frames + 1)]
+    assert statuses[0].status is RowStatus.PREDICTED
+    assert "new track" in statuses[cfg.track_reinit_frames - 1].reason
+    assert slope_err_deg(statuses[-1].left, turned.left) < SLOPE_TOL_DEG
+
+
+def test_confidence_rises_as_frames_agree_and_falls_while_predicting():
+    det = RowDetector()
+    scene = vineyard(width=2.5, neighbours=False)
+    xyz, t = vlp16_cloud(scene)
+    confs = [det.detect(xyz, t, 0.1 * k, motion=Motion(0.04, 0.0, 0.0, 0.1, True)).confidence for k in range(6)]
+    assert all(0.0 < c <= 1.0 for c in confs) and confs[-1] >= confs[0]
+    jumped = vineyard(width=2.5, offset=0.9, neighbours=False)  # a jump no motion explains: gated
+    xyz2, t2 = vlp16_cloud(jumped)
+    later = det.detect(xyz2, t2, 0.7, motion=Motion(0.04, 0.0, 0.0, 0.1, False))
+    assert later.status is RowStatus.PREDICTED
+    assert later.confidence < confs[-1]
+
+
+def test_scattered_objects_without_rows_are_no_row():
+    rng = np.random.default_rng(7)
+    boxes = []
+    for _ in range(14):
+        x0, y0 = rng.uniform(-0.8, 4.5), rng.uniform(-3.5, 3.5)
+        if abs(y0) < 0.6:
+            continue
+        sx, sy = rng.uniform(0.1, 0.5, 2)
+        boxes.append(Box((x0, y0, 0.0), (x0 + sx, y0 + sy, rng.uniform(0.8, 2.0))))
+    scene = vineyard(width=2.5, left=False, right=False, neighbours=False, boxes=tuple(boxes))
+    res = RowDetector().detect(*vlp16_cloud(scene), 0.0)
+    assert res.status is RowStatus.NO_ROW and not res.status.usable
+    assert "left: not a line" in res.reason and "right: too sparse" in res.reason
+    thesis = RowDetector(dataclasses.replace(RowsConfig(), tracking="off")).detect(*vlp16_cloud(scene), 0.0)
+    assert thesis.status.usable  # the thesis' pipeline takes them for rows
+
+
+def test_tracking_off_is_the_thesis_pipeline():
+    cfg = dataclasses.replace(RowsConfig(), tracking="off")
+    det = RowDetector(cfg)
+    assert det.state.track is None
+    res = det.detect(*vlp16_cloud(vineyard(width=2.5)), 0.0)
+    assert res.status is RowStatus.OK and math.isnan(res.confidence) and res.reason == ""
+    assert res.left.a == pytest.approx(res.right.a, abs=0.05)
+
+
+def test_low_confidence_slows_or_hands_over_as_configured():
+    from rowbag.mission.events import EventLog
+    from rowbag.mission.tracker import TargetTracker
+    from rowbag.mission.tree import Mission, MissionInput
+    from rowbag.control.fallback import FallbackController
+    from rowbag.types import Pose2D, RowResult
+    from tests.synthetic_rgbd import FakeNmpc
+
+    def run(policy: str) -> list:
+        cfg = Config()
+        cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, low_confidence=policy))
+        mission = Mission(cfg.mission, FakeNmpc(), FallbackController(cfg.fallback), TargetTracker(cfg.targets), EventLog())
+        out = []
+        for k in range(4):
+            low = k >= 2
+            row = RowResult(0.1 * k, RowStatus.OK, Line(0.0, 1.25), Line(0.0, -1.25), Line(0.0, 0.95), Line(0.0, -0.95),
+                            2.5, confidence=0.2 if low else 0.9, reason="low confidence" if low else "")
+            out.append(mission.tick(MissionInput(0.1 * k, row, Pose2D(0.04 * k, 0.0, 0.0))).control)
+        return out
+
+    slow, coast, fallback = run("slow"), run("coast"), run("fallback")
+    assert slow[1].v == pytest.approx(0.4) and slow[3].v == pytest.approx(Config().mission.low_confidence_v)
+    assert coast[3].v == pytest.approx(0.4)
+    assert fallback[3].source in ("hold", "fallback") and fallback[3].v <= 0.0 + 1e-9
+
+
+@pytest.mark.skipif(not LFUJI.exists(), reason="../shared/field/lfuji is absent")
+def test_real_lfuji_orchard_frames_give_stable_straight_rows(tmp_path):
+    import csv
+
+    from rowbag.replay import replay_bag
+
+    replay_bag(LFUJI, tmp_path, Config(), timings=False, mcap=False, progress=False, pipeline="off")
+    with open(tmp_path / "frames.csv", newline="") as f:
+        frames = list(csv.DictReader(f))
+    assert len(frames) == 20
+    for fr in frames:
+        assert fr["row_status"] in ("ok", "one_side", "predicted"), fr
+        for key in ("a_l", "a_r"):
+            assert abs(math.degrees(math.atan(float(fr[key])))) <= 7.0, fr
+        assert abs(float(fr["w_cmd"])) <= 0.15, fr
+        assert abs(float(fr["b_l"]) - 1.03) < 0.2 and abs(float(fr["b_r"]) + 0.98) < 0.2, fr
