@@ -153,7 +153,11 @@ class RowDetector:
                 motion: Motion | None = None) -> RowResult:
         track = self.state.track
         if track is not None:
+            if motion is None:  # motion unknown: only the time since the last frame
+                dt = stamp - track.last_stamp if track.last_stamp is not None else 0.0
+                motion = Motion(0.0, 0.0, 0.0, max(dt, 0.0), False)
             track.predict(motion)
+            track.last_stamp = stamp
             if track.active and track.coast_s > self.cfg.track_max_coast_s + 1e-9:
                 track.reset()
         result = self._detect(reduced, t, stamp, clock, debug)

@@ -132,6 +132,7 @@ class RowTrack:
         self.P = np.zeros((5, 5))
         self.coast_s = 0.0  # time since a border was last accepted
         self.rejected_frames = 0  # consecutive frames whose every measured border was gated out
+        self.last_stamp: float | None = None  # of the last frame predicted to (set by the detector)
 
     @property
     def active(self) -> bool:
@@ -153,11 +154,9 @@ class RowTrack:
         """1-sigma of the row direction (rad) and of the lane centre offset (m)."""
         return math.sqrt(max(self.P[0, 0], 0.0)), math.sqrt(max(self.P[2, 2], 0.0))
 
-    def predict(self, m: Motion | None) -> None:
+    def predict(self, m: Motion) -> None:
         if self.s is None:
             return
-        if m is None:
-            m = Motion(0.0, 0.0, 0.0, 0.0, False)
         n = self.noise
         base, f = _moved(self.s, m)
         ds = abs(m.dx)
