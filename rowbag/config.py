@@ -529,6 +529,7 @@ class SimConfig:
     depth_dropout: float = 0.02  # fraction of invalid pixels at the reference range (grows with range)
     # --- VLP-16
     lidar_xyz: list[float] = field(default_factory=lambda: [0.1, 0.0, 0.75])  # m, on a Husky mast
+    lidar_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # deg; mount roll, pitch, yaw
     lidar_rate: float = 10.0  # Hz
     lidar_azimuth_res: float = 0.2  # deg (VLP-16 at 10 Hz)
     lidar_noise: float = 0.015  # m range std (datasheet ±3 cm)
@@ -558,6 +559,8 @@ class SimConfig:
     offset_amplitude: float = 0.15  # m; deliberate lateral offsets of the scripted driver
     offset_period: float = 12.0  # s
     start_backoff: float = 1.5  # m before the row start where the rover is placed
+    start_lateral: float = 0.0  # m left of the lane centre where the rover starts (real runs start off it)
+    start_yaw_deg: float = 0.0  # deg; start heading left of the lane direction
     epoch: float = 1700000000.0  # s; simulated time of the first message (fixed: deterministic)
 
 

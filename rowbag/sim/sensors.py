@@ -11,6 +11,8 @@ colour (one set of intrinsics). The LIDAR frame is ``velodyne``; the GPS antenna
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,7 +94,9 @@ def camera_transforms(cfg: SimConfig) -> list[Transform]:
 
 
 def lidar_transform(cfg: SimConfig) -> Transform:
-    return Transform(BASE_FRAME, VELODYNE_FRAME, tuple(float(v) for v in cfg.lidar_xyz), (0.0, 0.0, 0.0, 1.0), static=True)
+    roll, pitch, yaw = (math.radians(float(v)) for v in cfg.lidar_rpy_deg)
+    return Transform(BASE_FRAME, VELODYNE_FRAME, tuple(float(v) for v in cfg.lidar_xyz), rpy_quaternion(roll, pitch, yaw),
+                     static=True)
 
 
 def gps_transform(cfg: SimConfig) -> Transform:

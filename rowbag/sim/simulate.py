@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import re
 from collections import Counter
 from collections.abc import Callable
@@ -292,7 +293,7 @@ def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[
     seeds = np.random.SeedSequence(opts.seed).spawn(6)
     rng_rover, rng_cam, rng_gps, rng_odom, rng_drv, rng_lidar = (np.random.default_rng(s) for s in seeds)
     spec = ROVERS[opts.rover]
-    start = world.start_pose(sc.start_backoff)
+    start = world.start_pose(sc.start_backoff, sc.start_lateral, math.radians(sc.start_yaw_deg))
     rover = Rover(spec, start, world.terrain, rng_rover, sc.slip_sigma)
     odom = WheelImuOdometry(sc, rng_odom)
     gps = Gps(sc, world, rng_gps)

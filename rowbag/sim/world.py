@@ -131,13 +131,14 @@ class World:
     def lane(self) -> Lane:
         return self.lanes[self.drive_lane]
 
-    def start_pose(self, backoff: float) -> Pose2D:
-        """Pose ``backoff`` metres before the driven lane's start, heading along it."""
+    def start_pose(self, backoff: float, lateral: float = 0.0, yaw: float = 0.0) -> Pose2D:
+        """Pose ``backoff`` metres before the driven lane's start, ``lateral`` metres left of its
+        centre line, heading ``yaw`` rad left of it."""
         p = self.lane.polyline
         d = p[1] - p[0]
         d = d / np.linalg.norm(d)
-        start = p[0] - backoff * d
-        return Pose2D(float(start[0]), float(start[1]), float(np.arctan2(d[1], d[0])))
+        start = p[0] - backoff * d + lateral * np.array([-d[1], d[0]])
+        return Pose2D(float(start[0]), float(start[1]), float(np.arctan2(d[1], d[0]) + yaw))
 
     def extended_lane(self, before: float = 5.0, after: float = 10.0) -> np.ndarray:
         """The driven lane's centre line, extended straight at both ends (drivers follow it)."""
