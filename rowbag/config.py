@@ -120,7 +120,8 @@ class RowsConfig:
     min_inlier_fraction: float = 0.5  # a border fit explaining less (weighted) is not a row line
     min_border_length: float = 0.3  # m; nor is one whose inliers span less along x,
     min_border_coverage: float = 0.3  # cover less of that span (inlier grid rows x voxel / span),
-    max_border_sigma: float = 0.25  # m; or scatter more about it (robust residual scale)
+    max_border_sigma: float = 0.25  # m; or scatter more about it (robust residual scale);
+    min_border_ahead: float = 0.3  # m; points behind support a border, but it must reach this far ahead
     footprint_half_length: float = 0.30  # m; the rover's footprint (|x|, |y|), which no border
     footprint_half_width: float = 0.25  # m; may cross; points inside it are the rover's own
     track_gate: float = 13.8  # squared Mahalanobis distance of a border fit (chi2, 2 dof, 99.9 %)

@@ -298,6 +298,8 @@ class RowDetector:
         span = fit.x_hi - fit.x_lo
         if fit.sigma > cfg.max_border_sigma:
             return None, f"{side}: not a line ({fit.sigma:.2f} m scatter)"
+        if fit.x_hi < cfg.min_border_ahead:
+            return None, f"{side}: behind the rover"
         if span < cfg.min_border_length:
             return None, f"{side}: too short ({span:.2f} m)"
         if fit.n_inliers * cfg.voxel_size / (span + cfg.voxel_size) < cfg.min_border_coverage:
@@ -317,12 +319,18 @@ class RowDetector:
         starts = track.lines() if track.active else (None, None)
         fits: dict[str, lines.BorderFit] = {}
         reasons: list[str] = []
+        behind = 0
         for side, pts, start in ((LEFT, left_pts, starts[0]), (RIGHT, right_pts, starts[1])):
             fit, why = self._border_fit(side, pts, start)
             if fit is not None:
                 fits[side] = fit
             elif why:
                 reasons.append(why)
+                behind += why.endswith("behind the rover")
+        if not fits and behind and behind == len(reasons):  # the rows end behind the rover: nothing ahead
+            track.reset()
+            return RowResult(stamp, RowStatus.EMPTY, width=track.width, n_points=n_kept, debug=dbg,
+                             reason="; ".join(reasons))
         if not track.active:
             if not fits:
                 status = RowStatus.NO_ROW if reasons else RowStatus.NO_DATA
