@@ -3,7 +3,9 @@
     python benchmarks/sim_vs_real.py [--frames 10]
 
 For the real LFuji VLP-16 frames (../shared/field/lfuji, skipped when absent) and for simulated
-VLP-16 and D435 frames of rowbag's straight world (``rowbag.sim``), per frame, medians printed:
+VLP-16 and D435 frames of rowbag's straight world (``rowbag.sim``; default settings, and
+``REAL_LIKE``: the simulator's knobs set towards the real canopy) and of its bare-tree orchard,
+per frame, medians printed:
 
 - ``face_density_per_m2``: kept voxels of the row detector's crop band within 0.3 m of each
   border line, per m² of canopy face seen (x extent of the border x crop height);
@@ -17,6 +19,7 @@ VLP-16 and D435 frames of rowbag's straight world (``rowbag.sim``), per frame, m
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -87,13 +90,18 @@ def real_frames(limit: int) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def sim_frames(sensor: str, limit: int) -> list[tuple[np.ndarray, np.ndarray]]:
+# the simulator's knobs set towards the real canopy (rougher, sparser, stray branches, a slope)
+REAL_LIKE = {"canopy_edge_roughness": 0.15, "stray_branches": 0.5, "foliage_density": 0.6,
+             "ground_cross_slope_deg": 3.0}
+
+
+def sim_frames(sensor: str, limit: int, world_kind: str = "straight", **overrides) -> list[tuple[np.ndarray, np.ndarray]]:
     from rowbag.sim import sensors as sim_sensors
     from rowbag.sim import world as sim_world
     from rowbag.types import Pose2D
 
-    cfg = SimConfig()
-    world = sim_world.build_world("straight", cfg, 0, targets=0)
+    cfg = dataclasses.replace(SimConfig(), **overrides)
+    world = sim_world.build_world(world_kind, cfg, 0, targets=0)
     p = world.lane.polyline
     d = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
     rng = np.random.default_rng(0)
@@ -114,7 +122,10 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=10)
     args = ap.parse_args()
     sources = {"sim_straight_vlp16": lambda: sim_frames("vlp16", args.frames),
-               "sim_straight_d435": lambda: sim_frames("d435", args.frames)}
+               "sim_straight_d435": lambda: sim_frames("d435", args.frames),
+               "sim_real_like_vlp16": lambda: sim_frames("vlp16", args.frames, **REAL_LIKE),
+               "sim_real_like_d435": lambda: sim_frames("d435", args.frames, **REAL_LIKE),
+               "sim_orchard_vlp16": lambda: sim_frames("vlp16", args.frames, "orchard")}
     report: dict = {}
     if LFUJI.exists():
         sources = {"real_lfuji_vlp16": lambda: real_frames(args.frames), **sources}

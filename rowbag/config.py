@@ -119,7 +119,7 @@ class RowsConfig:
     fit_scale_floor: float = 0.04  # m; smallest residual scale of the robust border fit
     min_inlier_fraction: float = 0.5  # a border fit explaining less (weighted) is not a row line
     min_border_length: float = 0.3  # m; nor is one whose inliers span less along x,
-    min_border_coverage: float = 0.3  # cover less of that span (inlier grid rows x voxel / span),
+    min_border_coverage: float = 0.1  # cover less of that span (inlier grid rows x voxel / span; bare trees ~0.15),
     max_border_sigma: float = 0.25  # m; or scatter more about it (robust residual scale);
     min_border_ahead: float = 0.3  # m; points behind support a border, but it must reach this far ahead
     footprint_half_length: float = 0.30  # m; the rover's footprint (|x|, |y|), which no border
@@ -518,6 +518,12 @@ class SimConfig:
     gap_length: float = 0.9  # m; mean gap length
     pergola_height: float = 2.1  # m; height of the closed overhead canopy
     terrain_roughness: float = 0.03  # m; amplitude of ground undulation (gives pitch/roll)
+    ground_cross_slope_deg: float = 0.0  # deg; the field slopes up to the left of the rows
+    ground_grade_deg: float = 0.0  # deg; ... and up along them
+    canopy_edge_roughness: float = 0.06  # m; std of the clumps' offset across the row (real canopy ~0.15)
+    stray_branches: float = 0.0  # per metre of row: thin branches reaching 0.2-0.7 m into the lane
+    orchard_tree_spacing: float = 2.0  # m between the bare trees of the orchard world
+    orchard_row_spacing: float = 4.0  # m between its rows
     grass_patches: float = 0.15  # tall-grass patches per metre of lane
     grass_height: float = 0.35  # m; mean blade height
     # --- RGB-D camera (mount on base_link)

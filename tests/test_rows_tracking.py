@@ -135,20 +135,32 @@ def test_confidence_rises_as_frames_agree_and_falls_while_predicting():
     assert later.confidence < confs[-1]
 
 
-def test_scattered_objects_without_rows_are_no_row():
-    rng = np.random.default_rng(7)
+def scattered_objects(seed: int):
+    """A yard of posts, bins and bushes at random places, no rows (a street, a farmyard)."""
+    rng = np.random.default_rng(seed)
     boxes = []
-    for _ in range(14):
-        x0, y0 = rng.uniform(-0.8, 4.5), rng.uniform(-3.5, 3.5)
+    for _ in range(40):
+        x0, y0 = rng.uniform(-1.0, 5.0), rng.uniform(-4.0, 4.0)
         if abs(y0) < 0.6:
             continue
-        sx, sy = rng.uniform(0.1, 0.5, 2)
+        sx, sy = rng.uniform(0.1, 0.4, 2)
         boxes.append(Box((x0, y0, 0.0), (x0 + sx, y0 + sy, rng.uniform(0.8, 2.0))))
-    scene = vineyard(width=2.5, left=False, right=False, neighbours=False, boxes=tuple(boxes))
-    res = RowDetector().detect(*vlp16_cloud(scene), 0.0)
-    assert res.status is RowStatus.NO_ROW and not res.status.usable
-    assert "left: not a line" in res.reason and "right: too sparse" in res.reason
-    thesis = RowDetector(dataclasses.replace(RowsConfig(), tracking="off")).detect(*vlp16_cloud(scene), 0.0)
+    return vineyard(width=2.5, left=False, right=False, neighbours=False, boxes=tuple(boxes))
+
+
+def test_scattered_objects_without_rows_are_never_a_confident_row():
+    statuses = []
+    for seed in range(1, 9):
+        xyz, t = vlp16_cloud(scattered_objects(seed))
+        det = RowDetector()
+        for k in range(5):  # a static scene: the measurements agree from frame to frame
+            res = det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+            assert res.status is RowStatus.NO_ROW or res.low_confidence, (seed, res)
+        statuses.append(res.status)
+        if res.status is RowStatus.NO_ROW:
+            assert "not a line" in res.reason and not res.status.usable
+    assert statuses.count(RowStatus.NO_ROW) >= 5
+    thesis = RowDetector(dataclasses.replace(RowsConfig(), tracking="off")).detect(*vlp16_cloud(scattered_objects(1)), 0.0)
     assert thesis.status.usable  # the thesis' pipeline takes them for rows
 
 

@@ -1,7 +1,8 @@
 """Simulated vineyards as triangle meshes, ray-cast with open3d's RaycastingScene.
 
 Worlds: ``straight`` and ``curved`` (synthetic rows), ``pergola`` (straight, canopy closed
-overhead), and ``riseholme`` — any survey CSV of vine positions (``rowbag.sim.vines``). Each has
+overhead), ``riseholme`` — any survey CSV of vine positions (``rowbag.sim.vines``) — and
+``orchard`` (bare trees: trunks and sparse branches, as in a winter orchard scan). Each has
 vine trunks, poles, irregular foliage walls (random density, height variation, gaps), tall grass
 patches, rough terrain, optional obstacles in the driven lane, and fruit boxes (targets of the
 target colour, decoys of another colour) beside it. Everything is drawn from one seeded RNG, so
@@ -14,6 +15,7 @@ drives; its centre line is what the thesis calls "the centre of the row".
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -28,7 +30,7 @@ from rowbag.sim.mesh import SOLID_KINDS, Kind, MeshParts
 from rowbag.sim.vines import centroid_origin, read_vines_csv, rows_from_vines
 from rowbag.types import Pose2D
 
-WORLDS = ("straight", "curved", "pergola", "riseholme")
+WORLDS = ("straight", "curved", "pergola", "riseholme", "orchard")
 TARGET_RGB = (255, 110, 0)  # orange: OpenCV HSV (13, 255, 255), inside the detector's default range
 DECOY_RGB = (30, 70, 210)  # blue fruit boxes for negative tests
 FRUIT_BOX_SIZE = (0.50, 0.35, 0.30)  # m (along the lane, across, height): a standard grape crate
@@ -68,19 +70,21 @@ class WorldObject:
 
 @dataclass(frozen=True)
 class Terrain:
-    """Smooth undulating ground z(x, y): a sum of plane waves (metres)."""
+    """Ground z(x, y): a tilted plane plus smooth undulation, a sum of plane waves (metres)."""
 
     waves: np.ndarray  # (M, 4): kx, ky, phase, amplitude
+    tilt: tuple[float, float] = (0.0, 0.0)  # dz/dx, dz/dy of the plane
 
     def height(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         x, y = np.asarray(x, float), np.asarray(y, float)
         w = self.waves
-        return np.sum(w[:, 3] * np.sin(np.multiply.outer(x, w[:, 0]) + np.multiply.outer(y, w[:, 1]) + w[:, 2]), axis=-1)
+        plane = self.tilt[0] * x + self.tilt[1] * y
+        return plane + np.sum(w[:, 3] * np.sin(np.multiply.outer(x, w[:, 0]) + np.multiply.outer(y, w[:, 1]) + w[:, 2]), axis=-1)
 
     def gradient(self, x: float, y: float) -> tuple[float, float]:
         w = self.waves
         c = w[:, 3] * np.cos(x * w[:, 0] + y * w[:, 1] + w[:, 2])
-        return float(np.sum(c * w[:, 0])), float(np.sum(c * w[:, 1]))
+        return float(np.sum(c * w[:, 0]) + self.tilt[0]), float(np.sum(c * w[:, 1]) + self.tilt[1])
 
 
 @dataclass
@@ -229,13 +233,15 @@ def lanes_between(rows: list[RowLine]) -> list[Lane]:
     return lanes
 
 
-def random_terrain(rng: np.random.Generator, amplitude: float, n_waves: int = 4) -> Terrain:
+def random_terrain(rng: np.random.Generator, amplitude: float, n_waves: int = 4,
+                   tilt: tuple[float, float] = (0.0, 0.0)) -> Terrain:
     wavelength = rng.uniform(2.0, 8.0, n_waves)
     direction = rng.uniform(0.0, np.pi, n_waves)
     k = 2 * np.pi / wavelength
     amp = rng.uniform(0.5, 1.0, n_waves)
     amp = amplitude * amp / amp.sum() if amplitude > 0 else np.zeros(n_waves)
-    return Terrain(np.column_stack([k * np.cos(direction), k * np.sin(direction), rng.uniform(0, 2 * np.pi, n_waves), amp]))
+    return Terrain(np.column_stack([k * np.cos(direction), k * np.sin(direction), rng.uniform(0, 2 * np.pi, n_waves), amp]),
+                   tilt)
 
 
 # ---------------------------------------------------------------------------------- content
@@ -290,13 +296,54 @@ def add_row(parts: MeshParts, row: RowLine, cfg: SimConfig, terrain: Terrain, rn
     n = si.size
     along = s[si] + rng.normal(0.0, cell * 0.2, n)
     pts, tan = sample_polyline(row.polyline, along)
-    across = np.column_stack([-tan[:, 1], tan[:, 0]]) * rng.normal(0.0, 0.06, (n, 1))
+    across = np.column_stack([-tan[:, 1], tan[:, 0]]) * rng.normal(0.0, cfg.canopy_edge_roughness, (n, 1))
     xy = pts + across
     sizes = np.column_stack([cell * rng.uniform(0.9, 1.6, n), cfg.foliage_thickness * rng.uniform(0.6, 1.4, n),
                              cell * rng.uniform(0.8, 1.4, n)])
     ground = terrain.height(xy[:, 0], xy[:, 1])
     parts.add_boxes(np.column_stack([xy, ground + z]), sizes, np.arctan2(tan[:, 1], tan[:, 0]) + rng.normal(0, 0.2, n),
                     _foliage_colours(rng, n), Kind.FOLIAGE)
+
+
+def add_stray_branches(parts: MeshParts, row: RowLine, cfg: SimConfig, terrain: Terrain, rng: np.random.Generator) -> None:
+    """Thin branches (2-4 cm) reaching from the row into both lanes: stray points in the corridor."""
+    length = arc_lengths(row.polyline)[-1]
+    n = rng.poisson(cfg.stray_branches * length)
+    if n == 0:
+        return
+    at, tan = sample_polyline(row.polyline, rng.uniform(0.0, length, n))
+    side = rng.choice([-1.0, 1.0], n)[:, None]
+    normal = np.column_stack([-tan[:, 1], tan[:, 0]]) * side
+    reach = rng.uniform(0.2, 0.7, n)  # beyond the wall's lane-facing side
+    out = cfg.foliage_thickness / 2.0 + reach / 2.0
+    xy = at + normal * out[:, None]
+    z = terrain.height(xy[:, 0], xy[:, 1]) + rng.uniform(cfg.foliage_bottom, cfg.foliage_top - 0.1, n)
+    thick = rng.uniform(0.02, 0.04, n)
+    sizes = np.column_stack([thick, cfg.foliage_thickness / 2.0 + reach, thick])
+    parts.add_boxes(np.column_stack([xy, z]), sizes, np.arctan2(tan[:, 1], tan[:, 0]) + rng.normal(0.0, 0.3, n),
+                    _foliage_colours(rng, n), Kind.FOLIAGE)
+
+
+def add_bare_trees(parts: MeshParts, row: RowLine, cfg: SimConfig, terrain: Terrain, rng: np.random.Generator) -> None:
+    """An orchard row in winter: trunks and sparse branches, no leaves."""
+    v = row.vines
+    zv = terrain.height(v[:, 0], v[:, 1])
+    height = rng.uniform(1.6, 2.4, len(v))
+    parts.add_cylinders(np.column_stack([v, zv]), rng.uniform(0.06, 0.11, len(v)), height,
+                        np.array([90, 75, 60]) * rng.uniform(0.8, 1.1, (len(v), 1)), Kind.TRUNK, segments=10)
+    per_tree = rng.poisson(7, len(v))
+    tree = np.repeat(np.arange(len(v)), per_tree)
+    n = tree.size
+    if n == 0:
+        return
+    up = rng.uniform(0.6, 1.0, n) * height[tree]  # branch base height on the trunk
+    azim = rng.uniform(0.0, 2 * np.pi, n)
+    length = rng.uniform(0.4, 1.2, n)
+    mid = v[tree] + 0.5 * length[:, None] * np.column_stack([np.cos(azim), np.sin(azim)])
+    z = zv[tree] + up + 0.25 * length  # branches rise outwards
+    thick = rng.uniform(0.03, 0.06, n)
+    parts.add_boxes(np.column_stack([mid, z]), np.column_stack([length, thick, thick]), azim,
+                    np.array([100, 85, 65]) * rng.uniform(0.8, 1.1, (n, 1)), Kind.FOLIAGE)
 
 
 def add_pergola_roof(parts: MeshParts, rows: list[RowLine], cfg: SimConfig, terrain: Terrain, rng: np.random.Generator) -> None:
@@ -398,6 +445,15 @@ def add_ground(parts: MeshParts, rows: list[RowLine], terrain: Terrain, rng: np.
 # ----------------------------------------------------------------------------------- build
 
 
+def _ground_tilt(cfg: SimConfig, rows: list[RowLine]) -> tuple[float, float]:
+    """(dz/dx, dz/dy) of a field rising ``ground_grade_deg`` along the rows and
+    ``ground_cross_slope_deg`` to their left."""
+    p = rows[0].polyline
+    d = (p[-1] - p[0]) / np.linalg.norm(p[-1] - p[0])
+    g, c = np.tan(np.radians(cfg.ground_grade_deg)), np.tan(np.radians(cfg.ground_cross_slope_deg))
+    return float(g * d[0] - c * d[1]), float(g * d[1] + c * d[0])
+
+
 def build_world(kind: str, cfg: SimConfig, seed: int, *, vines_csv: str | Path | None = None, lane: int | None = None,
                 targets: int = 1, decoys: int = 0, obstacles: int = 0) -> World:
     """Build a world; ``lane`` picks the driven lane (default: the middle one)."""
@@ -411,6 +467,8 @@ def build_world(kind: str, cfg: SimConfig, seed: int, *, vines_csv: str | Path |
         rows = straight_rows(cfg, cfg.pergola_row_spacing)
     elif kind == "curved":
         rows = curved_rows(cfg)
+    elif kind == "orchard":
+        rows = straight_rows(dataclasses.replace(cfg, vine_spacing=cfg.orchard_tree_spacing), cfg.orchard_row_spacing)
     else:
         if vines_csv is None:
             raise InputError("the riseholme world needs --vines FILE (a CSV of surveyed vine positions)")
@@ -421,12 +479,17 @@ def build_world(kind: str, cfg: SimConfig, seed: int, *, vines_csv: str | Path |
     drive = len(lanes) // 2 if lane is None else lane
     if not 0 <= drive < len(lanes):
         raise InputError(f"--lane {drive} out of range: this world has lanes 0..{len(lanes) - 1}")
-    terrain = random_terrain(rng, cfg.terrain_roughness)
+    terrain = random_terrain(rng, cfg.terrain_roughness, tilt=_ground_tilt(cfg, rows))
     pergola = kind == "pergola"
     parts = MeshParts()
     add_ground(parts, rows, terrain, rng)
     for row in rows:
-        add_row(parts, row, cfg, terrain, rng, pergola)
+        if kind == "orchard":
+            add_bare_trees(parts, row, cfg, terrain, rng)
+        else:
+            add_row(parts, row, cfg, terrain, rng, pergola)
+        if cfg.stray_branches > 0:
+            add_stray_branches(parts, row, cfg, terrain, rng)
     if pergola:
         add_pergola_roof(parts, rows, cfg, terrain, rng)
     add_grass(parts, lanes, cfg, terrain, rng)
