@@ -408,9 +408,9 @@ class MissionConfig:
     coast_k_heading: float = 1.0  # 1/s; 0.2 rad off → 0.2 rad/s
     coast_w_max: float = 0.3  # rad/s; the NMPC's typical in-row yaw rates, far below w_max
     coast_max_heading_error_deg: float = 20.0  # deg; beyond this the rover turns before moving on
-    # Standstill guard (not in the thesis, which has none): frames of row navigation ("navigating")
-    # commanding |v| < blocked_speed for blocked_after_s s in a row, with no target approach or
-    # pause, emit a counted "blocked" event and hand over to the fallback: back off to the lane
+    # Standstill guard (not in the thesis, which has none): frames of row navigation or target
+    # approach ("navigating", "approaching": the approach drives the row too) commanding
+    # |v| < blocked_speed for blocked_after_s s in a row, with no pause, emit a counted "blocked" event and hand over to the fallback: back off to the lane
     # centre blocked_backoff metres behind the rover and re-align, then the NMPC restarts cold
     # (its obstacle memory kept). Without drivable lane lines in that frame (e.g. a coast / hold
     # livelock) the mission fails at once: the fallback to the last accepted lane centre drives

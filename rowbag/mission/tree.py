@@ -179,7 +179,7 @@ class _Memory:
         if out is None or out.state == "fallback":
             self.still_stamp = None  # fallback frames neither count nor end a run: it pauses
             return
-        if out.state == "navigating" and abs(out.control.v) < cfg.blocked_speed:
+        if out.state in ("navigating", "approaching") and abs(out.control.v) < cfg.blocked_speed:
             if self.still_stamp is not None:
                 self.still_s += stamp - self.still_stamp
             self.still_stamp = stamp
