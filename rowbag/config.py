@@ -134,6 +134,29 @@ class RowsConfig:
     # square of this many cells (1 = off). The solidity test above replaces it: an opening drops
     # blades, but also the one-cell-thin rings a VLP-16 leaves on a box face and thin posts.
     obstacle_open: int = 1
+    # Low obstacles (perceive/low_obstacles.py, issue 15): bodies below min_height (boxes, stones,
+    # a lying person), found in the band under the row crop by surface continuity, not by height
+    # alone. false: the thesis' single threshold (nothing below min_height is seen).
+    obstacle_low: bool = True
+    obstacle_low_reach: float = 4.5  # m; x extent of the low band in front of the rover
+    obstacle_low_lateral: float = 1.5  # m; |y| extent of the low band
+    obstacle_low_floor: float = -0.6  # m; bottom of the band in base_link (slopes, a pitched rover)
+    obstacle_ground_tile: float = 0.30  # m; tile of the local ground estimate
+    obstacle_ground_step: float = 0.08  # m; a tile this much above a neighbour is a body's top
+    obstacle_ground_clearance: float = 0.06  # m above the local ground: candidate points
+    obstacle_face_bin_deg: float = 0.5  # deg; azimuth / elevation bins of the sensor's view
+    obstacle_face_step: float = 0.04  # m; neighbouring fronts of one face differ by less than this
+    obstacle_face_step_per_m: float = 0.01  # m per m of range added to it (depth noise)
+    obstacle_min_face_width: float = 0.12  # m; a face at least this wide across the view is solid
+    obstacle_min_body_height: float = 0.10  # m above the ground the face must reach
+    obstacle_face_min_bins: int = 4  # ... and hold at least this many bins with a return
+    obstacle_face_roughness: float = 0.015  # m; mean |step| between its fronts at most this
+    obstacle_face_roughness_per_m: float = 0.006  # m per m of range added to it
+    # Above the grass: only voxels at least this high take the solidity test above
+    # (obstacle_min_extent / obstacle_min_rise); everything lower takes the low-band test, whose
+    # band reaches up to here. Blades to 0.7 m in the lane formed 0.3 m wide zones above
+    # min_height (issue 15).
+    obstacle_solid_min_height: float = 0.75
 
 
 @dataclass

@@ -25,6 +25,7 @@ from rowbag.config import RowsConfig
 # Points are mapped to voxel units plus this offset, so that truncation to int32 is floor for
 # everything in front of the box's corner down to -_OFFSET voxels (-51 m at 5 cm).
 _OFFSET = 1024
+VOXEL_OFFSET = _OFFSET  # the offset of ``voxel_units`` (for stages reading the units)
 # Points in the "near" block (x, y in [1, 2^11), z in [_OFFSET - 256, _OFFSET + 256) voxels:
 # ±51 m, ±12.8 m at 5 cm) get one packed 31-bit key (11 | 11 | 9 bits); the box lies inside it
 # (``_MAX_BOX``), so the key also gives the box index. The rest is counted exactly but slowly.
@@ -119,14 +120,15 @@ def _split(q: np.ndarray, box: VoxelBox, axes: int) -> _Split:
 
 
 def voxelise(
-    xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, scale: float, box: VoxelBox, with_z: bool = False
+    xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, scale: float, box: VoxelBox, with_z: bool = False,
+    units: np.ndarray | None = None,
 ) -> Voxels:
     """Steps 1-5: scale to metres, map into the rover frame, voxel-down-sample, crop to ``box``.
 
     Centroids are the mean of the points in each voxel, as open3d's ``voxel_down_sample``.
-    Non-finite points are ignored.
+    Non-finite points are ignored. ``units``: ``voxel_units`` of the same input, if already computed.
     """
-    q = voxel_units(xyz_sensor, sensor_to_base, scale, box)
+    q = voxel_units(xyz_sensor, sensor_to_base, scale, box) if units is None else units
     axes = 3 if with_z else 2
     parts = [_split(q[i : i + _CHUNK], box, axes) for i in range(0, q.shape[0], _CHUNK)]
     if not parts:

@@ -18,7 +18,7 @@ import numpy as np
 
 from rowbag.config import RowsConfig
 from rowbag.errors import ConfigError, InputError
-from rowbag.perceive import borders, grid, lines, obstacles, reduce
+from rowbag.perceive import borders, grid, lines, low_obstacles, obstacles, reduce
 from rowbag.perceive.depth import depth_to_points
 from rowbag.types import CameraIntrinsics, DepthImage, RowDebug, RowResult, RowStatus
 
@@ -55,6 +55,7 @@ class ReducedCloud:
     n_input: int  # points handed in
     kept_points: np.ndarray | None = None  # (M, 3) float32 x, y, z when asked for (debug)
     step_ms: dict[str, float] = field(default_factory=dict)  # wall time of the steps done
+    low_band: np.ndarray | None = None  # (K, 3) float32 points under min_height (low_obstacles)
 
 
 def _checked_cloud(xyz_sensor: np.ndarray) -> np.ndarray:
@@ -85,6 +86,7 @@ class RowDetector:
             self.box = reduce.VoxelBox.from_config(self.cfg)
         except ValueError as exc:
             raise ConfigError(f"config section 'rows': {exc}") from None
+        self.band = low_obstacles.Band.from_config(self.cfg, self.box.origin, self.box.resolution, reduce.VOXEL_OFFSET)
         self.weights = lines.Weights(self.cfg.weight_range, self.cfg.weight_width)
         self.state = RowState(width=self.cfg.width_init)
         self.last_step_ms: dict[str, float] = {}  # per-step wall time of the last call
@@ -153,10 +155,17 @@ class RowDetector:
         result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
         clock.lap("lines")
         if result.status.usable and result.left is not None and result.right is not None:
-            solid = obstacles.obstacle_voxels(index, box.shape, box.resolution, cfg.obstacle_min_extent,
+            high = index
+            if cfg.obstacle_low:  # the band below obstacle_solid_min_height takes the low-band test
+                high = index[self._crop_mask(index, cfg.obstacle_solid_min_height)]
+            solid = obstacles.obstacle_voxels(high, box.shape, box.resolution, cfg.obstacle_min_extent,
                                               cfg.obstacle_min_rise, cfg.obstacle_open)
+            points = (xy if high is index else xy[self._crop_mask(index, cfg.obstacle_solid_min_height)])[solid]
+            if reduced.low_band is not None and reduced.low_band.shape[0]:
+                low = low_obstacles.low_obstacles(reduced.low_band, t[:3, 3], cfg)
+                points = np.concatenate([points, low]) if low.shape[0] else points
             result.obstacles = obstacles.lane_obstacles(
-                xy[solid], result.left, result.right, cfg.obstacle_margin, cfg.max_obstacles
+                points, result.left, result.right, cfg.obstacle_margin, cfg.max_obstacles
             )
         clock.lap("obstacles")
         return result
@@ -166,25 +175,28 @@ class RowDetector:
         cfg, box = self.cfg, self.box
         if xyz.shape[0] == 0:
             return ReducedCloud(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), 0, 0)
-        vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d")
+        q = reduce.voxel_units(xyz, t, self.cloud_scale, box)
+        vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d", units=q)
         clock.lap("voxel_crop")
+        band = low_obstacles.band_points(q, self.band) if cfg.obstacle_low else None
+        clock.lap("low_band")
         if vox.index.size == 0:
-            return ReducedCloud(vox.index, vox.xy, vox.n_reference, xyz.shape[0], step_ms=dict(clock.ms))
+            return ReducedCloud(vox.index, vox.xy, vox.n_reference, xyz.shape[0], step_ms=dict(clock.ms), low_band=band)
         if cfg.outlier_method == "open3d":
             keep = reduce.open3d_inliers(np.column_stack([vox.xy, vox.z]), cfg.outlier_neighbors, cfg.outlier_std_ratio)
         else:
             keep = reduce.lattice_inliers(vox.index, box, cfg.outlier_std_ratio)
         clock.lap("outliers")
         kept = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32) if debug and vox.z is not None else None
-        return ReducedCloud(vox.index[keep], vox.xy[keep], vox.n_reference, xyz.shape[0], kept, dict(clock.ms))
+        return ReducedCloud(vox.index[keep], vox.xy[keep], vox.n_reference, xyz.shape[0], kept, dict(clock.ms), band)
 
-    def _crop_mask(self, index: np.ndarray) -> np.ndarray:
-        """Voxels at or above ``rows.crop_min_height`` (voxel centre): the crop rows; the lower
-        band (grass, boxes) only feeds the obstacles."""
+    def _crop_mask(self, index: np.ndarray, min_z: float | None = None) -> np.ndarray:
+        """Voxels at or above ``rows.crop_min_height`` (voxel centre; or ``min_z``): the crop rows;
+        the lower band (grass, boxes) only feeds the obstacles."""
         box = self.box
         iz = index % box.shape[2]
         z = box.origin[2] + (iz + 0.5) * box.resolution
-        return z >= self.cfg.crop_min_height
+        return z >= (self.cfg.crop_min_height if min_z is None else min_z)
 
     def _borders(
         self, index: np.ndarray, xy: np.ndarray, sensor_xy: tuple[float, float], clock: _Clock, dbg: RowDebug | None

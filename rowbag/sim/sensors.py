@@ -1,4 +1,4 @@
-"""Simulated sensors: RealSense-like RGB-D camera, VLP-16 LIDAR, GPS and odometry.
+"""Simulated sensors: RealSense-like RGB-D camera, VLP-16 and Ouster OS1-64 LIDARs, GPS and odometry.
 
 Each sensor returns rowbag typed values (``rowbag.types``) — the same values ``rowbag.io.decode``
 yields from the written messages — wrapped in a small frame object that also carries the sensor
@@ -26,6 +26,7 @@ from rowbag.types import CameraIntrinsics, Cloud, ColorImage, DepthImage, GpsFix
 CAMERA_LINK = "camera_link"
 OPTICAL_FRAME = "camera_color_optical_frame"
 VELODYNE_FRAME = "velodyne"
+OUSTER_FRAME = "os_sensor"
 GPS_FRAME = "gps"
 BASE_FRAME = "base_link"
 ODOM_FRAME = "odom"
@@ -91,8 +92,8 @@ def camera_transforms(cfg: SimConfig) -> list[Transform]:
     ]
 
 
-def lidar_transform(cfg: SimConfig) -> Transform:
-    return Transform(BASE_FRAME, VELODYNE_FRAME, tuple(float(v) for v in cfg.lidar_xyz), (0.0, 0.0, 0.0, 1.0), static=True)
+def lidar_transform(cfg: SimConfig, frame_id: str = VELODYNE_FRAME) -> Transform:
+    return Transform(BASE_FRAME, frame_id, tuple(float(v) for v in cfg.lidar_xyz), (0.0, 0.0, 0.0, 1.0), static=True)
 
 
 def gps_transform(cfg: SimConfig) -> Transform:
@@ -186,30 +187,53 @@ def rgbd_to_cloud(frame: RgbdFrame, stride: int = 1) -> CloudFrame:
 # -------------------------------------------------------------------------------------- LIDAR
 
 
-class Vlp16:
-    """16 rings from -15 to +15 deg every 2 deg; one revolution per frame (no motion skew)."""
+@dataclass(frozen=True)
+class LidarSpec:
+    """A spinning multi-beam LIDAR: beam elevations and the azimuth step of one revolution."""
 
-    def __init__(self, cfg: SimConfig, world: World, rng: np.random.Generator) -> None:
-        self.cfg, self.world, self.rng = cfg, world, rng
-        self.sensor_to_base = lidar_transform(cfg).matrix()
-        elev = np.radians(np.arange(-15.0, 15.1, 2.0))
-        azim = np.radians(np.arange(0.0, 360.0, cfg.lidar_azimuth_res))
+    name: str
+    frame_id: str
+    elevations_deg: tuple[float, ...]  # one per ring, ring 0 first
+    azimuth_res_deg: float | None  # None: sim.lidar_azimuth_res (the VLP-16's rate-dependent step)
+    min_range: float  # m; nearer returns are dropped (blind zone)
+    noise: float | None  # m range std; None: sim.lidar_noise
+
+
+VLP16 = LidarSpec("vlp16", VELODYNE_FRAME, tuple(np.arange(-15.0, 15.1, 2.0).tolist()), None, 0.4, None)
+# Ouster OS1-64 (rev. 6 datasheet): 45 deg vertical FOV in 64 evenly spaced beams, 1024 columns
+# per revolution at 10 Hz, 0.5 m minimum range, ~±3 cm precision at short range.
+OS1 = LidarSpec("os1", OUSTER_FRAME, tuple(np.linspace(-22.5, 22.5, 64).tolist()), 360.0 / 1024, 0.5, 0.01)
+LIDARS = {s.name: s for s in (VLP16, OS1)}
+
+
+class Lidar:
+    """Rings at ``spec.elevations_deg``; one revolution per frame (no motion skew)."""
+
+    def __init__(self, cfg: SimConfig, world: World, rng: np.random.Generator, spec: LidarSpec = VLP16) -> None:
+        self.cfg, self.world, self.rng, self.spec = cfg, world, rng, spec
+        self.sensor_to_base = lidar_transform(cfg, spec.frame_id).matrix()
+        elev = np.radians(np.asarray(spec.elevations_deg))
+        azim = np.radians(np.arange(0.0, 360.0, spec.azimuth_res_deg or cfg.lidar_azimuth_res))
         a, e = np.meshgrid(azim, elev, indexing="ij")  # firing order: azimuth-major, ring-minor
         self._dirs = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1).reshape(-1, 3)
-        self._ring = np.tile(np.arange(16, dtype=np.uint16), azim.size)
+        self._ring = np.tile(np.arange(elev.size, dtype=np.uint16), azim.size)
+        self.noise = cfg.lidar_noise if spec.noise is None else spec.noise
 
     def scan(self, stamp: float, base_world: np.ndarray) -> CloudFrame:
         s_world = base_world @ self.sensor_to_base
         dirs_w = self._dirs @ s_world[:3, :3].T
         rng_hit, tri = cast(self.world.scene, s_world[:3, 3], dirs_w)
-        ok = np.isfinite(rng_hit) & (rng_hit < self.cfg.lidar_max_range) & (rng_hit > 0.4)
-        r = rng_hit[ok] + self.rng.normal(0.0, self.cfg.lidar_noise, int(ok.sum()))
+        ok = np.isfinite(rng_hit) & (rng_hit < self.cfg.lidar_max_range) & (rng_hit > self.spec.min_range)
+        r = rng_hit[ok] + self.rng.normal(0.0, self.noise, int(ok.sum()))
         xyz = (self._dirs[ok] * r[:, None]).astype(np.float32)
         t = tri[ok]
         cos_inc = np.abs(np.sum(self.world.normals[t] * dirs_w[ok], axis=-1))
         intensity = (REFLECTIVITY[self.world.kinds[t]] * (0.4 + 0.6 * cos_inc) + self.rng.normal(0, 2.0, t.size)).clip(0, 255)
-        cloud = Cloud(stamp, VELODYNE_FRAME, xyz, intensity=intensity.astype(np.float32))
+        cloud = Cloud(stamp, self.spec.frame_id, xyz, intensity=intensity.astype(np.float32))
         return CloudFrame(cloud, self.sensor_to_base, self._ring[ok])
+
+
+Vlp16 = Lidar  # the default spec is the VLP-16
 
 
 # ---------------------------------------------------------------------------------------- GPS

@@ -7,7 +7,7 @@ stamps are exact and the output is a pure function of the options (byte-identica
 Topics (RealSense / Velodyne / Clearpath conventions):
   /camera/color/image_raw (rgb8, or .../compressed jpeg), /camera/aligned_depth_to_color/image_raw
   (16UC1 mm), /camera/color/camera_info, /camera/aligned_depth_to_color/camera_info,
-  /camera/depth/color/points (xyz + rgb, optical frame), /velodyne_points (xyz, intensity, ring),
+  /camera/depth/color/points (xyz + rgb, optical frame), /velodyne_points or /ouster/points (xyz, intensity, ring),
   /gps/fix, /odometry/filtered (odom -> base_link), /cmd_vel (TwistStamped), /tf, /tf_static.
 """
 
@@ -37,12 +37,13 @@ from rowbag.sim.sensors import (
     CAMERAS,
     GPS_FRAME,
     ODOM_FRAME,
+    LIDARS,
     Gps,
     GpsFrame,
+    Lidar,
     OdomFrame,
     RgbdCamera,
     SensorFrame,
-    Vlp16,
     WheelImuOdometry,
     camera_transforms,
     gps_transform,
@@ -52,7 +53,7 @@ from rowbag.sim.sensors import (
 from rowbag.sim.world import World, build_world
 from rowbag.types import Transform, Twist
 
-SENSORS = ("d435", "d455", "vlp16")
+SENSORS = ("d435", "d455", "vlp16", "os1")
 IMAGE_MODES = ("cloud", "images", "both")
 TRUTH_FORMAT = "rowbag-sim-truth"
 TRUTH_VERSION = 1
@@ -63,6 +64,7 @@ TOPIC_INFO = "/camera/color/camera_info"
 TOPIC_DEPTH_INFO = "/camera/aligned_depth_to_color/camera_info"
 TOPIC_CAMERA_CLOUD = "/camera/depth/color/points"
 TOPIC_LIDAR = "/velodyne_points"
+TOPIC_OUSTER = "/ouster/points"
 TOPIC_GPS = "/gps/fix"
 TOPIC_ODOM = "/odometry/filtered"
 TOPIC_CMD = "/cmd_vel"
@@ -100,7 +102,7 @@ class SimOptions:
             (self.decimation >= 1 and self.cloud_stride >= 1, "--decimation and --cloud-stride must be >= 1"),
             (self.targets >= 0 and self.decoys >= 0 and self.obstacles >= 0, "object counts must be >= 0"),
             (self.sensor_rate is None or self.sensor_rate > 0, "--rate must be > 0"),
-            (not (self.driver == "rowbag" and self.sensor != "vlp16" and self.image_mode == "images"),
+            (not (self.driver == "rowbag" and self.sensor in CAMERAS and self.image_mode == "images"),
              "the rowbag driver needs point clouds: use --image-mode cloud or both"),
         ]
         for ok, message in checks:
@@ -296,7 +298,7 @@ def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[
     rover = Rover(spec, start, world.terrain, rng_rover, sc.slip_sigma)
     odom = WheelImuOdometry(sc, rng_odom)
     gps = Gps(sc, world, rng_gps)
-    lidar = Vlp16(sc, world, rng_lidar) if opts.sensor == "vlp16" else None
+    lidar = Lidar(sc, world, rng_lidar, LIDARS[opts.sensor]) if opts.sensor in LIDARS else None
     camera = RgbdCamera(CAMERAS[opts.sensor], sc, world, rng_cam, opts.decimation) if lidar is None else None
     driver = (driver_factory or make_driver)(opts, cfg, world, rover, rng_drv)
     collisions = CollisionMonitor(world, footprint_points(spec))
@@ -311,7 +313,7 @@ def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[
     poses: list[list[float]] = []
     gps_log: list[list[float]] = []
 
-    statics = camera_transforms(sc) if camera else [lidar_transform(sc)]
+    statics = camera_transforms(sc) if camera else [lidar_transform(sc, lidar.spec.frame_id)]
     statics = [*statics, gps_transform(sc)]
     with McapWriter(out) as w:
 
@@ -382,11 +384,12 @@ def _stamped(t: Transform, stamp: float) -> Transform:
     return Transform(t.parent, t.child, t.translation, t.rotation, stamp, t.static)
 
 
-def _sense(opts: SimOptions, camera: RgbdCamera | None, lidar: Vlp16 | None, t: float, base_world: np.ndarray, put) -> list[SensorFrame]:
+def _sense(opts: SimOptions, camera: RgbdCamera | None, lidar: Lidar | None, t: float, base_world: np.ndarray, put) -> list[SensorFrame]:
     """Render the main sensor, publish its messages, return the frames the driver gets."""
     if lidar is not None:
         f = lidar.scan(t, base_world)
-        put(TOPIC_LIDAR, M.POINTCLOUD2, M.point_cloud2(t, f.cloud.frame_id, f.cloud.xyz, intensity=f.cloud.intensity, ring=f.ring), t)
+        topic = TOPIC_OUSTER if lidar.spec.name == "os1" else TOPIC_LIDAR
+        put(topic, M.POINTCLOUD2, M.point_cloud2(t, f.cloud.frame_id, f.cloud.xyz, intensity=f.cloud.intensity, ring=f.ring), t)
         return [f]
     assert camera is not None
     rgbd = camera.render(t, base_world)

@@ -1,0 +1,219 @@
+"""Low obstacles (issue 15): solid bodies from ~0.15 m above the local ground, never grass.
+
+Row detection crops everything below ``rows.min_height`` (the thesis' ground crop); this stage
+looks at the band below it, in front of the rover, from the same per-point pass:
+
+1. ``band_points``: points of the band box (x up to ``obstacle_low_reach``, |y| up to
+   ``obstacle_low_lateral``, z from ``obstacle_low_floor`` to ``min_height``), taken from the
+   voxel units the reduction computed anyway (one ``cv2.inRange``, no second transform).
+2. ``local_ground``: the ground height per grid cell, not a plane: the lowest point of each
+   cell, a low quantile of those per tile (``obstacle_ground_tile``), tiles higher than a
+   neighbour by more than ``obstacle_ground_step`` (a body's top) clipped to it, bilinear
+   between tiles. Points ``obstacle_ground_clearance`` above it are candidates.
+3. ``solid_faces``: surface continuity as the sensor sees it. Candidates are binned by azimuth
+   and elevation from the sensor (``obstacle_face_bin_deg``); the nearest per bin is the visible
+   front. A solid face is a run of bins along one elevation row whose fronts change by less than
+   ``obstacle_face_step`` (+ ``obstacle_face_step_per_m`` per metre of range) between neighbours
+   (one empty bin bridged) and that spans ``obstacle_min_face_width`` across. Grass blades
+   (<= 2 cm) give fronts that jump from blade to blade, even in dense patches; a box, a stone,
+   a lying person or a post give continuous fronts. The run's points are obstacles when it
+   reaches ``obstacle_min_body_height`` above the ground.
+
+All steps are vectorised numpy / OpenCV on the band's points (a few thousand above the ground).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from rowbag.config import RowsConfig
+
+
+@dataclass(frozen=True)
+class Band:
+    """The low band box in voxel units of the reduction's lattice (``reduce.voxel_units``)."""
+
+    lo: tuple[float, float, float]  # inclusive, voxel units (with the reduction's offset)
+    hi: tuple[float, float, float]  # exclusive
+    origin: tuple[float, float, float]  # rover-frame metres of voxel unit 0 (minus the offset)
+    resolution: float
+    offset: float
+
+    @classmethod
+    def from_config(cls, cfg: RowsConfig, box_origin: tuple[float, float, float], resolution: float,
+                    offset: float) -> Band:
+        def units(value: float, axis: int) -> float:
+            return (value - box_origin[axis]) / resolution + offset
+
+        lo = (units(max(cfg.min_x, 0.0), 0), units(-cfg.obstacle_low_lateral, 1), units(cfg.obstacle_low_floor, 2))
+        top = cfg.obstacle_solid_min_height if cfg.obstacle_low else cfg.min_height
+        hi = (units(cfg.obstacle_low_reach, 0), units(cfg.obstacle_low_lateral, 1), units(top, 2))
+        return cls(lo, hi, box_origin, resolution, offset)
+
+
+def band_points(q: np.ndarray, band: Band) -> np.ndarray:
+    """(K, 3) float32 rover-frame points of the band, from (N, 1, 3) float32 voxel units."""
+    if q.shape[0] == 0 or band.hi[2] <= band.lo[2]:
+        return np.zeros((0, 3), np.float32)
+    # inRange is inclusive at both ends; the top face is min_height, which row detection keeps
+    hi = (band.hi[0], band.hi[1], float(np.nextafter(np.float32(band.hi[2]), np.float32(-np.inf))))
+    inside = np.flatnonzero(cv2.inRange(q, band.lo, hi).ravel())
+    p = q.reshape(-1, 3)[inside]
+    scale = np.float32(band.resolution)
+    shift = (np.asarray(band.origin) - band.offset * band.resolution).astype(np.float32)
+    return p * scale + shift
+
+
+@dataclass
+class Ground:
+    """Local ground height on the band's (x, y) cell lattice."""
+
+    height: np.ndarray  # (nx, ny) float32 m, rover frame
+    x0: float
+    y0: float
+    cell: float
+
+    def at(self, xy: np.ndarray) -> np.ndarray:
+        nx, ny = self.height.shape
+        i = np.clip(((xy[:, 0] - self.x0) / self.cell).astype(np.int32), 0, nx - 1)
+        j = np.clip(((xy[:, 1] - self.y0) / self.cell).astype(np.int32), 0, ny - 1)
+        return self.height[i, j]
+
+
+def local_ground(points: np.ndarray, cfg: RowsConfig, x0: float, y0: float, x1: float, y1: float,
+                 cell: float = 0.05, layer: float = 0.02) -> Ground | None:
+    """Ground height per ``cell`` of [x0, x1) x [y0, y1) from the band points (see module doc)."""
+    if points.shape[0] == 0:
+        return None
+    tile = max(1, int(round(cfg.obstacle_ground_tile / cell)))
+    nx = int(math.ceil((x1 - x0) / (cell * tile))) * tile
+    ny = int(math.ceil((y1 - y0) / (cell * tile))) * tile
+    z0 = float(cfg.obstacle_low_floor)
+    nz = max(2, int(math.ceil((cfg.obstacle_solid_min_height - z0) / layer)) + 1)
+    i = np.clip(((points[:, 0] - x0) / cell).astype(np.int32), 0, nx - 1)
+    j = np.clip(((points[:, 1] - y0) / cell).astype(np.int32), 0, ny - 1)
+    k = np.clip(((points[:, 2] - z0) / layer).astype(np.int32), 0, nz - 1)
+    occ = np.zeros((nx * ny, nz), bool)
+    occ[i * ny + j, k] = True
+    seen = occ.any(axis=1)
+    bottom = np.where(seen, occ.argmax(axis=1) * layer + z0 + layer / 2, np.nan).astype(np.float32)
+    # per tile: a low quantile of the cells' bottoms (robust to a few noisy low points)
+    tiles = bottom.reshape(nx // tile, tile, ny // tile, tile).transpose(0, 2, 1, 3).reshape(nx // tile, ny // tile, -1)
+    n_seen = np.isfinite(tiles).sum(axis=2)
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            g = np.nanpercentile(tiles, 20, axis=2).astype(np.float32)
+    g[n_seen < 2] = np.nan
+    if not np.isfinite(g).any():
+        return None
+    g = _fill(g)
+    # a tile higher than a neighbour by more than the step is a body's top, not ground
+    lower = cv2.erode(g, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    g = np.minimum(g, lower + np.float32(cfg.obstacle_ground_step))
+    height = cv2.resize(g, (ny, nx), interpolation=cv2.INTER_LINEAR)
+    return Ground(height, x0, y0, cell)
+
+
+def _fill(g: np.ndarray) -> np.ndarray:
+    """Tiles without data take the lowest of their known neighbours (repeated), else the median."""
+    g = g.copy()
+    for _ in range(4):
+        missing = ~np.isfinite(g)
+        if not missing.any():
+            return g
+        big = np.where(missing, np.float32(1e6), g)
+        low = cv2.erode(big, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+        fill = missing & (low < 1e5)
+        g[fill] = low[fill]
+    g[~np.isfinite(g)] = np.float32(np.nanmedian(g))
+    return g
+
+
+def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg: RowsConfig) -> np.ndarray:
+    """Mask of the candidate ``points`` (K, 3) on a continuous front face of a body reaching
+    ``obstacle_min_body_height`` (``height``: above the local ground); see the module doc."""
+    if points.shape[0] < 2:
+        return np.zeros(points.shape[0], bool)
+    d = points.astype(np.float64) - sensor
+    r = np.hypot(d[:, 0], d[:, 1])
+    step = math.radians(cfg.obstacle_face_bin_deg)
+    az = np.floor(np.arctan2(d[:, 1], d[:, 0]) / step).astype(np.int64)
+    el = np.floor(np.arctan2(d[:, 2], r) / step).astype(np.int64)
+    az -= az.min()
+    el -= el.min()
+    na = int(az.max()) + 3
+    key = el * na + az
+    order = np.lexsort((r, key))
+    ks = key[order]
+    first = order[np.r_[True, ks[1:] != ks[:-1]]]  # nearest point of each bin: the visible front
+    ne = int(el.max()) + 1
+    front = np.full(ne * na, _EMPTY)
+    front[key[first]] = r[first]
+    top = np.full(ne * na, -np.inf)  # height of each bin's front above the ground
+    top[key[first]] = height[first]
+    front = front.reshape(ne, na)
+    top = top.reshape(ne, na)
+    face_bins = _runs(front, top, step, cfg)
+    # every candidate of a face bin near that bin's front belongs to the face
+    tol = cfg.obstacle_face_step + cfg.obstacle_face_step_per_m * r
+    on = face_bins.ravel()[key] & (r - front.ravel()[key] <= tol)
+    return on
+
+
+_EMPTY = 1e9  # front range of a bin without candidates
+
+
+def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> np.ndarray:
+    """(ne, na) mask of the bins in a continuous run wide and high enough (``solid_faces``)."""
+    ne, na = front.shape
+    finite = front < _EMPTY
+    tol = cfg.obstacle_face_step + cfg.obstacle_face_step_per_m * np.where(finite, front, 0.0)
+    close1 = np.abs(front[:, 1:] - front[:, :-1]) <= tol[:, :-1]  # empty bins are never close
+    cont = np.zeros((ne, na), bool)  # a finite bin continues the run of the one before
+    cont[:, 1:] = close1
+    if na > 2:
+        close2 = (np.abs(front[:, 2:] - front[:, :-2]) <= tol[:, :-2]) & ~finite[:, 1:-1]
+        cont[:, 2:] |= close2
+    cont &= finite
+    e, a = np.nonzero(finite)  # raster order: runs are contiguous along a within a row
+    if e.size == 0:
+        return finite
+    c = cont[e, a]
+    run = np.cumsum(~c) - 1
+    starts = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
+    n_bins = np.diff(np.r_[starts, e.size])
+    width = (np.maximum.reduceat(a, starts) - np.minimum.reduceat(a, starts) + 1).astype(np.float64)
+    r = front[e, a]
+    r_mean = np.add.reduceat(r, starts) / n_bins
+    # roughness: mean |step| between linked fronts (a box face: depth noise; a weed clump or
+    # grass: leaves at random depths within the step tolerance)
+    step_abs = np.where(c, np.abs(r - np.r_[r[:1], r[:-1]]), 0.0)
+    rough = np.add.reduceat(step_abs, starts) / np.maximum(n_bins - 1, 1)
+    high = np.maximum.reduceat(top[e, a], starts)
+    wide = ((width * step * r_mean >= cfg.obstacle_min_face_width) & (high >= cfg.obstacle_min_body_height)
+            & (n_bins >= cfg.obstacle_face_min_bins)
+            & (rough <= cfg.obstacle_face_roughness + cfg.obstacle_face_roughness_per_m * r_mean))
+    out = np.zeros((ne, na), bool)
+    out[e, a] = wide[run]
+    return out
+
+
+def low_obstacles(band: np.ndarray, sensor_xyz: np.ndarray, cfg: RowsConfig) -> np.ndarray:
+    """(M, 2) float32 rover-frame (x, y) of the band points on solid low bodies."""
+    if band.shape[0] == 0:
+        return np.zeros((0, 2), np.float32)
+    ground = local_ground(band, cfg, max(cfg.min_x, 0.0), -cfg.obstacle_low_lateral, cfg.obstacle_low_reach,
+                          cfg.obstacle_low_lateral)
+    if ground is None:
+        return np.zeros((0, 2), np.float32)
+    h = band[:, 2] - ground.at(band)
+    cand = np.flatnonzero(h >= cfg.obstacle_ground_clearance)
+    face = solid_faces(band[cand], h[cand], np.asarray(sensor_xyz, np.float64), cfg)
+    return band[cand[face], :2].astype(np.float32)
