@@ -139,12 +139,17 @@ class RowsConfig:
     # alone. false: the thesis' single threshold (nothing below min_height is seen).
     obstacle_low: bool = True
     obstacle_low_reach: float = 4.5  # m; x extent of the low band in front of the rover
-    obstacle_low_lateral: float = 1.5  # m; |y| extent of the low band
+    obstacle_low_lateral: float = 1.2  # m; |y| extent of the low band
     obstacle_low_floor: float = -0.6  # m; bottom of the band in base_link (slopes, a pitched rover)
     obstacle_ground_tile: float = 0.30  # m; tile of the local ground estimate
     obstacle_ground_step: float = 0.08  # m; a tile this much above a neighbour is a body's top
     obstacle_ground_clearance: float = 0.06  # m above the local ground: candidate points
-    obstacle_face_bin_deg: float = 0.5  # deg; azimuth / elevation bins of the sensor's view
+    # deg; azimuth / elevation bins of the sensor's view. Finer than the sensors' spacing (VLP-16
+    # 0.2 deg, decimated D435 0.43 deg): at 0.5 deg a bin's front is the nearest of several
+    # blades, which smooths a dense patch into a wall (simulated patches, VLP-16: 8 / 86 frames
+    # false at 0.5 deg, 0 / 86 at 0.25 deg; benchmarks/obstacles.py).
+    obstacle_face_bin_deg: float = 0.25
+    obstacle_face_max_gap: int = 2  # empty bins a run may bridge (cameras sparser than the bins)
     obstacle_face_step: float = 0.04  # m; neighbouring fronts of one face differ by less than this
     obstacle_face_step_per_m: float = 0.01  # m per m of range added to it (depth noise)
     obstacle_min_face_width: float = 0.12  # m; a face at least this wide across the view is solid

@@ -138,9 +138,10 @@ def test_detector_drops_grass_but_keeps_a_post(sensor):
     post = Box((2.5, -0.05, 0.0), (2.6, 0.05, 1.2))
     scene = grass_scene(30, seed=3, extra=(post,))
     xyz, t = d435_cloud(scene, intr=D435_QUARTER) if sensor == "d435" else vlp16_cloud(scene)
-    off = dataclasses.replace(CFG, obstacle_min_extent=0.0, obstacle_min_rise=0.0, max_obstacles=100_000)  # all points
+    base = dataclasses.replace(CFG, obstacle_low=False)  # the solidity test alone over min_height (issue 8)
+    off = dataclasses.replace(base, obstacle_min_extent=0.0, obstacle_min_rise=0.0, max_obstacles=100_000)  # all points
     res_off = RowDetector(off).detect(xyz, t, 0.0)
-    res = RowDetector(CFG).detect(xyz, t, 0.0)
+    res = RowDetector(base).detect(xyz, t, 0.0)
     assert res.status is RowStatus.OK and res_off.status is RowStatus.OK
     on_post = (res.obstacles[:, 0] > 2.45) & (res.obstacles[:, 0] < 2.65) & (np.abs(res.obstacles[:, 1]) < 0.1)
     off_obs = res_off.obstacles

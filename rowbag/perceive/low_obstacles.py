@@ -7,14 +7,15 @@ looks at the band below it, in front of the rover, from the same per-point pass:
    ``obstacle_low_lateral``, z from ``obstacle_low_floor`` to ``min_height``), taken from the
    voxel units the reduction computed anyway (one ``cv2.inRange``, no second transform).
 2. ``local_ground``: the ground height per grid cell, not a plane: the lowest point of each
-   cell, a low quantile of those per tile (``obstacle_ground_tile``), tiles higher than a
+   cell, the second-lowest of those per tile (``obstacle_ground_tile``), tiles higher than a
    neighbour by more than ``obstacle_ground_step`` (a body's top) clipped to it, bilinear
    between tiles. Points ``obstacle_ground_clearance`` above it are candidates.
 3. ``solid_faces``: surface continuity as the sensor sees it. Candidates are binned by azimuth
    and elevation from the sensor (``obstacle_face_bin_deg``); the nearest per bin is the visible
    front. A solid face is a run of bins along one elevation row whose fronts change by less than
    ``obstacle_face_step`` (+ ``obstacle_face_step_per_m`` per metre of range) between neighbours
-   (one empty bin bridged) and that spans ``obstacle_min_face_width`` across. Grass blades
+   (up to ``obstacle_face_max_gap`` empty bins bridged), that is smooth on average
+   (``obstacle_face_roughness``) and spans ``obstacle_min_face_width`` across. Grass blades
    (<= 2 cm) give fronts that jump from blade to blade, even in dense patches; a box, a stone,
    a lying person or a post give continuous fronts. The run's points are obstacles when it
    reaches ``obstacle_min_body_height`` above the ground.
@@ -25,6 +26,7 @@ All steps are vectorised numpy / OpenCV on the band's points (a few thousand abo
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -85,31 +87,29 @@ class Ground:
 
 
 def local_ground(points: np.ndarray, cfg: RowsConfig, x0: float, y0: float, x1: float, y1: float,
-                 cell: float = 0.05, layer: float = 0.02) -> Ground | None:
-    """Ground height per ``cell`` of [x0, x1) x [y0, y1) from the band points (see module doc)."""
+                 cell: float = 0.05, layer: float = 0.025, top: float = 0.5) -> Ground | None:
+    """Ground height per ``cell`` of [x0, x1) x [y0, y1) from the band points (see module doc):
+    cell bottoms on ``layer`` steps (points above ``top`` are never ground), per tile the
+    second-lowest, bodies' tops clipped."""
     if points.shape[0] == 0:
         return None
     tile = max(1, int(round(cfg.obstacle_ground_tile / cell)))
     nx = int(math.ceil((x1 - x0) / (cell * tile))) * tile
     ny = int(math.ceil((y1 - y0) / (cell * tile))) * tile
     z0 = float(cfg.obstacle_low_floor)
-    nz = max(2, int(math.ceil((cfg.obstacle_solid_min_height - z0) / layer)) + 1)
-    i = np.clip(((points[:, 0] - x0) / cell).astype(np.int32), 0, nx - 1)
-    j = np.clip(((points[:, 1] - y0) / cell).astype(np.int32), 0, ny - 1)
-    k = np.clip(((points[:, 2] - z0) / layer).astype(np.int32), 0, nz - 1)
+    nz = max(2, int(math.ceil((top - z0) / layer)))
+    low = points[points[:, 2] < top]
+    i = np.clip(((low[:, 0] - x0) / cell).astype(np.int32), 0, nx - 1)
+    j = np.clip(((low[:, 1] - y0) / cell).astype(np.int32), 0, ny - 1)
+    k = np.clip(((low[:, 2] - z0) / layer).astype(np.int32), 0, nz - 1)
     occ = np.zeros((nx * ny, nz), bool)
     occ[i * ny + j, k] = True
     seen = occ.any(axis=1)
     bottom = np.where(seen, occ.argmax(axis=1) * layer + z0 + layer / 2, np.nan).astype(np.float32)
-    # per tile: a low quantile of the cells' bottoms (robust to a few noisy low points)
+    # per tile: the second-lowest cell bottom (one noisy low cell does not sink the ground)
     tiles = bottom.reshape(nx // tile, tile, ny // tile, tile).transpose(0, 2, 1, 3).reshape(nx // tile, ny // tile, -1)
     n_seen = np.isfinite(tiles).sum(axis=2)
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            g = np.nanpercentile(tiles, 20, axis=2).astype(np.float32)
+    g = np.partition(np.where(np.isfinite(tiles), tiles, np.float32(np.inf)), 1, axis=2)[..., 1]
     g[n_seen < 2] = np.nan
     if not np.isfinite(g).any():
         return None
@@ -173,28 +173,24 @@ _EMPTY = 1e9  # front range of a bin without candidates
 def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> np.ndarray:
     """(ne, na) mask of the bins in a continuous run wide and high enough (``solid_faces``)."""
     ne, na = front.shape
-    finite = front < _EMPTY
-    tol = cfg.obstacle_face_step + cfg.obstacle_face_step_per_m * np.where(finite, front, 0.0)
-    close1 = np.abs(front[:, 1:] - front[:, :-1]) <= tol[:, :-1]  # empty bins are never close
-    cont = np.zeros((ne, na), bool)  # a finite bin continues the run of the one before
-    cont[:, 1:] = close1
-    if na > 2:
-        close2 = (np.abs(front[:, 2:] - front[:, :-2]) <= tol[:, :-2]) & ~finite[:, 1:-1]
-        cont[:, 2:] |= close2
-    cont &= finite
-    e, a = np.nonzero(finite)  # raster order: runs are contiguous along a within a row
+    e, a = np.nonzero(front < _EMPTY)  # raster order: a run is contiguous along a within a row
     if e.size == 0:
-        return finite
-    c = cont[e, a]
-    run = np.cumsum(~c) - 1
-    starts = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
+        return np.zeros((ne, na), bool)
+    r = front[e, a]
+    tol = cfg.obstacle_face_step + cfg.obstacle_face_step_per_m * r
+    # a bin continues the run of the previous bin with a return in its row when at most
+    # obstacle_face_max_gap empty bins lie between them and their fronts are close
+    cont = np.zeros(e.size, bool)
+    cont[1:] = ((e[1:] == e[:-1]) & (a[1:] - a[:-1] <= cfg.obstacle_face_max_gap + 1)
+                & (np.abs(r[1:] - r[:-1]) <= tol[:-1]))
+    run = np.cumsum(~cont) - 1
+    starts = np.flatnonzero(~cont)
     n_bins = np.diff(np.r_[starts, e.size])
     width = (np.maximum.reduceat(a, starts) - np.minimum.reduceat(a, starts) + 1).astype(np.float64)
-    r = front[e, a]
     r_mean = np.add.reduceat(r, starts) / n_bins
     # roughness: mean |step| between linked fronts (a box face: depth noise; a weed clump or
     # grass: leaves at random depths within the step tolerance)
-    step_abs = np.where(c, np.abs(r - np.r_[r[:1], r[:-1]]), 0.0)
+    step_abs = np.where(cont, np.abs(r - np.r_[r[:1], r[:-1]]), 0.0)
     rough = np.add.reduceat(step_abs, starts) / np.maximum(n_bins - 1, 1)
     high = np.maximum.reduceat(top[e, a], starts)
     wide = ((width * step * r_mean >= cfg.obstacle_min_face_width) & (high >= cfg.obstacle_min_body_height)
@@ -205,8 +201,10 @@ def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> n
     return out
 
 
-def low_obstacles(band: np.ndarray, sensor_xyz: np.ndarray, cfg: RowsConfig) -> np.ndarray:
-    """(M, 2) float32 rover-frame (x, y) of the band points on solid low bodies."""
+def low_obstacles(band: np.ndarray, sensor_xyz: np.ndarray, cfg: RowsConfig,
+                  lane: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """(M, 2) float32 rover-frame (x, y) of the band points on solid low bodies; ``lane``: a mask
+    of the (K, 2) points worth testing (those inside the lane), to save time."""
     if band.shape[0] == 0:
         return np.zeros((0, 2), np.float32)
     ground = local_ground(band, cfg, max(cfg.min_x, 0.0), -cfg.obstacle_low_lateral, cfg.obstacle_low_reach,
@@ -214,6 +212,9 @@ def low_obstacles(band: np.ndarray, sensor_xyz: np.ndarray, cfg: RowsConfig) -> 
     if ground is None:
         return np.zeros((0, 2), np.float32)
     h = band[:, 2] - ground.at(band)
-    cand = np.flatnonzero(h >= cfg.obstacle_ground_clearance)
+    above = h >= cfg.obstacle_ground_clearance
+    if lane is not None:
+        above &= lane(band[:, :2])
+    cand = np.flatnonzero(above)
     face = solid_faces(band[cand], h[cand], np.asarray(sensor_xyz, np.float64), cfg)
     return band[cand[face], :2].astype(np.float32)

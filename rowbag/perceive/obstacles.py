@@ -89,14 +89,19 @@ def obstacle_voxels(
     return keep
 
 
-def inside_lane(xy: np.ndarray, left: Line, right: Line, margin: float) -> np.ndarray:
-    """Points at least ``margin`` metres inside both border lines (perpendicular distance)."""
+def inside_lane_mask(xy: np.ndarray, left: Line, right: Line, margin: float) -> np.ndarray:
+    """Mask of the points at least ``margin`` metres inside both border lines (perpendicular distance)."""
     x, y = xy[:, 0].astype(np.float64), xy[:, 1].astype(np.float64)
     nl = np.sqrt(1.0 + left.a * left.a)
     nr = np.sqrt(1.0 + right.a * right.a)
     below_left = (left.a * x + left.b - y) / nl >= margin
     above_right = (y - right.a * x - right.b) / nr >= margin
-    return xy[below_left & above_right]
+    return below_left & above_right
+
+
+def inside_lane(xy: np.ndarray, left: Line, right: Line, margin: float) -> np.ndarray:
+    """Points at least ``margin`` metres inside both border lines (perpendicular distance)."""
+    return xy[inside_lane_mask(xy, left, right, margin)]
 
 
 def thin_nearest(points: np.ndarray, max_count: int) -> np.ndarray:

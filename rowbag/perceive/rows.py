@@ -162,7 +162,10 @@ class RowDetector:
                                               cfg.obstacle_min_rise, cfg.obstacle_open)
             points = (xy if high is index else xy[self._crop_mask(index, cfg.obstacle_solid_min_height)])[solid]
             if reduced.low_band is not None and reduced.low_band.shape[0]:
-                low = low_obstacles.low_obstacles(reduced.low_band, t[:3, 3], cfg)
+                left, right = result.left, result.right
+                low = low_obstacles.low_obstacles(
+                    reduced.low_band, t[:3, 3], cfg,
+                    lambda p: obstacles.inside_lane_mask(p, left, right, cfg.obstacle_margin))
                 points = np.concatenate([points, low]) if low.shape[0] else points
             result.obstacles = obstacles.lane_obstacles(
                 points, result.left, result.right, cfg.obstacle_margin, cfg.max_obstacles

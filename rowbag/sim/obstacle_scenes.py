@@ -30,6 +30,7 @@ BODY_AT = 7.0  # m along the lane: where the body stands (its near face)
 BODIES: dict[str, tuple[str, float, float, float, float]] = {
     "box_0.15": ("box", 0.40, 0.40, 0.15, 0.0),
     "box_0.20": ("box", 0.40, 0.40, 0.20, 0.0),
+    "box_0.25": ("box", 0.40, 0.40, 0.25, 0.0),
     "box_0.30": ("box", 0.40, 0.40, 0.30, 0.0),
     "box_0.40": ("box", 0.40, 0.40, 0.40, 0.0),
     "lying_person": ("box", 0.40, 1.70, 0.30, 0.25),

@@ -1,0 +1,159 @@
+"""Low obstacles versus vegetation (issue 15): per sensor and case, recall and false-obstacle rate.
+
+    PYTHONPATH=. python benchmarks/obstacles.py [--sensors vlp16,os1,d435,d455] [--seeds 1] [--step 0.1]
+    PYTHONPATH=. python benchmarks/obstacles.py --closed-loop [--sensors vlp16,d435]
+
+Open loop: each case (``rowbag.sim.obstacle_scenes``: a body on the lane centre, or vegetation
+alone) is rendered from poses driving towards it, every ``--step`` m, and row detection runs on
+every frame with the default configuration. Per case:
+
+- ``recall``: of the frames in which the body is within 4 m of base_link *and* the cloud holds at
+  least 3 points on it 3 cm or more above the ground (``visible_frames``), the fraction whose
+  obstacle points include one on the body (its footprint + 0.1 m). ``recall_within_4m`` counts
+  every frame within 4 m, visible or not (a VLP-16 on a 0.75 m mast cannot see a 0.15 m box
+  nearer than ~2.2 m: its lowest beam is at -15 deg).
+- ``false_rate``: frames with an obstacle point on the rover's path (the lane's middle 1 m, up to
+  4 m ahead) that is not on the body.
+- ``low_ms``: median wall time of the low-band step per frame (``low_band`` + the share of
+  ``obstacles``), and ``detect_ms`` of the whole detector.
+
+Closed loop (``--closed-loop``): rowbag's pipeline drives the rover (``rowbag.sim.simulate`` with
+the rowbag driver) down a 12 m lane holding a low body or tall grass only; per run: collisions,
+the closest approach of the rover's body to the obstacle, whether it stopped or passed, v_avg.
+Prints JSON.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rowbag.config import Config, RowsConfig  # noqa: E402
+from rowbag.perceive import RowDetector  # noqa: E402
+from rowbag.sim.obstacle_scenes import BODIES, SENSORS, approach_frames, build_scene, score  # noqa: E402
+
+VEG_ONLY = ("short_grass", "tall_grass", "grass_patches", "weeds")
+MIXED = (("box_0.20", "tall_grass"), ("box_0.15", "grass_patches"))
+
+
+def run_case(sensor: str, body: str | None, vegetation: str, seeds: int, step: float, cfg: RowsConfig) -> dict:
+    visible = hits = within = hits_within = false = frames = 0
+    detect_ms, low_ms = [], []
+    for seed in range(seeds):
+        scene = build_scene(body, vegetation, seed)
+        det = RowDetector(cfg)
+        for f in approach_frames(scene, sensor, step=step, seed=seed):
+            t0 = time.perf_counter()
+            res = det.detect(f.xyz, f.sensor_to_base, f.stamp)
+            detect_ms.append((time.perf_counter() - t0) * 1e3)
+            low_ms.append(det.last_step_ms.get("low_band", 0.0) + det.last_step_ms.get("obstacles", 0.0))
+            s = score(scene, f, res.obstacles)
+            frames += 1
+            false += s.false_on_path
+            if s.body_distance <= 4.0:
+                within += 1
+                hits_within += s.hit
+                if s.body_points >= 3:
+                    visible += 1
+                    hits += s.hit
+    out = {"frames": frames, "false_rate": round(false / max(frames, 1), 4),
+           "detect_ms": round(float(np.median(detect_ms)), 3), "obstacles_ms": round(float(np.median(low_ms)), 3)}
+    if body is not None:
+        out.update(visible_frames=visible, recall=round(hits / max(visible, 1), 4),
+                   recall_within_4m=round(hits_within / max(within, 1), 4))
+    return out
+
+
+def open_loop(sensors: list[str], seeds: int, step: float) -> dict:
+    cfg = RowsConfig()
+    result: dict = {}
+    for sensor in sensors:
+        cases: dict = {}
+        for body in BODIES:
+            cases[body] = run_case(sensor, body, "none", seeds, step, cfg)
+        for body, veg in MIXED:
+            cases[f"{body}+{veg}"] = run_case(sensor, body, veg, seeds, step, cfg)
+        for veg in VEG_ONLY:
+            cases[veg] = run_case(sensor, None, veg, seeds, step, cfg)
+        bodies = [c for k, c in cases.items() if "recall" in c]
+        cases["summary"] = {
+            "min_recall": min(c["recall"] for c in bodies),
+            "max_false_rate_vegetation": max(cases[v]["false_rate"] for v in VEG_ONLY),
+            "targets": {"recall": 0.95, "false_rate": 0.02},
+        }
+        result[sensor] = cases
+    return result
+
+
+def closed_loop(sensors: list[str]) -> dict:
+    from rowbag.sim.rover import ROVERS, footprint_points
+    from rowbag.sim.simulate import SimOptions, simulate
+
+    runs = {"vlp16": [("box_0.20", "none"), ("none", "tall_grass")],
+            "d435": [("box_0.30", "tall_grass"), ("none", "tall_grass")]}
+    out: dict = {}
+    for sensor in sensors:
+        for body, veg in runs.get(sensor, [("box_0.20", "none"), ("none", "tall_grass")]):
+            scene = build_scene(None if body == "none" else body, veg, 0)
+            opts = SimOptions(world="straight", sensor=sensor, driver="rowbag", duration=40.0, image_mode="cloud",
+                              targets=0, obstacles=0, seed=0, decimation=4)
+            cfg = Config()
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                res = simulate(opts, cfg, Path(tmp) / "run.mcap", world=scene.world)
+                truth = json.loads(res.truth.read_text())
+                wall = time.perf_counter() - t0
+            p = truth["poses"]
+            x, v = np.asarray(p["x"]), np.asarray(p["v"])
+            moving = v > 0.05
+            entry = {"collisions": len(truth["collisions"]), "v_avg": round(float(v[moving].mean()) if moving.any() else 0.0, 3),
+                     "x_end": round(float(x[-1]), 2), "wall_s": round(wall, 1),
+                     "events": sorted({e["kind"] for e in truth["mission_events"]})}
+            if scene.body is not None:
+                b = scene.body
+                body_pts = footprint_points(ROVERS["jackal"])[:, :2]
+                gaps = []
+                for px, py, yaw in zip(p["x"], p["y"], p["yaw"]):
+                    c, s = np.cos(yaw), np.sin(yaw)
+                    pts = body_pts @ np.array([[c, s], [-s, c]]) + [px, py] - np.asarray(b.centre[:2])
+                    cb, sb = np.cos(b.yaw), np.sin(b.yaw)
+                    local = np.column_stack([pts[:, 0] * cb + pts[:, 1] * sb, -pts[:, 0] * sb + pts[:, 1] * cb])
+                    gaps.append(np.linalg.norm(np.maximum(np.abs(local) - np.asarray(b.size[:2]) / 2, 0.0), axis=1).min())
+                entry["min_clearance_m"] = round(float(np.min(gaps)), 3)
+                entry["passed"] = bool(x[-1] > b.centre[0] + b.size[0] / 2)
+            out[f"{sensor}/{body}+{veg}"] = entry
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sensors", default=",".join(SENSORS))
+    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--step", type=float, default=0.1, help="m between frames")
+    ap.add_argument("--closed-loop", action="store_true")
+    args = ap.parse_args()
+    import cv2
+
+    cv2.setNumThreads(1)
+    sensors = [s for s in args.sensors.split(",") if s]
+    load = os.getloadavg()
+    body = closed_loop(sensors) if args.closed_loop else open_loop(sensors, args.seeds, args.step)
+    print(json.dumps({"mode": "closed_loop" if args.closed_loop else "open_loop", "seeds": args.seeds, **body,
+                      "load_average": {"before": [round(x, 2) for x in load],
+                                       "after": [round(x, 2) for x in os.getloadavg()]}}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

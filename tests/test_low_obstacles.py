@@ -1,0 +1,88 @@
+"""Low obstacles (issue 15): solid bodies from 0.15 m are obstacles for every sensor, grass is not.
+
+Simulated scenes (``rowbag.sim.obstacle_scenes``), a few frames each at 2-3.6 m from the body so
+the tests stay fast; the full sweep is ``benchmarks/obstacles.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rowbag.config import RowsConfig
+from rowbag.perceive import RowDetector, low_obstacles
+from rowbag.sim.obstacle_scenes import BODY_AT, approach_frames, build_scene, score
+
+SENSORS = ("vlp16", "os1", "d435", "d455")
+# frames at these distances from the body (base_link): inside every sensor's view of a 0.15 m box
+# (the VLP-16's lowest beam reaches 0.15 m above the ground at ~2.2 m)
+NEAR, FAR = 2.4, 3.6
+
+
+def frames(scene, sensor, start=BODY_AT - FAR, stop=BODY_AT - NEAR, step=0.4):
+    return list(approach_frames(scene, sensor, start=start, stop=stop, step=step))
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+@pytest.mark.parametrize("body", ["box_0.15", "box_0.30", "lying_person", "stone", "post"])
+def test_low_body_is_an_obstacle(sensor, body):
+    scene = build_scene(body, "none", seed=1)
+    det = RowDetector(RowsConfig())
+    hits = [score(scene, f, det.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).hit for f in frames(scene, sensor)]
+    assert np.mean(hits) >= 0.75, hits
+
+
+@pytest.mark.parametrize("sensor", SENSORS)
+@pytest.mark.parametrize("vegetation", ["short_grass", "tall_grass", "grass_patches"])
+def test_vegetation_is_not_an_obstacle(sensor, vegetation):
+    scene = build_scene(None, vegetation, seed=1)
+    det = RowDetector(RowsConfig())
+    fs = frames(scene, sensor, start=1.5, stop=6.3, step=0.6)
+    false = [score(scene, f, det.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).false_on_path for f in fs]
+    assert sum(false) <= 1, false
+
+
+def test_thesis_threshold_is_blind_below_min_height():
+    """``obstacle_low: false`` is the thesis' single threshold: a 0.30 m box is not seen."""
+    scene = build_scene("box_0.30", "none", seed=1)
+    fs = frames(scene, "d435")
+    on = RowDetector(RowsConfig())
+    off = RowDetector(RowsConfig(obstacle_low=False))
+    hit_on = [score(scene, f, on.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).hit for f in fs]
+    hit_off = [score(scene, f, off.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).hit for f in fs]
+    assert all(hit_on) and not any(hit_off)
+
+
+def test_local_ground_follows_a_slope_and_ignores_a_box_top():
+    """A 6 % slope along x with a 0.3 m box top on it: the ground is the slope, the box is not."""
+    cfg = RowsConfig()
+    rng = np.random.default_rng(0)
+    xy = np.column_stack([rng.uniform(0.2, 4.4, 20000), rng.uniform(-1.1, 1.1, 20000)])
+    z = 0.06 * xy[:, 0] + rng.normal(0, 0.005, len(xy))
+    top = (np.abs(xy[:, 0] - 2.0) < 0.25) & (np.abs(xy[:, 1]) < 0.25)
+    z[top] += 0.30
+    pts = np.column_stack([xy, z]).astype(np.float32)
+    g = low_obstacles.local_ground(pts, cfg, 0.0, -1.2, 4.5, 1.2)
+    assert g is not None
+    ground = g.at(pts)
+    err = ground[~top] - 0.06 * xy[~top, 0]
+    assert np.percentile(np.abs(err), 95) < 0.035
+    assert np.min(pts[top, 2] - ground[top]) > 0.15  # the box stands out by more than the clearance
+
+
+def test_a_smooth_face_is_solid_and_scattered_blades_are_not():
+    cfg = RowsConfig()
+    sensor = np.array([0.1, 0.0, 0.75])
+    # a box face at x = 3 m, 0.3 m wide, 0.05-0.25 m high, sampled like a LIDAR ring (0.2 deg)
+    az = np.radians(np.arange(-2.8, 2.8, 0.2))
+    rows = [np.column_stack([np.full(az.size, 3.0), 2.9 * np.tan(az), np.full(az.size, h)]) for h in (0.08, 0.2)]
+    face = np.vstack(rows)
+    keep = low_obstacles.solid_faces(face, face[:, 2], sensor, cfg)
+    upper = face[:, 2] > cfg.obstacle_min_body_height
+    assert keep[upper].mean() > 0.9  # a run is judged by its own front: the 0.08 m ring is too low
+    assert not keep[~upper].any()
+    # the same ring through blades at random depths (2.5-3.5 m)
+    rng = np.random.default_rng(1)
+    blades = face.copy()
+    blades[:, 0] = rng.uniform(2.5, 3.5, len(blades))
+    assert not low_obstacles.solid_faces(blades, blades[:, 2], sensor, cfg).any()
