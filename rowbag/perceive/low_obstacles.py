@@ -160,14 +160,27 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
     top[key[first]] = height[first]
     front = front.reshape(ne, na)
     top = top.reshape(ne, na)
-    face_bins = _runs(front, top, step, cfg)
+    face_bins = _runs(_without_occluders(front, cfg), top, step, cfg)
     # every candidate of a face bin near that bin's front belongs to the face
     tol = cfg.obstacle_face_step + cfg.obstacle_face_step_per_m * r
-    on = face_bins.ravel()[key] & (r - front.ravel()[key] <= tol)
+    on = face_bins.ravel()[key] & (np.abs(r - front.ravel()[key]) <= tol)
     return on
 
 
 _EMPTY = 1e9  # front range of a bin without candidates
+
+
+def _without_occluders(front: np.ndarray, cfg: RowsConfig) -> np.ndarray:
+    """Fronts with narrow near dips emptied: a blade in front of a box hides one or two bins of
+    its face; a bin nearer by more than the step tolerance than the farthest front within
+    ``obstacle_face_max_gap`` bins on either side is such an occluder (the run then bridges it)."""
+    g = cfg.obstacle_face_max_gap
+    if g <= 0 or front.shape[1] < 3:
+        return front
+    f = np.where(front < _EMPTY, front, 0.0).astype(np.float32)
+    far = cv2.dilate(f, np.ones((1, 2 * g + 1), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    tol = cfg.obstacle_face_step + cfg.obstacle_face_step_per_m * far
+    return np.where((front < _EMPTY) & (f < far - tol), _EMPTY, front)
 
 
 def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> np.ndarray:
