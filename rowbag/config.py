@@ -162,6 +162,16 @@ class RowsConfig:
     # band reaches up to here. Blades to 0.7 m in the lane formed 0.3 m wide zones above
     # min_height (issue 15).
     obstacle_solid_min_height: float = 0.75
+    # The thesis' "Input Seg" variant (5.2.1, last paragraph; perceive/vegetation.py): for RGB-D
+    # input, row borders from the crop points only, obstacles from the whole cloud. "off" (the
+    # thesis found no benefit in simulation, tables 6.5 / 6.6), "exg" (excess-green index, no
+    # model) or "onnx" (seg_model, onnxruntime: pip install 'rowbag[seg]').
+    input_seg: str = "off"
+    exg_threshold: float = 0.08  # (2G - R - B) / (R + G + B) above this is crop
+    exg_min_brightness: float = 60.0  # R + G + B below this (shadow, sensor black) is not crop
+    seg_model: str = ""  # path of the ONNX model (input_seg "onnx")
+    seg_input_size: list[int] = field(default_factory=lambda: [320, 240])  # model input width, height
+    seg_crop_class: int = 1  # class id of the crop in the model's output
 
 
 @dataclass

@@ -42,7 +42,8 @@ from rowbag.types import (
 
 
 class RowDetecting(Protocol):
-    def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False) -> RowResult: ...
+    def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
+               rgb: np.ndarray | None = None) -> RowResult: ...
 
     def reset(self) -> None: ...
 
@@ -149,7 +150,10 @@ class Navigator:
     def on_cloud(self, cloud: Cloud, sensor_to_base: np.ndarray) -> FrameResult:
         """One navigation frame: row detection, the behaviour tree tick, the command."""
         t0 = time.perf_counter()
-        row = self.row_detector.detect(cloud.xyz, sensor_to_base, cloud.stamp)
+        if cloud.rgb is not None and self.cfg.rows.input_seg != "off":  # the thesis' "Input Seg"
+            row = self.row_detector.detect(cloud.xyz, sensor_to_base, cloud.stamp, rgb=cloud.rgb)
+        else:
+            row = self.row_detector.detect(cloud.xyz, sensor_to_base, cloud.stamp)
         t1 = time.perf_counter()
         pose = self.odom.pose_at(cloud.stamp, self.cfg.targets.max_pose_age)  # same bracketing rule
         if pose is None and len(self.odom):

@@ -82,11 +82,12 @@ class _ReplayRows:
     def use(self, reduced: Any) -> None:
         self._reduced = reduced
 
-    def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False) -> Any:
+    def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
+               rgb: np.ndarray | None = None) -> Any:
         debug = debug or self.debug
         reduced, self._reduced = self._reduced, None
         if reduced is None:
-            return self.inner.detect(xyz_sensor, sensor_to_base, stamp, debug=debug)
+            return self.inner.detect(xyz_sensor, sensor_to_base, stamp, debug=debug, rgb=rgb)
         return self.inner.detect_reduced(reduced, sensor_to_base, stamp, debug=debug)
 
     def reset(self) -> None:

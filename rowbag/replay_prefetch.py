@@ -158,7 +158,7 @@ class ChunkWorker:
         cfg = self.spec.cfg
         s2b = sensor_to_base(tf, cloud.frame_id, cfg.frames, cloud.stamp)
         try:
-            reduced: ReducedCloud | None = self.rows.reduce_cloud(scaled(cloud, cfg.frames.cloud_scale).xyz, s2b)
+            reduced: ReducedCloud | None = self.rows.reduce_cloud(scaled(cloud, cfg.frames.cloud_scale).xyz, s2b, rgb=cloud.rgb)
         except RowbagError:
             reduced = None
         return PrefetchedCloud(cloud.stamp, cloud.frame_id, reduced, s2b, chunk_offset, position)

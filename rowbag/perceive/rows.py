@@ -18,7 +18,7 @@ import numpy as np
 
 from rowbag.config import RowsConfig
 from rowbag.errors import ConfigError, InputError
-from rowbag.perceive import borders, grid, lines, low_obstacles, obstacles, reduce
+from rowbag.perceive import borders, grid, lines, low_obstacles, obstacles, reduce, vegetation
 from rowbag.perceive.depth import depth_to_points
 from rowbag.types import CameraIntrinsics, DepthImage, RowDebug, RowResult, RowStatus
 
@@ -56,6 +56,9 @@ class ReducedCloud:
     kept_points: np.ndarray | None = None  # (M, 3) float32 x, y, z when asked for (debug)
     step_ms: dict[str, float] = field(default_factory=dict)  # wall time of the steps done
     low_band: np.ndarray | None = None  # (K, 3) float32 points under min_height (low_obstacles)
+    # input seg: the whole cloud's kept voxels, for the obstacles (None: the same as index / xy)
+    all_index: np.ndarray | None = None
+    all_xy: np.ndarray | None = None
 
 
 def _checked_cloud(xyz_sensor: np.ndarray) -> np.ndarray:
@@ -81,6 +84,9 @@ class RowDetector:
             raise ConfigError(f"config key 'rows.outlier_method' must be one of {list(_OUTLIER_METHODS)}")
         if self.cfg.lane not in _LANES:
             raise ConfigError(f"config key 'rows.lane' must be one of {list(_LANES)}")
+        vegetation.check_config(self.cfg)
+        self.segmenter = (vegetation.OnnxSegmenter(self.cfg.seg_model, tuple(self.cfg.seg_input_size), self.cfg.seg_crop_class)
+                          if self.cfg.input_seg == "onnx" else None)
         self.cloud_scale = float(cloud_scale)
         try:
             self.box = reduce.VoxelBox.from_config(self.cfg)
@@ -102,25 +108,49 @@ class RowDetector:
         cam_to_base: np.ndarray,
         stride: int = 1,
         debug: bool = False,
+        rgb: np.ndarray | None = None,
     ) -> RowResult:
-        """Same as ``detect`` on the cloud reconstructed from a depth image (thesis 3.4)."""
-        xyz = depth_to_points(depth, intr, stride=stride)
-        return self.detect(xyz, cam_to_base, depth.stamp, debug=debug)
+        """Same as ``detect`` on the cloud reconstructed from a depth image (thesis 3.4); ``rgb``:
+        the aligned (H, W, 3) colour image, for ``rows.input_seg``."""
+        if rgb is None or self.cfg.input_seg == "off":
+            return self.detect(depth_to_points(depth, intr, stride=stride), cam_to_base, depth.stamp, debug=debug)
+        crop = self.segmenter.mask(rgb) if self.segmenter is not None else vegetation.exg_mask(
+            rgb, self.cfg.exg_threshold, self.cfg.exg_min_brightness)
+        valid = np.isfinite(depth.depth_m)[::stride, ::stride]
+        xyz = depth_to_points(depth, intr, stride=stride)  # the valid pixels in row-major order
+        return self.detect(xyz, cam_to_base, depth.stamp, debug=debug, crop=crop[::stride, ::stride][valid])
 
     def detect(
-        self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False
+        self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
+        rgb: np.ndarray | None = None, crop: np.ndarray | None = None,
     ) -> RowResult:
-        """Borders, lane lines and obstacles of one cloud given in the sensor frame."""
+        """Borders, lane lines and obstacles of one cloud given in the sensor frame. ``rgb``
+        (N, 3) uint8 per point or ``crop`` (N,) bool: the crop points for ``rows.input_seg``."""
         xyz, t = _checked_cloud(xyz_sensor), _checked_transform(sensor_to_base)
         clock = _Clock()
-        reduced = self._reduce_cloud(xyz, t, clock, debug)
+        reduced = self._reduce_cloud(xyz, t, clock, debug, self._crop_points(xyz, rgb, crop))
         return self._finish(reduced, t, float(stamp), clock, debug)
 
-    def reduce_cloud(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, debug: bool = False) -> ReducedCloud:
+    def reduce_cloud(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, debug: bool = False,
+                     rgb: np.ndarray | None = None, crop: np.ndarray | None = None) -> ReducedCloud:
         """The stateless first part of ``detect`` (steps 1-6): no ``RowState`` is read or written,
         so another process may compute it ahead; ``detect_reduced`` does the rest."""
         clock = _Clock()
-        return self._reduce_cloud(_checked_cloud(xyz_sensor), _checked_transform(sensor_to_base), clock, debug)
+        xyz = _checked_cloud(xyz_sensor)
+        return self._reduce_cloud(xyz, _checked_transform(sensor_to_base), clock, debug, self._crop_points(xyz, rgb, crop))
+
+    def _crop_points(self, xyz: np.ndarray, rgb: np.ndarray | None, crop: np.ndarray | None) -> np.ndarray | None:
+        """Input seg: the (N,) crop mask of the points, or None (every point feeds the rows)."""
+        if self.cfg.input_seg == "off":
+            return None
+        if crop is None and rgb is not None and self.cfg.input_seg == "exg":
+            crop = vegetation.exg_mask(rgb, self.cfg.exg_threshold, self.cfg.exg_min_brightness)
+        if crop is None:  # no colour (LIDAR), or onnx without an image: the plain detector
+            return None
+        crop = np.asarray(crop, bool).reshape(-1)
+        if crop.shape[0] != xyz.shape[0]:
+            raise InputError(f"input seg: {crop.shape[0]} mask values for {xyz.shape[0]} points")
+        return crop
 
     def detect_reduced(
         self, reduced: ReducedCloud, sensor_to_base: np.ndarray, stamp: float, debug: bool = False
@@ -155,12 +185,14 @@ class RowDetector:
         result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
         clock.lap("lines")
         if result.status.usable and result.left is not None and result.right is not None:
-            high = index
+            o_index = index if reduced.all_index is None else reduced.all_index  # input seg: the whole cloud
+            o_xy = xy if reduced.all_xy is None else reduced.all_xy
             if cfg.obstacle_low:  # the band below obstacle_solid_min_height takes the low-band test
-                high = index[self._crop_mask(index, cfg.obstacle_solid_min_height)]
-            solid = obstacles.obstacle_voxels(high, box.shape, box.resolution, cfg.obstacle_min_extent,
+                above = self._crop_mask(o_index, cfg.obstacle_solid_min_height)
+                o_index, o_xy = o_index[above], o_xy[above]
+            solid = obstacles.obstacle_voxels(o_index, box.shape, box.resolution, cfg.obstacle_min_extent,
                                               cfg.obstacle_min_rise, cfg.obstacle_open)
-            points = (xy if high is index else xy[self._crop_mask(index, cfg.obstacle_solid_min_height)])[solid]
+            points = o_xy[solid]
             if reduced.low_band is not None and reduced.low_band.shape[0]:
                 left, right = result.left, result.right
                 low = low_obstacles.low_obstacles(
@@ -173,25 +205,41 @@ class RowDetector:
         clock.lap("obstacles")
         return result
 
-    def _reduce_cloud(self, xyz: np.ndarray, t: np.ndarray, clock: _Clock, debug: bool) -> ReducedCloud:
-        """Steps 1-6 of the first list: kept voxel indices, their (x, y), reference count (``ReducedCloud``)."""
+    def _reduce_cloud(self, xyz: np.ndarray, t: np.ndarray, clock: _Clock, debug: bool,
+                      crop: np.ndarray | None = None) -> ReducedCloud:
+        """Steps 1-6 of the first list: kept voxel indices, their (x, y), reference count (``ReducedCloud``).
+        ``crop``: input seg, the points the rows are built from (the obstacles take every point)."""
         cfg, box = self.cfg, self.box
         if xyz.shape[0] == 0:
             return ReducedCloud(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), 0, 0)
         q = reduce.voxel_units(xyz, t, self.cloud_scale, box)
+        if crop is not None:
+            whole = self._reduce_cloud(xyz, t, clock, debug)
+            step_ms = dict(clock.ms)
+            rows = reduce.voxelise(xyz[crop], t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d",
+                                   units=q[crop])
+            keep = self._inliers(rows)
+            clock.lap("input_seg")
+            clock.ms = {**step_ms, "input_seg": clock.ms["input_seg"]}
+            return ReducedCloud(rows.index[keep], rows.xy[keep], rows.n_reference, xyz.shape[0], whole.kept_points,
+                                dict(clock.ms), whole.low_band, whole.index, whole.xy)
         vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d", units=q)
         clock.lap("voxel_crop")
         band = low_obstacles.band_points(q, self.band) if cfg.obstacle_low else None
         clock.lap("low_band")
         if vox.index.size == 0:
             return ReducedCloud(vox.index, vox.xy, vox.n_reference, xyz.shape[0], step_ms=dict(clock.ms), low_band=band)
-        if cfg.outlier_method == "open3d":
-            keep = reduce.open3d_inliers(np.column_stack([vox.xy, vox.z]), cfg.outlier_neighbors, cfg.outlier_std_ratio)
-        else:
-            keep = reduce.lattice_inliers(vox.index, box, cfg.outlier_std_ratio)
+        keep = self._inliers(vox)
         clock.lap("outliers")
         kept = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32) if debug and vox.z is not None else None
         return ReducedCloud(vox.index[keep], vox.xy[keep], vox.n_reference, xyz.shape[0], kept, dict(clock.ms), band)
+
+    def _inliers(self, vox: reduce.Voxels) -> np.ndarray:
+        """Step 6: statistical outlier removal, a keep-mask of the voxels."""
+        cfg = self.cfg
+        if cfg.outlier_method == "open3d":
+            return reduce.open3d_inliers(np.column_stack([vox.xy, vox.z]), cfg.outlier_neighbors, cfg.outlier_std_ratio)
+        return reduce.lattice_inliers(vox.index, self.box, cfg.outlier_std_ratio)
 
     def _crop_mask(self, index: np.ndarray, min_z: float | None = None) -> np.ndarray:
         """Voxels at or above ``rows.crop_min_height`` (voxel centre; or ``min_z``): the crop rows;
