@@ -18,7 +18,8 @@ every frame with the default configuration. Per case:
   ``obstacles``), and ``detect_ms`` of the whole detector.
 
 Closed loop (``--closed-loop``): rowbag's pipeline drives the rover (``rowbag.sim.simulate`` with
-the rowbag driver) down a 12 m lane holding a low body or tall grass only; per run: collisions,
+the rowbag driver) down a 12 m lane holding a low body (alone, or in grass patches), and down
+the simulator's straight world with its default tall-grass patches; per run: collisions,
 the closest approach of the rover's body to the obstacle, whether it stopped or passed, v_avg.
 Prints JSON.
 """
@@ -101,18 +102,23 @@ def closed_loop(sensors: list[str]) -> dict:
     from rowbag.sim.rover import ROVERS, footprint_points
     from rowbag.sim.simulate import SimOptions, simulate
 
-    runs = {"vlp16": [("box_0.20", "none"), ("none", "tall_grass")],
-            "d435": [("box_0.30", "tall_grass"), ("none", "tall_grass")]}
+    # low bodies on the obstacle scenes' lane; "sim_grass": the simulator's straight world with its
+    # default tall-grass patches (4 rows, 12 m), no obstacle
+    runs = [("box_0.20", "none"), ("box_0.30", "grass_patches"), ("none", "sim_grass")]
     out: dict = {}
     for sensor in sensors:
-        for body, veg in runs.get(sensor, [("box_0.20", "none"), ("none", "tall_grass")]):
-            scene = build_scene(None if body == "none" else body, veg, 0)
-            opts = SimOptions(world="straight", sensor=sensor, driver="rowbag", duration=40.0, image_mode="cloud",
+        for body, veg in runs:
+            opts = SimOptions(world="straight", sensor=sensor, driver="rowbag", duration=45.0, image_mode="cloud",
                               targets=0, obstacles=0, seed=0, decimation=4)
             cfg = Config()
+            if veg == "sim_grass":
+                cfg.sim.rows, cfg.sim.row_length = 4, 12.0
+                scene = None
+            else:
+                scene = build_scene(None if body == "none" else body, veg, 0)
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
-                res = simulate(opts, cfg, Path(tmp) / "run.mcap", world=scene.world)
+                res = simulate(opts, cfg, Path(tmp) / "run.mcap", world=None if scene is None else scene.world)
                 truth = json.loads(res.truth.read_text())
                 wall = time.perf_counter() - t0
             p = truth["poses"]
@@ -121,7 +127,7 @@ def closed_loop(sensors: list[str]) -> dict:
             entry = {"collisions": len(truth["collisions"]), "v_avg": round(float(v[moving].mean()) if moving.any() else 0.0, 3),
                      "x_end": round(float(x[-1]), 2), "wall_s": round(wall, 1),
                      "events": sorted({e["kind"] for e in truth["mission_events"]})}
-            if scene.body is not None:
+            if scene is not None and scene.body is not None:
                 b = scene.body
                 body_pts = footprint_points(ROVERS["jackal"])[:, :2]
                 gaps = []

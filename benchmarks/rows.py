@@ -9,6 +9,11 @@ For the same clouds it also times the open3d route the guide suggests (``open3d_
 ``voxel_down_sample``, crop, ``remove_statistical_outlier``), the detector with
 ``outlier_method: open3d``, and the ratio to rowbag's lattice route, all medians of one run.
 
+``low_obstacles``: the same clouds with ``rows.obstacle_low`` off (the thesis' single height
+threshold) and on, interleaved frame by frame in one run: median ms per frame of each and the
+difference (issue 15's budget: at most 1 ms). ``vegetation_mask_ms``: the excess-green mask
+(``rows.input_seg: exg``) on a 640x480 colour image, median.
+
 ``border_bias_mm``: mean signed error of the detected borders at x = 2.5 m (positive: into the
 lane) on rows of known wall position, without and with 1 cm range noise (three poses each).
 """
@@ -58,6 +63,36 @@ def run(xyz: np.ndarray, t: np.ndarray, frames: int, cfg: RowsConfig) -> dict:
         "min_ms": round(float(np.min(total)), 3),
         "steps_median_ms": {k: round(float(np.median(v)), 3) for k, v in steps.items()},
     }
+
+
+def low_obstacle_cost(xyz: np.ndarray, t: np.ndarray, frames: int) -> dict:
+    """Median ms per frame with ``obstacle_low`` off and on, interleaved (same load for both)."""
+    off, on = RowDetector(RowsConfig(obstacle_low=False)), RowDetector(RowsConfig())
+    off.detect(xyz, t, 0.0)
+    on.detect(xyz, t, 0.0)
+    ms: dict[str, list[float]] = {"off": [], "on": []}
+    n_obs = 0
+    for k in range(frames):
+        for name, det in (("off", off), ("on", on)):
+            t0 = time.perf_counter()
+            res = det.detect(xyz, t, float(k))
+            ms[name].append((time.perf_counter() - t0) * 1e3)
+            n_obs = res.obstacles.shape[0] if name == "on" else n_obs
+    med = {k: float(np.median(v)) for k, v in ms.items()}
+    return {"off_median_ms": round(med["off"], 3), "on_median_ms": round(med["on"], 3),
+            "added_ms": round(med["on"] - med["off"], 3), "obstacles_on": int(n_obs), "target_added_ms": 1.0}
+
+
+def vegetation_mask_ms(frames: int) -> float:
+    from rowbag.perceive.vegetation import exg_mask
+
+    rgb = np.random.default_rng(0).integers(0, 256, (480, 640, 3), np.uint8)
+    ms = []
+    for _ in range(frames):
+        t0 = time.perf_counter()
+        exg_mask(rgb, 0.08, 60.0)
+        ms.append((time.perf_counter() - t0) * 1e3)
+    return round(float(np.median(ms)), 3)
 
 
 def open3d_reduce(xyz: np.ndarray, t: np.ndarray, cfg: RowsConfig) -> dict[str, float]:
@@ -138,6 +173,9 @@ def main() -> None:
         "d435": compare(d435, cam, args.frames, cfg, args.open3d_frames),
         "vlp16": compare(vlp, lidar, args.frames, cfg, args.open3d_frames),
         "targets_ms": {"d435": 10.0, "vlp16": 3.0},
+        "low_obstacles": {"d435": low_obstacle_cost(d435, cam, args.frames),
+                          "vlp16": low_obstacle_cost(vlp, lidar, args.frames)},
+        "vegetation_mask_ms": {"exg_640x480": vegetation_mask_ms(args.frames), "target": 2.0},
         "border_bias_mm": {
             sensor: {f"noise_{noise:g}m": border_bias(sensor, noise) for noise in (0.0, 0.01)}
             for sensor in ("d435", "vlp16")

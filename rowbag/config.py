@@ -141,6 +141,9 @@ class RowsConfig:
     obstacle_low_reach: float = 4.5  # m; x extent of the low band in front of the rover
     obstacle_low_lateral: float = 1.2  # m; |y| extent of the low band
     obstacle_low_floor: float = -0.6  # m; bottom of the band in base_link (slopes, a pitched rover)
+    # clouds with more points are scanned for the band with a regular stride (a 640x480 camera
+    # cloud: every 4th column, ~0.44 deg, like the 4x-decimated stream; 0 = every point)
+    obstacle_low_max_points: int = 80000
     obstacle_ground_tile: float = 0.30  # m; tile of the local ground estimate
     obstacle_ground_step: float = 0.08  # m; a tile this much above a neighbour is a body's top
     obstacle_ground_clearance: float = 0.06  # m above the local ground: candidate points
@@ -238,6 +241,10 @@ class NmpcConfig:
     # Real obstacles are seen in tens of frames before they leave the field of view. 1: every
     # point is remembered (the behaviour before).
     obstacle_memory_min_views: int = 2
+    # m; points are remembered up to this range (the NMPC uses those within its reach, ~2.1 m).
+    # A VLP-16 on a 0.75 m mast sees a 0.20 m box only from ~2.1 m on: remembered only within
+    # reach, it was never remembered and the rover drove into it (issue 15, closed loop).
+    obstacle_memory_range: float = 4.5
     # Radius (m) of the straight-ahead guard (NmpcController.free_distance: how far the rover may
     # drive straight on before a remembered point comes this close to base_link; the mission's
     # coast stops on it, mission.coast_stop_distance). Not in the thesis. Smaller than R: R is the

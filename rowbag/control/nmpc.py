@@ -290,7 +290,8 @@ class NmpcController:
         self.last_failure: str | None = None  # why the last solve returned a safe command
         self.last_attempts = 0  # solver starts used by the last solve (multi-start diagnostics)
         self._detour_cooldown = 0  # frames to skip the "slow" multi-start trigger
-        self.memory = ObstacleMemory(self.cfg.obstacle_memory_cell, reach_radius(self.cfg), self.cfg.obstacle_radius,
+        self.memory = ObstacleMemory(self.cfg.obstacle_memory_cell,
+                                     max(reach_radius(self.cfg), self.cfg.obstacle_memory_range), self.cfg.obstacle_radius,
                                      self.cfg.obstacle_memory_min_views)
 
     # ------------------------------------------------------------------ public

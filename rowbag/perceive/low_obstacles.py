@@ -57,10 +57,14 @@ class Band:
         return cls(lo, hi, box_origin, resolution, offset)
 
 
-def band_points(q: np.ndarray, band: Band) -> np.ndarray:
-    """(K, 3) float32 rover-frame points of the band, from (N, 1, 3) float32 voxel units."""
+def band_points(q: np.ndarray, band: Band, max_points: int = 0) -> np.ndarray:
+    """(K, 3) float32 rover-frame points of the band, from (N, 1, 3) float32 voxel units. Clouds
+    of more than ``max_points`` points (> 0) are scanned with a regular stride: every k-th
+    point, which for a flattened camera image keeps every image row and every k-th column."""
     if q.shape[0] == 0 or band.hi[2] <= band.lo[2]:
         return np.zeros((0, 3), np.float32)
+    if 0 < max_points < q.shape[0]:
+        q = np.ascontiguousarray(q[:: -(-q.shape[0] // max_points)])
     # inRange is inclusive at both ends; the top face is min_height, which row detection keeps
     hi = (band.hi[0], band.hi[1], float(np.nextafter(np.float32(band.hi[2]), np.float32(-np.inf))))
     inside = np.flatnonzero(cv2.inRange(q, band.lo, hi).ravel())

@@ -225,7 +225,7 @@ class RowDetector:
                                 dict(clock.ms), whole.low_band, whole.index, whole.xy)
         vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d", units=q)
         clock.lap("voxel_crop")
-        band = low_obstacles.band_points(q, self.band) if cfg.obstacle_low else None
+        band = low_obstacles.band_points(q, self.band, cfg.obstacle_low_max_points) if cfg.obstacle_low else None
         clock.lap("low_band")
         if vox.index.size == 0:
             return ReducedCloud(vox.index, vox.xy, vox.n_reference, xyz.shape[0], step_ms=dict(clock.ms), low_band=band)
