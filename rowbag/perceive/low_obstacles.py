@@ -63,15 +63,21 @@ def band_points(q: np.ndarray, band: Band, max_points: int = 0) -> np.ndarray:
     point, which for a flattened camera image keeps every image row and every k-th column."""
     if q.shape[0] == 0 or band.hi[2] <= band.lo[2]:
         return np.zeros((0, 3), np.float32)
+    # one 12-byte item per point: strided copies and gathers of whole points, not of 3 floats each
+    items = np.ascontiguousarray(q, dtype=np.float32).reshape(-1, 3).view(np.dtype((np.void, 12))).reshape(-1)
     if 0 < max_points < q.shape[0]:
-        q = np.ascontiguousarray(q[:: -(-q.shape[0] // max_points)])
-    # inRange is inclusive at both ends; the top face is min_height, which row detection keeps
+        items = items[:: -(-q.shape[0] // max_points)].copy()
+    units = items.view(np.float32).reshape(-1, 1, 3)
+    # inRange is inclusive at both ends; the top face belongs to the voxels above
     hi = (band.hi[0], band.hi[1], float(np.nextafter(np.float32(band.hi[2]), np.float32(-np.inf))))
-    inside = np.flatnonzero(cv2.inRange(q, band.lo, hi).ravel())
-    p = q.reshape(-1, 3)[inside]
-    scale = np.float32(band.resolution)
-    shift = (np.asarray(band.origin) - band.offset * band.resolution).astype(np.float32)
-    return p * scale + shift
+    inside = np.flatnonzero(cv2.inRange(units, band.lo, hi).ravel())
+    if inside.size == 0:
+        return np.zeros((0, 3), np.float32)
+    picked = items[inside].view(np.float32).reshape(-1, 1, 3)
+    r = band.resolution
+    shift = np.asarray(band.origin) - band.offset * r
+    affine = np.array([[r, 0, 0, shift[0]], [0, r, 0, shift[1]], [0, 0, r, shift[2]]], np.float32)
+    return cv2.transform(picked, affine).reshape(-1, 3)
 
 
 @dataclass
@@ -224,14 +230,15 @@ def low_obstacles(band: np.ndarray, sensor_xyz: np.ndarray, cfg: RowsConfig,
     of the (K, 2) points worth testing (those inside the lane), to save time."""
     if band.shape[0] == 0:
         return np.zeros((0, 2), np.float32)
-    ground = local_ground(band, cfg, max(cfg.min_x, 0.0), -cfg.obstacle_low_lateral, cfg.obstacle_low_reach,
+    # the ground from at most ~8000 points (a cell's lowest of fewer samples is still the ground)
+    sample = band[:: max(1, band.shape[0] // 8000)]
+    ground = local_ground(sample, cfg, max(cfg.min_x, 0.0), -cfg.obstacle_low_lateral, cfg.obstacle_low_reach,
                           cfg.obstacle_low_lateral)
     if ground is None:
         return np.zeros((0, 2), np.float32)
     h = band[:, 2] - ground.at(band)
-    above = h >= cfg.obstacle_ground_clearance
-    if lane is not None:
-        above &= lane(band[:, :2])
-    cand = np.flatnonzero(above)
+    cand = np.flatnonzero(h >= cfg.obstacle_ground_clearance)
+    if lane is not None and cand.size:
+        cand = cand[lane(band[cand, :2])]
     face = solid_faces(band[cand], h[cand], np.asarray(sensor_xyz, np.float64), cfg)
     return band[cand[face], :2].astype(np.float32)
