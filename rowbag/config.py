@@ -155,6 +155,11 @@ class RowsConfig:
     obstacle_face_max_gap: int = 2  # empty bins a run may bridge (cameras sparser than the bins)
     obstacle_face_step: float = 0.04  # m; neighbouring fronts of one face differ by less than this
     obstacle_face_step_per_m: float = 0.01  # m per m of range added to it (depth noise)
+    # m per m^2 of range added to the step, half of it to the roughness: stereo depth noise grows
+    # with range squared (simulated D435: 6-8 cm at 3.5-4 m, where low faces were missed). 0.003
+    # for RGB-D cameras: D435 recall on a 0.15 m box 33 -> 36 of 36 frames, stone 30 -> 35; on a
+    # VLP-16 it let grass patches / weeds through (false 1 -> 6, 2 -> 9 of 86 frames), so 0 here.
+    obstacle_face_step_per_m2: float = 0.0
     obstacle_min_face_width: float = 0.12  # m; a face at least this wide across the view is solid
     obstacle_min_body_height: float = 0.10  # m above the ground the face must reach
     obstacle_face_min_bins: int = 4  # ... and hold at least this many bins with a return

@@ -172,12 +172,17 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
     top = top.reshape(ne, na)
     face_bins = _runs(_without_occluders(front, cfg), top, step, cfg)
     # every candidate of a face bin near that bin's front belongs to the face
-    tol = cfg.obstacle_face_step + cfg.obstacle_face_step_per_m * r
+    tol = _step_tol(r, cfg)
     on = face_bins.ravel()[key] & (np.abs(r - front.ravel()[key]) <= tol)
     return on
 
 
 _EMPTY = 1e9  # front range of a bin without candidates
+
+
+def _step_tol(r: np.ndarray, cfg: RowsConfig) -> np.ndarray:
+    """Largest step between neighbouring fronts of one face at range ``r`` (m)."""
+    return cfg.obstacle_face_step + (cfg.obstacle_face_step_per_m + cfg.obstacle_face_step_per_m2 * r) * r
 
 
 def _without_occluders(front: np.ndarray, cfg: RowsConfig) -> np.ndarray:
@@ -189,7 +194,7 @@ def _without_occluders(front: np.ndarray, cfg: RowsConfig) -> np.ndarray:
         return front
     f = np.where(front < _EMPTY, front, 0.0).astype(np.float32)
     far = cv2.dilate(f, np.ones((1, 2 * g + 1), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    tol = cfg.obstacle_face_step + cfg.obstacle_face_step_per_m * far
+    tol = _step_tol(far, cfg)
     return np.where((front < _EMPTY) & (f < far - tol), _EMPTY, front)
 
 
@@ -200,7 +205,7 @@ def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> n
     if e.size == 0:
         return np.zeros((ne, na), bool)
     r = front[e, a]
-    tol = cfg.obstacle_face_step + cfg.obstacle_face_step_per_m * r
+    tol = _step_tol(r, cfg)
     # a bin continues the run of the previous bin with a return in its row when at most
     # obstacle_face_max_gap empty bins lie between them and their fronts are close
     cont = np.zeros(e.size, bool)
@@ -218,7 +223,8 @@ def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> n
     high = np.maximum.reduceat(top[e, a], starts)
     wide = ((width * step * r_mean >= cfg.obstacle_min_face_width) & (high >= cfg.obstacle_min_body_height)
             & (n_bins >= cfg.obstacle_face_min_bins)
-            & (rough <= cfg.obstacle_face_roughness + cfg.obstacle_face_roughness_per_m * r_mean))
+            & (rough <= cfg.obstacle_face_roughness + cfg.obstacle_face_roughness_per_m * r_mean
+               + 0.5 * cfg.obstacle_face_step_per_m2 * r_mean * r_mean))
     out = np.zeros((ne, na), bool)
     out[e, a] = wide[run]
     return out
