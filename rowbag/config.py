@@ -169,6 +169,52 @@ class RowsConfig:
     # square of this many cells (1 = off). The solidity test above replaces it: an opening drops
     # blades, but also the one-cell-thin rings a VLP-16 leaves on a box face and thin posts.
     obstacle_open: int = 1
+    # Low obstacles (perceive/low_obstacles.py, issue 15): bodies below min_height (boxes, stones,
+    # a lying person), found in the band under the row crop by surface continuity, not by height
+    # alone. false: the thesis' single threshold (nothing below min_height is seen).
+    obstacle_low: bool = True
+    obstacle_low_reach: float = 4.5  # m; x extent of the low band in front of the rover
+    obstacle_low_lateral: float = 1.2  # m; |y| extent of the low band
+    obstacle_low_floor: float = -0.6  # m; bottom of the band in base_link (slopes, a pitched rover)
+    # clouds with more points are scanned for the band with a regular stride (a 640x480 camera
+    # cloud: every 4th column, ~0.44 deg, like the 4x-decimated stream; 0 = every point)
+    obstacle_low_max_points: int = 80000
+    obstacle_ground_tile: float = 0.30  # m; tile of the local ground estimate
+    obstacle_ground_step: float = 0.08  # m; a tile this much above a neighbour is a body's top
+    obstacle_ground_clearance: float = 0.06  # m above the local ground: candidate points
+    # deg; azimuth / elevation bins of the sensor's view. Finer than the sensors' spacing (VLP-16
+    # 0.2 deg, decimated D435 0.43 deg): at 0.5 deg a bin's front is the nearest of several
+    # blades, which smooths a dense patch into a wall (simulated patches, VLP-16: 8 / 86 frames
+    # false at 0.5 deg, 0 / 86 at 0.25 deg; benchmarks/obstacles.py).
+    obstacle_face_bin_deg: float = 0.25
+    obstacle_face_max_gap: int = 2  # empty bins a run may bridge (cameras sparser than the bins)
+    obstacle_face_step: float = 0.04  # m; neighbouring fronts of one face differ by less than this
+    obstacle_face_step_per_m: float = 0.01  # m per m of range added to it (depth noise)
+    # m per m^2 of range added to the step, half of it to the roughness: stereo depth noise grows
+    # with range squared (simulated D435: 6-8 cm at 3.5-4 m, where low faces were missed). 0.003
+    # for RGB-D cameras: D435 recall on a 0.15 m box 33 -> 36 of 36 frames, stone 30 -> 35; on a
+    # VLP-16 it let grass patches / weeds through (false 1 -> 6, 2 -> 9 of 86 frames), so 0 here.
+    obstacle_face_step_per_m2: float = 0.0
+    obstacle_min_face_width: float = 0.12  # m; a face at least this wide across the view is solid
+    obstacle_min_body_height: float = 0.10  # m above the ground the face must reach
+    obstacle_face_min_bins: int = 4  # ... and hold at least this many bins with a return
+    obstacle_face_roughness: float = 0.015  # m; mean |step| between its fronts at most this
+    obstacle_face_roughness_per_m: float = 0.006  # m per m of range added to it
+    # Above the grass: only voxels at least this high take the solidity test above
+    # (obstacle_min_extent / obstacle_min_rise); everything lower takes the low-band test, whose
+    # band reaches up to here. Blades to 0.7 m in the lane formed 0.3 m wide zones above
+    # min_height (issue 15).
+    obstacle_solid_min_height: float = 0.75
+    # The thesis' "Input Seg" variant (5.2.1, last paragraph; perceive/vegetation.py): for RGB-D
+    # input, row borders from the crop points only, obstacles from the whole cloud. "off" (the
+    # thesis found no benefit in simulation, tables 6.5 / 6.6), "exg" (excess-green index, no
+    # model) or "onnx" (seg_model, onnxruntime: pip install 'rowbag[seg]').
+    input_seg: str = "off"
+    exg_threshold: float = 0.08  # (2G - R - B) / (R + G + B) above this is crop
+    exg_min_brightness: float = 60.0  # R + G + B below this (shadow, sensor black) is not crop
+    seg_model: str = ""  # path of the ONNX model (input_seg "onnx")
+    seg_input_size: list[int] = field(default_factory=lambda: [320, 240])  # model input width, height
+    seg_crop_class: int = 1  # class id of the crop in the model's output
 
 
 @dataclass
@@ -235,6 +281,10 @@ class NmpcConfig:
     # Real obstacles are seen in tens of frames before they leave the field of view. 1: every
     # point is remembered (the behaviour before).
     obstacle_memory_min_views: int = 2
+    # m; points are remembered up to this range (the NMPC uses those within its reach, ~2.1 m).
+    # A VLP-16 on a 0.75 m mast sees a 0.20 m box only from ~2.1 m on: remembered only within
+    # reach, it was never remembered and the rover drove into it (issue 15, closed loop).
+    obstacle_memory_range: float = 4.5
     # Radius (m) of the straight-ahead guard (NmpcController.free_distance: how far the rover may
     # drive straight on before a remembered point comes this close to base_link; the mission's
     # coast stops on it, mission.coast_stop_distance). Not in the thesis. Smaller than R: R is the

@@ -45,7 +45,7 @@ from rowbag.types import (
 
 class RowDetecting(Protocol):
     def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
-               motion: Motion | None = None) -> RowResult: ...
+               motion: Motion | None = None, rgb: np.ndarray | None = None) -> RowResult: ...
 
     def reset(self) -> None: ...
 
@@ -154,7 +154,10 @@ class Navigator:
         """One navigation frame: row detection, the behaviour tree tick, the command."""
         t0 = time.perf_counter()
         pose = self.odom.pose_at(cloud.stamp, self.cfg.targets.max_pose_age)  # same bracketing rule
-        row = self.row_detector.detect(cloud.xyz, sensor_to_base, cloud.stamp, motion=self._motion(cloud.stamp, pose))
+        kw: dict = {"motion": self._motion(cloud.stamp, pose)}
+        if cloud.rgb is not None and self.cfg.rows.input_seg != "off":  # the thesis' "Input Seg"
+            kw["rgb"] = cloud.rgb
+        row = self.row_detector.detect(cloud.xyz, sensor_to_base, cloud.stamp, **kw)
         self._last_pose = pose
         t1 = time.perf_counter()
         if pose is None and len(self.odom):
