@@ -124,6 +124,10 @@ class RowsConfig:
     min_border_ahead: float = 0.3  # m; points behind support a border, but it must reach this far ahead
     footprint_half_length: float = 0.30  # m; the rover's footprint (|x|, |y|), which no border
     footprint_half_width: float = 0.25  # m; may cross; points inside it are the rover's own
+    obstacle_min_x: float = 0.0  # m; obstacle points only ahead of this (rows use points from min_x)
+    # row tracking: points within this many robust sigmas of a tracked border are its canopy's
+    # rough edge, not obstacles (the margin is at least obstacle_margin)
+    obstacle_border_sigmas: float = 2.0
     track_gate: float = 13.8  # squared Mahalanobis distance of a border fit (chi2, 2 dof, 99.9 %)
     track_max_coast_s: float = 1.0  # s; lines predicted this long without an accepted border
     track_reinit_frames: int = 8  # frames in a row with every border gated out: start a new track

@@ -221,6 +221,7 @@ class RowDetector:
             result = self._tracked_lines(stamp, left_pts, right_pts, int(index.size), dbg)
         clock.lap("lines")
         if result.status.usable and result.left is not None and result.right is not None:
+            o_left, o_right = self._obstacle_lines(result.left, result.right)
             o_index = index if reduced.all_index is None else reduced.all_index  # input seg: the whole cloud
             o_xy = xy if reduced.all_xy is None else reduced.all_xy
             if cfg.obstacle_low:  # the band below obstacle_solid_min_height takes the low-band test
@@ -230,15 +231,14 @@ class RowDetector:
                                               cfg.obstacle_min_rise, cfg.obstacle_open)
             points = o_xy[solid]
             if reduced.low_band is not None and reduced.low_band.shape[0]:
-                left, right = result.left, result.right
+                left, right = o_left, o_right
                 low = low_obstacles.low_obstacles(
                     reduced.low_band, t[:3, 3], cfg,
                     lambda p: obstacles.inside_lane_mask(p, left, right, cfg.obstacle_margin))
                 points = np.concatenate([points, low]) if low.shape[0] else points
-            points = points[~self._in_footprint(points)]  # the rover's own body is no obstacle
-            result.obstacles = obstacles.lane_obstacles(
-                points, result.left, result.right, cfg.obstacle_margin, cfg.max_obstacles
-            )
+            # ahead of the rover only (it does not reverse in a row), and not its own body
+            points = points[(points[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(points)]
+            result.obstacles = obstacles.lane_obstacles(points, o_left, o_right, cfg.obstacle_margin, cfg.max_obstacles)
         clock.lap("obstacles")
         return result
 
@@ -270,6 +270,16 @@ class RowDetector:
         clock.lap("outliers")
         kept = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32) if debug and vox.z is not None else None
         return ReducedCloud(vox.index[keep], vox.xy[keep], vox.n_reference, xyz.shape[0], kept, dict(clock.ms), band)
+
+    def _obstacle_lines(self, left: Line, right: Line) -> tuple[Line, Line]:
+        """The borders that obstacle points must lie ``obstacle_margin`` inside of: with row
+        tracking, moved in by the part of ``obstacle_border_sigmas`` x each border's scatter that
+        exceeds that margin (the canopy's rough edge is no obstacle)."""
+        track, cfg = self.state.track, self.cfg
+        if track is None:
+            return left, right
+        extra = {k: max(cfg.obstacle_border_sigmas * s - cfg.obstacle_margin, 0.0) for k, s in track.edge_sigma.items()}
+        return lines.shifted(left, -extra.get(LEFT, 0.0)), lines.shifted(right, extra.get(RIGHT, 0.0))
 
     def _in_footprint(self, xy: np.ndarray) -> np.ndarray:
         """Voxels inside the rover's footprint: the rover's own body (a mast LIDAR sees it)."""

@@ -133,6 +133,7 @@ class RowTrack:
         self.coast_s = 0.0  # time since a border was last accepted
         self.rejected_frames = 0  # consecutive frames whose every measured border was gated out
         self.last_stamp: float | None = None  # of the last frame predicted to (set by the detector)
+        self.edge_sigma: dict[str, float] = {}  # robust scatter of each border's last accepted fit (m)
 
     @property
     def active(self) -> bool:
@@ -140,6 +141,7 @@ class RowTrack:
 
     def reset(self) -> None:
         self.s, self.coast_s, self.rejected_frames = None, 0.0, 0
+        self.edge_sigma = {}
 
     def lines(self) -> tuple[Line, Line]:
         assert self.s is not None
@@ -179,6 +181,7 @@ class RowTrack:
         """A new track from this frame's fits and the priors (near-parallel borders, width)."""
         n = self.noise
         meas = {side: self._measurement(f) for side, f in fits.items()}
+        self.edge_sigma = {side: f.sigma for side, f in fits.items()}
         self.s = np.array([float(np.mean([z[0] for z, _ in meas.values()])), 0.0, 0.0, self.width_init, 0.0])
         self.P = np.diag([math.radians(60.0) ** 2, n.delta_sigma**2, 4.0, n.width_sigma**2, 0.02**2])
         if LEFT in meas and RIGHT in meas:
@@ -209,6 +212,7 @@ class RowTrack:
             accepted[side] = d2[side] <= self.gate
             if accepted[side]:
                 keep[side] = (z, r)
+                self.edge_sigma[side] = fit.sigma
         if keep:
             self._correct(keep)
             self.coast_s, self.rejected_frames = 0.0, 0
