@@ -306,8 +306,7 @@ class Replayer:
                 warn(key, message)
             if m.ok:
                 yield m.topic, m.log_time, m.value
-        if self.start is None and self.end is None:
-            self.bag.check_counts(seen)
+        self.bag.check_counts(seen, self.start, self.end)
 
     def frames(self) -> Iterator[ReplayFrame]:
         from rowbag.perceive.depth import depth_to_points

@@ -283,7 +283,7 @@ class ChunkPrefetcher:
                 warn(key, message)
             return result.messages
 
-        yield from merge_chunks(self.spec.plan.chunks, load)
+        yield from merge_chunks(self.spec.plan.chunks, load, topic_of=lambda m: m.topic)
 
     def _read(self, chunk_offset: int) -> ChunkResult:
         chunks, k = self.spec.plan.chunks, self._consumed

@@ -218,4 +218,4 @@ def test_corrupt_chunk_in_indexed_mcap_stops_with_a_warning(tmp_path, rover):
         got = list(bag.messages())
         assert 0 < len(got) < len(rover)
         assert bag.warnings  # either the damage is detected (CRC) or the missing messages are counted
-        assert set(bag.warnings.counts) <= {"corrupt"} | {f"missing:{t}" for t in bag.topics}
+        assert all(k.split(":")[0] in ("corrupt", "missing", "index", "data", "summary") for k in bag.warnings.counts)

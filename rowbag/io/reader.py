@@ -27,7 +27,9 @@ ahead (rowbag.replay_prefetch) and yield exactly what ``messages()`` yields.
 from __future__ import annotations
 
 import heapq
+import math
 import os
+import sqlite3
 import struct
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
@@ -36,26 +38,45 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-import lz4.frame
 import yaml
-import zstandard
 
-try:  # ISA-L's CRC-32: the same checksum as zlib's, ~10x faster (1.4 -> 0.1 ms per 4 MB chunk)
-    from isal.isal_zlib import crc32
-except ImportError:  # pragma: no cover - isal is a dependency; zlib is the fallback
-    from zlib import crc32
+import numpy as np
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, ChunkIndex, Message, Schema
 from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag2 import Reader as Reader2
 
 from rowbag.errors import InputError
+from rowbag.io.mcap_records import (
+    KNOWN_OPCODES,
+    MAGIC,
+    MESSAGE,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_DATA_END,
+    OP_FOOTER,
+    OP_MESSAGE,
+    OP_SCHEMA,
+    RECORD,
+    CHUNK,
+    ChunkRecords,
+    DamagedChunkError,
+    DataChunk,
+    DataSection,
+    chunk_bytes,
+    parse_channel,
+    parse_schema,
+    read_chunk_records,
+    read_footer,
+    scan_data_section,
+    split_chunk,
+    summary_crc_ok,
+)
 from rowbag.io.typestore import BagTypes, ros1_store, ros2_store
 from rowbag.io.warn import WarningCounter
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+MCAP_MAGIC = MAGIC
 ROSBAG1_MAGIC = b"#ROSBAG V2.0"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 FORMATS = ("mcap-ros2", "mcap-ros1", "rosbag2-db3", "rosbag2-mcap", "rosbag1")
@@ -168,6 +189,9 @@ class Bag(ABC):
         for name, v in (("start", start), ("end", end)):
             if v is not None and v < 0:
                 raise InputError(f"--{name} must be >= 0 s from the bag start, got {v:g}")
+        for name, v in (("start", start), ("end", end)):
+            if v is not None and not math.isfinite(v):
+                raise InputError(f"--{name} must be a finite number of seconds, got {v:g}")
         s = None if start is None else self._start_ns + int(round(start * 1e9))
         e = None if end is None else self._start_ns + int(round(end * 1e9))
         return s, e
@@ -191,7 +215,7 @@ class Bag(ABC):
         chosen = self._select(topics)
         s, e = self._time_range(start, end)
         seen = dict.fromkeys(chosen, 0)
-        for topic, log_ns, data in self._raw(chosen, s, e):
+        for topic, log_ns, data in self._ordered(self._raw(chosen, s, e)):
             seen[topic] += 1
             info = self.topics[topic]
             if not decode:
@@ -200,8 +224,41 @@ class Bag(ABC):
             msg = self.decode_or_warn(topic, data, self.warnings.warn)
             if msg is not None:
                 yield BagMessage(topic, info.msgtype, log_ns / 1e9, msg)
-        if start is None and end is None:
-            self.check_counts(seen)
+        self.check_counts(seen, start, end)
+
+    def _ordered(self, raw: Iterator[tuple[str, int, Any]]) -> Iterator[tuple[str, int, Any]]:
+        """The tie-break of every format: messages with equal log times come in topic-name order,
+        each topic's in recorded order; a message repeated with the same topic, log time and
+        bytes (a duplicated record or chunk) is read once; log times running backwards (damaged
+        chunk headers) are a counted warning."""
+        group: list[tuple[str, int, Any]] = []
+        last = None
+        for item in raw:
+            t = item[1]
+            if group and t != group[0][1]:
+                yield from self._tie_group(group)
+                group = []
+            if last is not None and t < last:
+                self.warnings.warn("order", f"{self.path}: messages out of log-time order ({t / 1e9:.6f} s after "
+                                   f"{last / 1e9:.6f} s); read in the order stored")
+            last = t if last is None else max(last, t)
+            group.append(item)
+        yield from self._tie_group(group)
+
+    def _tie_group(self, group: list[tuple[str, int, Any]]) -> list[tuple[str, int, Any]]:
+        if len(group) < 2:
+            return group
+        group.sort(key=lambda m: m[0])  # stable: recorded order within a topic
+        out, seen = [], set()
+        for topic, t, data in group:
+            key = (topic, bytes(data))
+            if key in seen:
+                self.warnings.warn("duplicate:message", f"{self.path}: a message of {topic} is recorded twice "
+                                   f"(log time {t / 1e9:.6f} s); read once")
+                continue
+            seen.add(key)
+            out.append((topic, t, data))
+        return out
 
     def decode_or_warn(self, topic: str, data: bytes | memoryview, warn: Callable[[str, str], None]) -> Any:
         """The decoded message, or None after a counted ``warn(key, message)`` (unknown type,
@@ -217,12 +274,28 @@ class Bag(ABC):
                  f"({type(exc).__name__}: {exc}); skipping undecodable messages")
             return None
 
-    def check_counts(self, seen: dict[str, int]) -> None:
-        """Warn about topics that yielded fewer messages than the index lists (damaged storage)."""
+    def check_counts(self, seen: dict[str, int], start: float | None = None, end: float | None = None) -> None:
+        """Warn about topics that yielded fewer messages than the index lists (damaged storage);
+        in a time window [start, end) against the index's count within it."""
+        s, e = self._time_range(start, end)
         for topic, n in seen.items():
-            if n < self.topics[topic].count:
-                self.warnings.warn(f"missing:{topic}", f"{topic}: only {n} of the {self.topics[topic].count} indexed "
-                                   "messages could be read (damaged data)")
+            want = self.topics[topic].count if s is None and e is None else self.expected_count(topic, s, e)
+            if n < want:
+                where = "" if s is None and e is None else " in the time window"
+                self.warnings.warn(f"missing:{topic}", f"{topic}: only {n} of the {want} indexed messages{where} "
+                                   "could be read (damaged data)")
+
+    def expected_count(self, topic: str, start_ns: int | None, end_ns: int | None) -> int:
+        """Messages of ``topic`` the index lists in [start_ns, end_ns) (the whole count where
+        the format keeps no per-message index)."""
+        return self.topics[topic].count
+
+    @property
+    def integrity(self) -> dict[str, Any]:
+        """What in this bag is checksummed: {"checksums": "all" | "partial" | "none", "checked",
+        "units", "note"} (``rowbag info``, summary.json)."""
+        return {"checksums": "none", "checked": 0, "units": 0,
+                "note": f"{self.format} bags carry no checksums: damage inside messages cannot be detected"}
 
     def _guarded(self, records: Iterator[tuple[str, int, bytes]]) -> Iterator[tuple[str, int, bytes]]:
         """Pass records through; a storage error (corrupt chunk / row) ends the stream with a warning."""
@@ -259,99 +332,52 @@ class ChunkPlan:
     chunks: tuple[ChunkIndex, ...]  # sorted by (message start time, file offset): the reading order
 
 
-_RECORD = struct.Struct("<BQ")  # opcode, content length
-_CHUNK = struct.Struct("<QQQII")  # start time, end time, uncompressed size, uncompressed CRC, compression length
-_MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_OP_CHUNK, _OP_MESSAGE = 0x06, 0x05
-
-
-class DamagedChunkError(ValueError):
-    """A chunk record that is truncated, fails its CRC or does not decompress."""
-
-
-def read_chunk_records(f: Any, index: ChunkIndex) -> memoryview:
-    """The decompressed, CRC-checked record area of one chunk: one read and one decompression
-    (into a fresh buffer: message views into it stay valid), no per-record copies."""
-    f.seek(index.chunk_start_offset)
-    raw = memoryview(f.read(index.chunk_length))
-    if len(raw) < _RECORD.size + _CHUNK.size:
-        raise DamagedChunkError("chunk record truncated")
-    opcode, _length = _RECORD.unpack_from(raw, 0)
-    if opcode != _OP_CHUNK:
-        raise DamagedChunkError(f"no chunk record at byte {index.chunk_start_offset} (opcode {opcode:#x})")
-    _t0, _t1, size, crc, n = _CHUNK.unpack_from(raw, _RECORD.size)
-    pos = _RECORD.size + _CHUNK.size
-    compression = bytes(raw[pos:pos + n]).decode("utf-8", "replace")
-    (n_data,) = struct.unpack_from("<Q", raw, pos + n)
-    pos += n + 8
-    data = raw[pos:pos + n_data]
-    if len(data) != n_data:
-        raise DamagedChunkError("chunk data truncated")
-    if compression == "zstd":
-        out: Any = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    elif compression == "lz4":
-        out = lz4.frame.decompress(data)
-    elif compression == "":
-        out = data
-    else:
-        raise DamagedChunkError(f"unsupported chunk compression {compression!r}")
-    if len(out) != size:
-        raise DamagedChunkError(f"chunk decompressed to {len(out)} bytes, its header says {size}")
-    if crc != 0 and (actual := crc32(out)) != crc:  # zstd / lz4 frames as written carry no checksum of their own
-        raise DamagedChunkError(f"crc validation failed in Chunk, expected: {crc}, calculated: {actual}")
-    return memoryview(out)
-
-
 def chunk_message_records(records: memoryview) -> list[tuple[int, int, memoryview]]:
     """(channel id, log time ns, message bytes as a view) of the Message records, in file order."""
-    out, pos, end = [], 0, len(records)
-    while pos < end:
-        if pos + _RECORD.size > end:
-            raise DamagedChunkError("record header overruns the chunk")
-        opcode, length = _RECORD.unpack_from(records, pos)
-        pos += _RECORD.size
-        if pos + length > end:
-            raise DamagedChunkError("record overruns the chunk")
-        if opcode == _OP_MESSAGE:
-            if length < _MESSAGE.size:
-                raise DamagedChunkError("message record too short")
-            channel, _seq, log_time, _pub = _MESSAGE.unpack_from(records, pos)
-            out.append((channel, log_time, records[pos + _MESSAGE.size:pos + length]))
-        pos += length
-    return out
+    return [(cid, t, data) for cid, _seq, t, data in split_chunk(records).messages]
 
 
-def merge_chunks(chunks: Iterable[ChunkIndex], load: Callable[[ChunkIndex], list[tuple[int, Any]]]) -> Iterator[Any]:
-    """Items of all chunks in log-time order (ties: file order), by a heap merge that holds at
-    most the chunks overlapping in time. ``load(chunk)`` gives the chunk's (log time, item) in
+def merge_chunks(chunks: Iterable[ChunkIndex], load: Callable[[ChunkIndex], list[tuple[int, Any]]],
+                 topic_of: Callable[[Any], str] = lambda item: item[0]) -> Iterator[Any]:
+    """Items of all chunks in log-time order, by a heap merge that holds at most the chunks
+    overlapping in time. Equal log times: topic name order, then file order (the tie-break of
+    ``Bag.messages`` for every format). ``load(chunk)`` gives the chunk's (log time, item) in
     file order; it is called in the order of ``ChunkPlan.chunks`` (so it may be prefetched)."""
-    heap: list[tuple[int, int, int, Any]] = [(ci.message_start_time, ci.chunk_start_offset, -1, ci) for ci in chunks]
+    heap: list[tuple[int, str, int, int, Any]] = [(ci.message_start_time, "", ci.chunk_start_offset, -1, ci) for ci in chunks]
     heapq.heapify(heap)
     while heap:
-        _t, offset, i, item = heapq.heappop(heap)
+        _t, _topic, offset, i, item = heapq.heappop(heap)
         if i >= 0:
             yield item
             continue
         for j, (log_time, value) in enumerate(load(item)):
-            heapq.heappush(heap, (log_time, offset, j, value))
+            heapq.heappush(heap, (log_time, topic_of(value), offset, j, value))
+
+
+def _channel_text(ch: Any, schemas: dict[int, Any]) -> str:
+    s = schemas.get(ch.schema_id)
+    return f"{ch.topic} ({s.name if s is not None else 'no schema'}, {ch.message_encoding})"
 
 
 class McapBag(Bag):
-    """An MCAP file; indexed reading through the summary, linear scan when it is missing."""
+    """An MCAP file. What the file says of itself (summary: channels, schemas, statistics, chunk
+    indexes) is checked against its data section (chunk and message index records, the schema
+    and channel records written with the messages); every disagreement is a counted warning and
+    the data wins. Chunks are read in log-time order through a chunk list built from the data
+    section (so truncated and summary-less files are read like indexed ones); a file whose data
+    section holds messages outside chunks is read by a linear scan."""
 
     def __init__(self, path: Path) -> None:
         super().__init__(path, "mcap-ros2")
         self._file = open(path, "rb")  # noqa: SIM115 - closed in close()
+        self._linear = False
+        self._data_chunks: dict[int, DataChunk] = {}
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._channels: dict[int, Any] = {}
+        self._schemas: dict[int, Any] = {}
+        self._summary_crc: bool | None = None
         try:
-            self._reader = SeekingReader(self._file, record_size_limit=max(path.stat().st_size, 1024))  # summary only
-            summary = self._summary()
-            # Without chunk indexes the mcap library would sort the whole file in memory: scan instead.
-            self._linear = summary is None or summary.statistics is None or not summary.chunk_indexes
-            self._chunk_indexes: list[ChunkIndex] = [] if self._linear else list(summary.chunk_indexes)
-            if summary is None or summary.statistics is None:
-                self._scan_index()
-            else:
-                self._index_from_summary(summary)
+            self._open()
         except InputError:
             self.close()
             raise
@@ -363,20 +389,213 @@ class McapBag(Bag):
             raise InputError(f"{path} is truncated (no summary/footer) and holds no recoverable message")
         if self.truncated:
             self.warnings.warn("truncated", f"{path} is truncated (no summary/footer): read {self.message_count} "
-                               "recoverable messages by a linear scan")
+                               "recoverable messages from its intact chunks")
         self._check_not_empty()
 
-    def _summary(self) -> Any:
-        try:
-            return self._reader.get_summary()
-        except Exception:  # noqa: BLE001 - footer missing or corrupt: truncated file
+    # ----------------------------------------------------------------------------- opening
+    def _open(self) -> None:
+        f, size = self._file, self.path.stat().st_size
+        footer = read_footer(f, size)
+        summary = None
+        if footer is None:
             self.truncated = True
+        else:
+            self._summary_crc = summary_crc_ok(f, footer)
+            if self._summary_crc is False:
+                self.warnings.warn("summary:crc", f"{self.path}: the summary section fails its CRC; channels, counts "
+                                   "and chunks are taken from the data records")
+            else:
+                summary = self._summary(size)
+        data_end = footer.summary_start or footer.offset if footer is not None else size
+        resume = [ci.chunk_start_offset for ci in summary.chunk_indexes] if summary is not None else []
+        data = scan_data_section(f, data_end, resume)
+        if footer is not None and data.stopped_at is not None:
+            what = "damaged records skipped" if data.complete else "the data section ends early"
+            self.warnings.warn("data:damaged", f"{self.path}: {what} ({data.reason}, byte {data.stopped_at})")
+        if data.loose_messages:
+            self._linear = True
+            self._scan_index()
+            if summary is not None:
+                self._compare_summary(summary)
+            return
+        self._index_from_data(data, summary, data_end)
+        if summary is not None:
+            self._compare_summary(summary)
+
+    def _summary(self, size: int) -> Any:
+        try:
+            self._file.seek(0)
+            reader = SeekingReader(self._file, record_size_limit=max(size, 1024))
+            return reader.get_summary()
+        except Exception as exc:  # noqa: BLE001 - a summary that does not parse is no summary
+            self.warnings.warn("summary:unreadable", f"{self.path}: the summary section does not parse "
+                               f"({type(exc).__name__}); channels, counts and chunks are taken from the data records")
             return None
+
+    def _index_from_data(self, data: DataSection, summary: Any, data_end: int) -> None:
+        """The chunk list, channels, schemas, counts and time range, from the data section.
+
+        The message indexes (beside each chunk, no checksum) are used as they are only when they
+        agree with the summary (chunk list, per-chunk times and channels, statistics); otherwise,
+        and without a summary, every chunk is decompressed (CRC-checked) here and its messages
+        are counted: the data decides."""
+        if not data.complete and data.chunks:  # the walk stopped after it: its message indexes may be cut short
+            data.chunks[-1].indexed = False
+        chunks = {c.offset: c for c in data.chunks}
+        consistent = summary is not None and summary.statistics is not None
+        if summary is not None and summary.chunk_indexes:
+            consistent &= self._check_chunk_index(summary.chunk_indexes, chunks, data_end)
+        elif summary is not None and data.chunks:
+            consistent = False
+            self.warnings.warn("index:chunks", f"{self.path}: the summary lists no chunk index; "
+                               f"{len(data.chunks)} chunks found in the data section")
+        consistent &= self._drop_duplicate_chunks(chunks)
+        consistent &= all(c.indexed for c in chunks.values())
+        if consistent:
+            st = summary.statistics
+            counts, t0, t1 = _index_counts(chunks)
+            consistent = (counts == {k: v for k, v in st.channel_message_counts.items() if v}
+                          and (t0, t1) == (st.message_start_time, st.message_end_time))
+        self._schemas, self._channels = dict(data.schemas), dict(data.channels)
+        for c in sorted(chunks.values(), key=lambda c: c.offset):
+            if not consistent or not c.indexed:  # the messages themselves: membership, counts, times
+                if not self._learn_chunk(c):
+                    del chunks[c.offset]
+            elif set(c.times) - set(self._channels) and not self._learn_chunk(c, records_only=True):
+                del chunks[c.offset]  # decompressed only for the schema / channel records written with the data
+        known_from_data = set(self._channels)
+        if summary is not None:
+            for cid, ch in summary.channels.items():
+                self._channels.setdefault(cid, ch)
+            for sid, s in summary.schemas.items():
+                self._schemas.setdefault(sid, s)
+        self._data_chunks = chunks
+        self._chunk_indexes = [c.index() for c in sorted(chunks.values(), key=lambda c: c.offset)]
+        counts, t0, t1 = _index_counts(chunks)
+        orphans = sorted(cid for cid in counts if cid not in self._channels)
+        if orphans:
+            self.warnings.warn("data:channel", f"{self.path}: {sum(counts[c] for c in orphans)} messages of channel(s) "
+                               f"{', '.join(map(str, orphans))} have no channel record; skipped")
+        self._start_ns, self._end_ns = t0 or 0, t1 or 0
+        self._counts = counts
+        self._known_from_data = known_from_data
+        self._finish_index(self._channels, self._schemas, counts)
+
+    def _check_chunk_index(self, indexes: list[ChunkIndex], chunks: dict[int, DataChunk], data_end: int) -> bool:
+        """Warn about chunk index entries that disagree with the data section; True when all agree."""
+        offsets = [ci.chunk_start_offset for ci in indexes]
+        ok = len(set(offsets)) == len(offsets) and set(offsets) == set(chunks)
+        for ci in indexes:
+            c = chunks.get(ci.chunk_start_offset)
+            if c is not None and ((ci.message_start_time, ci.message_end_time, ci.chunk_length) != (c.start_time, c.end_time, c.length)
+                                  or set(ci.message_index_offsets) != set(c.times)):
+                ok = False
+                self.warnings.warn("index:entry", f"{self.path}: the chunk index entry for byte {c.offset} disagrees "
+                                   "with the chunk's own header and message indexes; the chunk's messages are counted")
+        if len(set(offsets)) < len(offsets):
+            self.warnings.warn("index:duplicate", f"{self.path}: the chunk index lists {len(offsets) - len(set(offsets))} "
+                               "chunk(s) twice; each is read once")
+        for ci in indexes:
+            if ci.chunk_start_offset in chunks:
+                continue
+            probe = probe_chunk(self._file, ci.chunk_start_offset, self.path.stat().st_size)
+            if probe is None:
+                self.warnings.warn("index:chunk", f"{self.path}: the chunk index points at byte {ci.chunk_start_offset}, "
+                                   "where there is no chunk; ignored")
+            else:
+                self.warnings.warn("index:extra", f"{self.path}: a chunk at byte {ci.chunk_start_offset} is in the chunk "
+                                   "index but outside the data section's records; read and checked")
+                chunks[probe.offset] = probe
+        missing = sorted(set(chunks) - set(offsets))
+        if missing:
+            self.warnings.warn("index:missing", f"{self.path}: {len(missing)} chunk(s) of the data section (first at byte "
+                               f"{missing[0]}) are missing from the chunk index; read anyway")
+        return ok
+
+    def _drop_duplicate_chunks(self, chunks: dict[int, DataChunk]) -> bool:
+        """A chunk whose record is byte for byte another's (a copy appended or written twice) is
+        read once; True when there is none."""
+        n = len(chunks)
+        groups: dict[tuple, list[DataChunk]] = {}
+        for c in sorted(chunks.values(), key=lambda c: c.offset):
+            groups.setdefault((c.start_time, c.end_time, c.uncompressed_size, c.crc, c.compressed_size, c.length), []).append(c)
+        for group in groups.values():
+            kept: list[tuple[DataChunk, bytes]] = []
+            for c in group if len(group) > 1 else ():
+                raw = chunk_bytes(self._file, c.offset, c.length)[RECORD.size:]
+                twin = next((k for k, kraw in kept if kraw == raw), None)
+                if twin is None:
+                    kept.append((c, raw))
+                    continue
+                self.warnings.warn("duplicate:chunk", f"{self.path}: the chunk at byte {c.offset} is a copy of the "
+                                   f"chunk at byte {twin.offset}; read once")
+                del chunks[c.offset]
+        return len(chunks) == n
+
+    def _learn_chunk(self, c: DataChunk, records_only: bool = False) -> bool:
+        """Decompress one chunk at opening: its membership and log times (chunks without message
+        indexes), or only its schema / channel records. False after a counted warning when damaged."""
+        try:
+            recs = split_chunk(read_chunk_records(self._file, c.index()))
+        except Exception as exc:  # noqa: BLE001 - CRC mismatch, decompression or parse failure
+            self._warn_damaged(c.offset, exc, self.warnings.warn)
+            return False
+        for sid, s in recs.schemas.items():
+            self._schemas.setdefault(sid, s)
+        for cid, ch in recs.channels.items():
+            self._channels.setdefault(cid, ch)
+        if not records_only:
+            times: dict[int, list[int]] = {}
+            for cid, _seq, t, _data in recs.messages:
+                times.setdefault(cid, []).append(t)
+            actual = {cid: np.asarray(v, np.uint64) for cid, v in times.items()}
+            if c.indexed and ({k: len(v) for k, v in c.times.items() if len(v)} != {k: len(v) for k, v in actual.items()}
+                              or any(not np.array_equal(np.sort(c.times[k]), np.sort(v)) for k, v in actual.items() if k in c.times)):
+                self.warnings.warn("index:messages", f"{self.path}: the message index of the chunk at byte {c.offset} "
+                                   "disagrees with its messages; the messages are used")
+            c.times, c.indexed, c.learned = actual, True, True
+        return True
+
+    def _compare_summary(self, summary: Any) -> None:
+        """Warn about every way the summary disagrees with the data (the data is used)."""
+        data_ch, data_sc = self._channels, self._schemas
+        for cid in sorted(set(data_ch) | set(summary.channels)):
+            ours, theirs = data_ch.get(cid), summary.channels.get(cid)
+            if theirs is None:
+                self.warnings.warn("summary:channels", f"{self.path}: the summary lacks channel {cid} "
+                                   f"({_channel_text(ours, data_sc)}); using the data's channel record")
+            elif ours is not None and cid in getattr(self, "_known_from_data", set(data_ch)) and \
+                    (ours.topic, ours.schema_id, ours.message_encoding) != (theirs.topic, theirs.schema_id, theirs.message_encoding):
+                self.warnings.warn("summary:channels", f"{self.path}: channel {cid} is {_channel_text(ours, data_sc)} in "
+                                   f"the data but {_channel_text(theirs, summary.schemas)} in the summary; using the data")
+        for sid in sorted(set(summary.schemas) & set(data_sc)):
+            a, b = data_sc[sid], summary.schemas[sid]
+            if (a.name, a.encoding, bytes(a.data)) != (b.name, b.encoding, bytes(b.data)):
+                self.warnings.warn("summary:schemas", f"{self.path}: schema {sid} is {a.name} in the data but "
+                                   f"{b.name} (or a different definition) in the summary; using the data")
+        st = summary.statistics
+        if st is None:
+            return
+        counts = getattr(self, "_counts", None)
+        if counts is not None and not self._linear:
+            diff = sorted(cid for cid in set(counts) | set(st.channel_message_counts)
+                          if counts.get(cid, 0) != st.channel_message_counts.get(cid, 0))
+            if diff or st.message_count != sum(counts.values()):
+                cid = diff[0] if diff else None
+                detail = (f"channel {cid}: {st.channel_message_counts.get(cid, 0)} in the statistics, {counts.get(cid, 0)} "
+                          "in the data" if cid is not None else
+                          f"{st.message_count} messages in the statistics, {sum(counts.values())} in the data")
+                self.warnings.warn("summary:statistics", f"{self.path}: the summary statistics disagree with the data "
+                                   f"({detail}); using the data")
+        if self.message_count and (st.message_start_time, st.message_end_time) != (self._start_ns, self._end_ns):
+            self.warnings.warn("summary:time", f"{self.path}: the summary statistics say the messages span "
+                               f"{st.message_start_time / 1e9:.3f}-{st.message_end_time / 1e9:.3f} s, the data "
+                               f"{self._start_ns / 1e9:.3f}-{self._end_ns / 1e9:.3f} s; using the data")
 
     def _add_channel(self, channel: Any, schema: Any) -> tuple[str, bool]:
         name = ros2_msgtype(schema.name) if schema is not None else "unknown"
         enc = schema.encoding if schema is not None else ""
-        text = schema.data.decode("utf-8", "replace") if schema is not None else ""
+        text = bytes(schema.data).decode("utf-8", "replace") if schema is not None else ""
         known = schema is not None and self._register(channel.topic, name, channel.message_encoding, enc, text)
         return name, known
 
@@ -392,55 +611,65 @@ class McapBag(Bag):
         self.format = "mcap-ros1" if encodings and encodings <= {"ros1"} else "mcap-ros2"
         self._set_topics(by_topic)
 
-    def _index_from_summary(self, summary: Any) -> None:
-        st = summary.statistics
-        self._start_ns, self._end_ns = st.message_start_time, st.message_end_time
-        self._channels = dict(summary.channels)
-        self._finish_index(summary.channels, summary.schemas, dict(st.channel_message_counts))
-
+    # ------------------------------------------------------------------------ linear reading
     def _scan_index(self) -> None:
         """One linear pass collecting channels, counts and the time range (bounded memory)."""
         channels: dict[int, Any] = {}
         schemas: dict[int, Any] = {}
         counts: dict[int, int] = {}
         t0, t1 = None, None
-        for rec in self._linear_records():
+        self._linear_chunks = (0, 0)  # chunks, chunks with a CRC
+        for rec in self._linear_records(self.warnings.warn, count_chunks=True):
             if isinstance(rec, Message):
                 counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
                 t0 = rec.log_time if t0 is None else min(t0, rec.log_time)
                 t1 = rec.log_time if t1 is None else max(t1, rec.log_time)
             elif isinstance(rec, Channel):
-                channels[rec.id] = rec
+                channels.setdefault(rec.id, rec)
             elif isinstance(rec, Schema):
-                schemas[rec.id] = rec
+                schemas.setdefault(rec.id, rec)
         self._start_ns, self._end_ns = t0 or 0, t1 or 0
-        self._channels = channels
+        self._channels, self._schemas, self._counts = channels, schemas, counts
         self._finish_index(channels, schemas, counts)
 
-    def _linear_records(self) -> Iterator[Any]:
-        """Intact records in file order; chunk contents sorted by log time; stops at damage."""
-        self._file.seek(0)
-        reader = StreamReader(self._file, emit_chunks=True, record_size_limit=max(self.path.stat().st_size, 1024))
-        it = reader.records
-        while True:
+    def _linear_records(self, warn: Callable[[str, str], None], count_chunks: bool = False) -> Iterator[Any]:
+        """Intact records in file order (chunks CRC-checked, their messages sorted by log time);
+        a damaged chunk is skipped with a counted warning, the walk stops at a damaged record."""
+        f, size = self._file, self.path.stat().st_size
+        pos = len(MAGIC)
+        while pos + RECORD.size <= size:
+            f.seek(pos)
+            op, length = RECORD.unpack(f.read(RECORD.size))
+            body = pos + RECORD.size
+            if op not in KNOWN_OPCODES or body + length > size or op in (OP_DATA_END, OP_FOOTER):
+                return
+            f.seek(body)
+            raw = memoryview(f.read(length))
             try:
-                rec = next(it)
-            except StopIteration:
-                return
-            except Exception:  # noqa: BLE001 - truncated or corrupt tail: stop here
-                self.truncated = True
-                return
-            if isinstance(rec, Chunk):
-                try:
-                    inner = breakup_chunk(rec)
-                except Exception:  # noqa: BLE001 - a damaged chunk is skipped
-                    self.truncated = True
-                    continue
-                msgs = sorted((r for r in inner if isinstance(r, Message)), key=lambda m: m.log_time)
-                yield from (r for r in inner if not isinstance(r, Message))
-                yield from msgs
-            else:
-                yield rec
+                if op == OP_MESSAGE:
+                    cid, seq, t, pub = MESSAGE.unpack_from(raw, 0)
+                    yield Message(channel_id=cid, sequence=seq, log_time=t, publish_time=pub, data=raw[MESSAGE.size:])
+                elif op == OP_SCHEMA:
+                    yield parse_schema(raw)
+                elif op == OP_CHANNEL:
+                    yield parse_channel(raw)
+                elif op == OP_CHUNK:
+                    if count_chunks:
+                        n, k = self._linear_chunks
+                        crc = CHUNK.unpack_from(raw, 0)[3] if len(raw) >= CHUNK.size else 0
+                        self._linear_chunks = (n + 1, k + (crc != 0))
+                    try:
+                        recs = split_chunk(read_chunk_records(f, _At(pos, RECORD.size + length)))
+                    except Exception as exc:  # noqa: BLE001 - a damaged chunk is skipped
+                        self._warn_damaged(pos, exc, warn)
+                    else:
+                        yield from recs.schemas.values()
+                        yield from recs.channels.values()
+                        for cid, seq, t, data in sorted(recs.messages, key=lambda m: m[2]):
+                            yield Message(channel_id=cid, sequence=seq, log_time=t, publish_time=t, data=data)
+            except (struct.error, ValueError, UnicodeDecodeError):
+                warn("data:damaged", f"{self.path}: a damaged record at byte {pos}; skipped")
+            pos = body + length
 
     def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes | memoryview]]:
         if not self._linear:
@@ -448,16 +677,17 @@ class McapBag(Bag):
             yield from merge_chunks(plan.chunks, lambda ci: self.chunk_messages(ci, plan, self.warnings.warn))
             return
         wanted = set(topics)
-        for rec in self._linear_records():
+        for rec in self._linear_records(lambda key, message: None):  # warned when the index was built
             if not isinstance(rec, Message) or rec.channel_id not in self._channels:
                 continue
             topic = self._channels[rec.channel_id].topic
             if topic in wanted and (start_ns is None or rec.log_time >= start_ns) and (end_ns is None or rec.log_time < end_ns):
                 yield topic, rec.log_time, rec.data
 
+    # ----------------------------------------------------------------------- chunked reading
     @property
     def indexed(self) -> bool:
-        """Chunk indexes are available (False: truncated / unindexed file, read by a linear scan)."""
+        """Read chunk by chunk through the chunk list (False: messages outside chunks, linear scan)."""
         return not self._linear
 
     def chunk_plan(self, topics: Iterable[str] | None = None, start: float | None = None,
@@ -473,27 +703,128 @@ class McapBag(Bag):
         chunks = sorted(
             (ci for ci in self._chunk_indexes
              if not ((start_ns is not None and ci.message_end_time < start_ns) or (end_ns is not None and ci.message_start_time >= end_ns))
-             and not (ci.message_index_offsets and ids.isdisjoint(ci.message_index_offsets))),
+             and not ids.isdisjoint(ci.message_index_offsets)),
             key=lambda ci: (ci.message_start_time, ci.chunk_start_offset))
         return ChunkPlan(ids, start_ns, end_ns, tuple(chunks))
+
+    def expected_count(self, topic: str, start_ns: int | None, end_ns: int | None) -> int:
+        """Messages of ``topic`` in [start_ns, end_ns) by the message indexes of the data section."""
+        ids = [cid for cid, ch in self._channels.items() if ch.topic == topic]
+        n = 0
+        for c in self._data_chunks.values():
+            for cid in ids:
+                t = c.times.get(cid)
+                if t is not None:
+                    n += int(np.count_nonzero((t >= (start_ns or 0)) & (t < (end_ns if end_ns is not None else 2**64 - 1))))
+        return n
 
     def chunk_messages(self, index: ChunkIndex, plan: ChunkPlan,
                        warn: Callable[[str, str], None]) -> list[tuple[int, tuple[str, int, memoryview]]]:
         """(log time, (topic, log time, bytes)) of the planned messages of one chunk, in file
-        order; [] after a counted ``warn`` when the chunk is damaged. The bytes are views into
+        order; [] after a counted ``warn`` when the chunk is damaged. The chunk's messages are
+        checked against its message index and header (counted warnings), a message repeated in
+        it (same channel, sequence, log time and bytes) is read once. The bytes are views into
         the chunk's decompressed records (no copy per message)."""
         ids, s, e = plan.ids, plan.start_ns, plan.end_ns
         try:
-            records = chunk_message_records(read_chunk_records(self._file, index))
-            return [(t, (self._channels[cid].topic, t, data)) for cid, t, data in records
-                    if cid in ids and (s is None or t >= s) and (e is None or t < e)]
+            recs = split_chunk(read_chunk_records(self._file, index))
         except Exception as exc:  # noqa: BLE001 - CRC mismatch, decompression or parse failure
-            warn("corrupt", f"{self.path}: skipped a damaged chunk at byte {index.chunk_start_offset} "
-                 f"({type(exc).__name__}: {exc})".splitlines()[0])
+            self._warn_damaged(index.chunk_start_offset, exc, warn)
             return []
+        self._verify_chunk(index, recs, warn)
+        out, seen = [], set()
+        for cid, seq, t, data in recs.messages:
+            if cid not in ids or (s is not None and t < s) or (e is not None and t >= e):
+                continue
+            key = (cid, seq, t, bytes(data))
+            if key in seen:
+                warn("duplicate:message", f"{self.path}: a message of {self._channels[cid].topic} is recorded twice "
+                     f"(sequence {seq}, log time {t / 1e9:.6f} s); read once")
+                continue
+            seen.add(key)
+            out.append((t, (self._channels[cid].topic, t, data)))
+        return out
+
+    def _verify_chunk(self, index: ChunkIndex, recs: ChunkRecords, warn: Callable[[str, str], None]) -> None:
+        c = self._data_chunks.get(index.chunk_start_offset)
+        counts: dict[int, int] = {}
+        for cid, _seq, _t, _data in recs.messages:
+            counts[cid] = counts.get(cid, 0) + 1
+        if c is not None and not c.learned and c.indexed and counts != {cid: len(t) for cid, t in c.times.items() if len(t)}:
+            warn("index:messages", f"{self.path}: the chunk at byte {c.offset} holds other messages than its message "
+                 "index lists; its messages are used")
+        times = [t for _cid, _seq, t, _data in recs.messages]
+        if times and (min(times) < index.message_start_time or max(times) > index.message_end_time):
+            warn("index:times", f"{self.path}: the chunk at byte {index.chunk_start_offset} holds messages outside the "
+                 "time range its header states; they may come out of log-time order")
+        for cid, ch in recs.channels.items():
+            ours = self._channels.get(cid)
+            if ours is not None and (ch.topic, ch.schema_id, ch.message_encoding) != (ours.topic, ours.schema_id, ours.message_encoding):
+                warn("data:channel", f"{self.path}: channel {cid} is redefined as {ch.topic} in the chunk at byte "
+                     f"{index.chunk_start_offset}; the first definition is used")
+
+    def _warn_damaged(self, offset: int, exc: BaseException, warn: Callable[[str, str], None]) -> None:
+        warn("corrupt", f"{self.path}: skipped a damaged chunk at byte {offset} ({type(exc).__name__}: {exc})".splitlines()[0])
+
+    @property
+    def integrity(self) -> dict[str, Any]:
+        if self._linear:
+            units, checked = self._linear_chunks
+            parts = ["messages outside chunks carry no checksum: damage in them cannot be detected"]
+            return {"checksums": "partial" if checked else "none", "checked": checked, "units": units, "note": "; ".join(parts)}
+        units = len(self._data_chunks)
+        checked = sum(1 for c in self._data_chunks.values() if c.crc != 0)
+        parts = []
+        if checked < units:
+            parts.append(f"{units - checked} of {units} chunks have no CRC (written without one): damage in them "
+                         "cannot be detected")
+        if self._summary_crc is None and not self.truncated:
+            parts.append("the summary section has no CRC")
+        if not parts:
+            parts.append(f"every chunk ({units}) is CRC-checked when read" + ("" if self.truncated else "; the summary CRC matches"))
+        level = "all" if checked == units and units else ("none" if checked == 0 else "partial")
+        return {"checksums": level, "checked": checked, "units": units, "note": "; ".join(parts)}
 
     def close(self) -> None:
         self._file.close()
+
+
+def _index_counts(chunks: dict[int, DataChunk]) -> tuple[dict[int, int], int | None, int | None]:
+    """Messages per channel and the first / last log time over ``chunks``' message times."""
+    counts: dict[int, int] = {}
+    t0, t1 = None, None
+    for c in chunks.values():
+        for cid, times in c.times.items():
+            if len(times):
+                counts[cid] = counts.get(cid, 0) + len(times)
+                t0 = int(times.min()) if t0 is None else min(t0, int(times.min()))
+                t1 = int(times.max()) if t1 is None else max(t1, int(times.max()))
+    return counts, t0, t1
+
+
+@dataclass(frozen=True)
+class _At:
+    """Where a chunk record is (what read_chunk_records needs of a ChunkIndex)."""
+
+    chunk_start_offset: int
+    chunk_length: int
+
+
+def probe_chunk(f: Any, offset: int, size: int) -> DataChunk | None:
+    """The chunk record at ``offset`` (header only, no message index), or None."""
+    if offset + RECORD.size + CHUNK.size + 8 > size:
+        return None
+    f.seek(offset)
+    head = f.read(RECORD.size + CHUNK.size)
+    op, length = RECORD.unpack_from(head, 0)
+    if op != OP_CHUNK or offset + RECORD.size + length > size or length < CHUNK.size + 8:
+        return None
+    t0, t1, usize, crc, n = CHUNK.unpack_from(head, RECORD.size)
+    tail = f.read(n + 8)
+    if len(tail) < n + 8:
+        return None
+    (csize,) = struct.unpack_from("<Q", tail, n)
+    return DataChunk(offset, RECORD.size + length, t0, t1, usize, crc, tail[:n].decode("utf-8", "replace"), csize)
 
 
 # ------------------------------------------------------------------------------ ROS 1 / ROS 2 bags
@@ -528,6 +859,22 @@ class RosbagsBag(Bag):
             self._start_ns = self._reader.start_time
             self._end_ns = max(self._reader.end_time - 1, self._start_ns)  # rosbags: end = last + 1 ns
         self._set_topics(by_topic)
+
+    def expected_count(self, topic: str, start_ns: int | None, end_ns: int | None) -> int:
+        lo, hi = start_ns if start_ns is not None else 0, end_ns if end_ns is not None else 2**63
+        if self.format == "rosbag1":
+            return sum(sum(1 for ix in self._reader.indexes.get(c.id, []) if lo <= ix.time < hi)
+                       for c in self._connections[topic])
+        n = 0
+        for part in sorted(self.path.iterdir()):
+            if part.suffix == ".db3":
+                with sqlite3.connect(f"file:{part}?mode=ro", uri=True) as db:
+                    n += db.execute("SELECT count(*) FROM messages JOIN topics ON messages.topic_id = topics.id "
+                                    "WHERE topics.name = ? AND timestamp >= ? AND timestamp < ?", (topic, lo, hi)).fetchone()[0]
+            elif part.suffix == ".mcap":
+                with McapBag(part) as sub:
+                    n += sub.expected_count(topic, start_ns, end_ns) if topic in sub.topics else 0
+        return n
 
     def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes]]:
         conns = [c for t in topics for c in self._connections[t]]
