@@ -10,10 +10,13 @@ Set ``ROWBAG_DEBUG=1`` for full tracebacks.
 
 from __future__ import annotations
 
+import _thread
 import importlib
 import logging
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -46,6 +49,46 @@ class _StderrHandler(logging.Handler):
         typer.echo(self.format(record), err=True)
 
 
+class Interrupts:
+    """Ctrl-C in every command: KeyboardInterrupt (→ one 'interrupted' line, exit 130), raised
+    again every ``RETRY_S`` until it gets through. casadi catches a KeyboardInterrupt raised
+    during a solve and carries on, so a single one was lost in a closed-loop run (simulate,
+    bench); replay and viz defer it to frame boundaries (rowbag.replay.FrameBoundaryInterrupts,
+    which takes over from this handler while it runs)."""
+
+    RETRY_S = 0.25
+
+    def __init__(self) -> None:
+        self._previous: Any = None
+        self._done = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> Interrupts:
+        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._retry, daemon=True)
+            self._thread.start()
+        raise KeyboardInterrupt
+
+    _handler.rowbag_default = True  # type: ignore[attr-defined] # FrameBoundaryInterrupts may replace it
+
+    def _retry(self) -> None:
+        while not self._done.wait(self.RETRY_S):
+            _thread.interrupt_main()
+
+    def __exit__(self, *exc: object) -> None:
+        self._done.set()
+        if self._thread is not None:
+            self._thread.join()
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, lambda signum, frame: None)  # a retry still pending lands here
+            signal.signal(signal.SIGINT, self._previous)
+
+
 class RowbagGroup(TyperGroup):
     """The command group; running a command maps exceptions to one line and an exit code."""
 
@@ -74,7 +117,8 @@ class RowbagGroup(TyperGroup):
         handler = _StderrHandler(logging.WARNING)
         log.addHandler(handler)
         try:
-            return super().invoke(ctx)
+            with Interrupts():
+                return super().invoke(ctx)
         except (typer.Exit, typer.Abort, TyperException):  # usage errors: main() prints them, exit 2
             raise
         except RowbagError as exc:

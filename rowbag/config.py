@@ -15,6 +15,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,7 @@ from typing import Any
 
 import yaml
 
+from rowbag.config_ranges import RANGES, check_ranges, interval
 from rowbag.errors import ConfigError
 
 
@@ -49,6 +51,9 @@ class FramesConfig:
     sensor_translation: list[float] = field(default_factory=lambda: [0.3, 0.0, 0.5])
     sensor_rpy: list[float] = field(default_factory=lambda: [-1.5707963267948966, 0.0, -1.5707963267948966])
     cloud_scale: float = 1.0  # thesis 5.2.1 step 1: multiply cloud coordinates to get metres
+    # s; a header stamp farther than this from its message's log time is not trusted and the
+    # frame is put on its log time (rowbag.io.stamps: also stamps of 0 and stamps running backwards)
+    max_stamp_offset: float = 5.0
 
 
 @dataclass
@@ -595,7 +600,9 @@ def load_config(path: str | Path | None) -> Config:
     if not p.is_file():
         raise ConfigError(f"config file not found: {p}")
     try:
-        data = yaml.safe_load(p.read_text())
+        data = yaml.load(p.read_text(encoding="utf-8"), Loader=_YamlLoader)  # noqa: S506 - a SafeLoader
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {p} is not a YAML text file (not UTF-8 text)") from None
     except yaml.YAMLError as exc:
         line = getattr(getattr(exc, "problem_mark", None), "line", None)
         where = f" (line {line + 1})" if line is not None else ""
@@ -605,6 +612,18 @@ def load_config(path: str | Path | None) -> Config:
     if not isinstance(data, dict):
         raise ConfigError(f"config file {p} must hold a mapping of sections")
     return Config.from_dict(data)
+
+
+class _YamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, also reading YAML 1.2 floats without a dot (``1e-2``, ``5E3``) as
+    numbers: YAML 1.1 makes them strings, and '1e-2' was rejected as "must be a number"."""
+
+
+_YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
 
 
 def _build(cls: type, data: Any, prefix: str) -> Any:
@@ -683,14 +702,9 @@ def validate(cfg: Config) -> Config:
         value = getattr(getattr(cfg, section), name)
         if value not in choices:
             raise ConfigError(f"config key '{section}.{name}' must be one of {choices}, got '{value}'")
-    if cfg.rows.voxel_size <= 0:
-        raise ConfigError("config key 'rows.voxel_size' must be > 0")
-    if cfg.nmpc.horizon < 2:
-        raise ConfigError("config key 'nmpc.horizon' must be >= 2")
-    if cfg.nmpc.dt <= 0:
-        raise ConfigError("config key 'nmpc.dt' must be > 0")
-    if cfg.nmpc.v_max < cfg.nmpc.v_min:
-        raise ConfigError("config key 'nmpc.v_max' must be >= nmpc.v_min")
+    if cfg.nmpc.backup_solver not in ("", "fatrop", "ipopt"):
+        raise ConfigError(f"config key 'nmpc.backup_solver' must be one of ['', 'fatrop', 'ipopt'], got '{cfg.nmpc.backup_solver}'")
+    check_ranges(cfg)  # every numeric range and order, in one table (rowbag.config_ranges)
     return cfg
 
 
@@ -715,6 +729,12 @@ def config_schema() -> dict[str, Any]:
             }[hint]
         if path in _CHOICES:
             out["enum"] = _CHOICES[path]
+        if path is not None and f"{path[0]}.{path[1]}" in RANGES:
+            lo, lo_in, hi, hi_in = interval(RANGES[f"{path[0]}.{path[1]}"])
+            if math.isfinite(lo):
+                out["minimum" if lo_in else "exclusiveMinimum"] = lo
+            if math.isfinite(hi):
+                out["maximum" if hi_in else "exclusiveMaximum"] = hi
         if default is not None:
             out["default"] = default
         return out

@@ -19,6 +19,7 @@ work; the outputs are byte-identical to the serial replay.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -176,6 +177,7 @@ class Replayer:
                  debug: bool = False, navigator: Any = None, finite_clouds: bool | None = None,
                  pipeline: bool | str | None = None) -> None:
         from rowbag.io.roles import detect_roles
+        from rowbag.io.stamps import StampGuard
         from rowbag.io.tf import TfTree
 
         self.bag = bag
@@ -187,6 +189,7 @@ class Replayer:
             raise InputError(no_cloud_message(bag.path, bag))
         self.finite_clouds = debug if finite_clouds is None else finite_clouds
         self.tf = TfTree()
+        self._stamps = StampGuard(cfg.frames.max_stamp_offset, bag.warnings.warn)
         self._static_tf = self._load_static_tf()
         self.prefetcher: Any = None  # rowbag.replay_prefetch.ChunkPrefetcher when pipelined
         self.prefetch_misses = 0  # pipelined clouds the main process had to reduce itself
@@ -320,6 +323,8 @@ class Replayer:
         pending: list[MissionEvent] = []
         pose: Pose2D | None = None
         for topic, now, value in self._values():
+            if topic in (r.odom, r.cloud, r.depth, r.rgb) and value is not None:
+                value = self._restamp(topic, value, now)
             if topic == r.odom:
                 nav.on_odometry(value)
                 odom.value, odom.log_time, pose = value, now, value.pose
@@ -351,6 +356,11 @@ class Replayer:
                 yield self._frame(value, now, cmd, odom, pose, pending, gap)
                 pending = []
 
+    def _restamp(self, topic: str, value: Any, now: float) -> Any:
+        """``value`` on the time line rowbag.io.stamps chooses (its header stamp or its log time)."""
+        t = self._stamps(topic, value.stamp, now)
+        return value if t == value.stamp else dataclasses.replace(value, stamp=t)
+
     def _rgbd(self, rgb: ColorImage | None, depth: DepthImage | None, intr: CameraIntrinsics | None) -> list[MissionEvent]:
         if rgb is None or depth is None or intr is None or abs(rgb.stamp - depth.stamp) > RGBD_SYNC_S:
             return []
@@ -362,9 +372,16 @@ class Replayer:
         return list(events)
 
     def _sensor_to_base(self, frame_id: str, stamp: float) -> np.ndarray:
-        from rowbag.io.tf import sensor_to_base
+        from rowbag.io.tf import fallback_sensor_to_base
 
-        return sensor_to_base(self.tf, frame_id, self.cfg.frames, stamp)
+        frames = self.cfg.frames
+        m = self.tf.lookup(frames.base_frame, frame_id, stamp)
+        if m is not None:
+            return m
+        self.bag.warnings.warn(f"tf:{frame_id}", f"frame '{frame_id}' is not connected to {frames.base_frame} by the "
+                               f"bag's TF; using the configured mounting frames.sensor_translation "
+                               f"{list(frames.sensor_translation)}, frames.sensor_rpy {list(frames.sensor_rpy)}")
+        return fallback_sensor_to_base(frames)
 
     def _frame(self, value: Any, now: float, cmd: _Held, odom: _Held, pose: Pose2D | None,
                pending: list[MissionEvent], gap: float) -> ReplayFrame:
@@ -379,7 +396,7 @@ class Replayer:
                 result.timings_ms["total"] += worker_ms
                 return self._record(result, cloud, s2b, now, cmd, odom, pose, pending, gap)
             self.prefetch_misses += 1  # the worker guessed another transform: detect here
-            value = self._reread(value)
+            value = dataclasses.replace(self._reread(value), stamp=value.stamp)
         cloud = scaled(value, self.cfg.frames.cloud_scale)
         result = self.nav.on_cloud(cloud, s2b)
         return self._record(result, cloud, s2b, now, cmd, odom, pose, pending, gap)
@@ -446,7 +463,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
             acc,
             bag={"name": Path(path).name, "sha256": bag_sha256(path), "size_bytes": bag_size(path),
                  "format": bag.format, "start_time": bag.start_time,
-                 "duration_s": bag.duration, "replayed_s": replayed, "cloud_source": rep.cloud_source},
+                 "duration_s": bag.duration, "replayed_s": replayed, "cloud_source": rep.cloud_source, "integrity": bag.integrity},
             roles=dict(sorted(rep.roles.as_dict().items())),
             config_hash=cfg.hash(), events=ew.kinds, warnings=warnings, max_lag_s=cfg.evaluate.max_lag,
             wall_s=time.perf_counter() - wall0, replayed_duration_s=replayed,
@@ -475,14 +492,17 @@ class FrameBoundaryInterrupts:
 
     Raised at once, the KeyboardInterrupt may land inside an NMPC solve, where casadi catches
     it, reports an interrupted solve and the replay goes on with a failed frame. A second
-    Ctrl-C raises at once. Only in the main thread, and only over Python's default handler."""
+    Ctrl-C raises at once. Only in the main thread, and only over Python's default handler (or
+    the CLI's, rowbag.cli.Interrupts)."""
 
     def __init__(self) -> None:
         self.requested = False
         self._previous: Any = None
 
     def __enter__(self) -> FrameBoundaryInterrupts:
-        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        current = signal.getsignal(signal.SIGINT)
+        if threading.current_thread() is threading.main_thread() and \
+                (current is signal.default_int_handler or getattr(current, "rowbag_default", False)):
             self._previous = signal.signal(signal.SIGINT, self._on_sigint)
         return self
 

@@ -145,19 +145,22 @@ def viz_bag(path: Path, out: Path | None, cfg: Any, *, start: float | None = Non
     from rowbag.geo import latlon_to_utm, zone_for
     from rowbag.io.decode import navsatfix_to_fix
     from rowbag.io.reader import open_bag
-    from rowbag.replay import Replayer, ProgressBar
+    from rowbag.replay import FrameBoundaryInterrupts, ProgressBar, Replayer
 
     if out is None and not spawn:
         raise InputError("give -o FILE.rrd and/or --spawn")
     rec = RerunRecorder(Path(path).name, out, spawn, line_length=cfg.rows.max_range)
     n = 0
-    with open_bag(path) as bag:
+    # Ctrl-C stops between frames, as in replay (raised inside an NMPC solve, casadi swallows it)
+    with FrameBoundaryInterrupts() as interrupts, open_bag(path) as bag:
         rep = Replayer(bag, cfg, start=start, end=end, debug=True)
+        interrupts.check()
         with ProgressBar(progress, rep.expected_frames, Path(path).name) as advance:
             for fr in rep.frames():
                 rec.log_frame(fr)
                 n += 1
                 advance()
+                interrupts.check()
         if rep.roles.gps:
             fixes = []
             for bm in bag.messages(topics=[rep.roles.gps], start=start, end=end):

@@ -324,10 +324,11 @@ def test_malformed_and_odd_layout_clouds_are_counted_and_replayed(tmp_path):
     bag = write_mcap(tmp_path / "velodyne.mcap", msgs)
     res = cli("replay", bag, "-o", tmp_path / "out", "--no-mcap")
     warnings = assert_ok_with_warning(res, "/velodyne_points")
-    assert len(warnings) == 1  # warned once, counted thereafter
+    assert len([w for w in warnings if "/velodyne_points" in w]) == 1  # warned once, counted thereafter
+    assert any("frame 'velodyne' is not connected to base_link" in w for w in warnings)  # no TF: fallback named
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["frames"] == 6
-    assert sum(summary["warnings"].values()) == 3, summary["warnings"]
+    assert summary["warnings"] == {"replay:/velodyne_points": 3, "tf:velodyne": 6}, summary["warnings"]
 
 
 @pytest.mark.parametrize("args,match", [

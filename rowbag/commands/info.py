@@ -70,6 +70,7 @@ def bag_info(bag: Bag, roles: Roles) -> dict[str, Any]:
         "duration_s": bag.duration,
         "message_count": bag.message_count,
         "truncated": bag.truncated,
+        "integrity": bag.integrity,
         "topics": [
             {"name": t.name, "type": t.msgtype, "count": t.count, "rate_hz": round(t.rate_hz, 6),
              "role": roles.role_of(t.name), "known": t.known}
@@ -91,6 +92,9 @@ def _print_table(info: dict[str, Any]) -> None:
         console = Console(width=200)
     console.print(f"[bold]{info['path']}[/bold]  {info['format']}  {info['duration_s']:.2f} s  "
                   f"{info['message_count']} messages" + ("  [yellow](truncated)[/yellow]" if info["truncated"] else ""))
+    integrity = info["integrity"]
+    colour = {"all": "green", "partial": "yellow", "none": "yellow"}[integrity["checksums"]]
+    console.print(f"[{colour}]integrity:[/{colour}] {integrity['note']}")
     table = Table(show_header=True, header_style="bold")
     table.add_column("topic", overflow="fold")
     table.add_column("type", overflow="fold")  # shown without "/msg/" to save width

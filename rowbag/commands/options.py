@@ -8,6 +8,7 @@ which wins over auto-detection), the time window through ``check_time_range``.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -48,5 +49,7 @@ def check_time_range(start: Optional[float], end: Optional[float]) -> None:
     for flag, value in (("--start", start), ("--end", end)):
         if value is not None and not value >= 0:  # also rejects NaN
             raise InputError(f"{flag} must be >= 0 s from the bag start, got {value:g}")
+        if value is not None and not math.isfinite(value):
+            raise InputError(f"{flag} must be a finite number of seconds, got {value:g} (leave it out for the bag's end)")
     if start is not None and end is not None and end <= start:
         raise InputError(f"--end ({end:g} s) must be after --start ({start:g} s)")

@@ -40,6 +40,7 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+        from rowbag.replay import FrameBoundaryInterrupts
         from rowbag.sim.simulate import SimOptions, simulate, world_for
 
         cfg = load_config(config)
@@ -55,10 +56,16 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"output directory does not exist: {out.parent}")
         world_model = world_for(opts, cfg)
         console = Console(stderr=True)
-        with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.0f} s"),
-                      TimeElapsedColumn(), console=console, disable=quiet) as bar:
+        with FrameBoundaryInterrupts() as interrupts, \
+                Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.0f} s"),
+                         TimeElapsedColumn(), console=console, disable=quiet) as bar:
             task = bar.add_task("sim", total=duration)
-            result = simulate(opts, cfg, out, progress=lambda t: bar.update(task, completed=t), world=world_model)
+
+            def progress(t: float) -> None:  # Ctrl-C stops between two simulated steps (not inside a solve)
+                bar.update(task, completed=t)
+                interrupts.check()
+
+            result = simulate(opts, cfg, out, progress=progress, world=world_model)
         total = sum(result.messages.values())
         console.print(f"wrote {result.mcap} ({total} messages, {result.mcap.stat().st_size / 1e6:.1f} MB) and {result.truth}; "
                       f"collisions {result.collisions}, GPS degraded {100 * result.gps_degraded_fraction:.0f} %")

@@ -41,6 +41,8 @@ def register(app: typer.Typer) -> None:
         if not bag.exists():
             raise InputError(f"bag not found: {bag}")
         cfg = apply_topic_overrides(load_config(config), cloud=cloud_topic, odom=odom_topic, gps=gps_topic)
+        if out is not None and out.is_dir():
+            raise InputError(f"-o {out} is a directory; give the Rerun recording's file name (FILE.rrd)")
         if out is not None:
             out.parent.mkdir(parents=True, exist_ok=True)
         n = viz_bag(bag, out, cfg, start=start, end=end, spawn=spawn)

@@ -10,7 +10,9 @@ the final gather of the finite points into a contiguous (N, 3) float32 array.
 
 from __future__ import annotations
 
-from typing import Any
+import functools
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import cv2
 import numpy as np
@@ -20,7 +22,22 @@ from rowbag.types import CameraIntrinsics, Cloud, ColorImage, DepthImage, GpsFix
 
 # sensor_msgs/PointField datatypes
 POINTFIELD_DTYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+T = TypeVar("T")
 COLOR_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "8UC1": 1, "8UC3": 3, "8UC4": 4}
+
+
+def malformed_as_value_error(convert: Callable[..., T]) -> Callable[..., T]:
+    """``convert`` raising ValueError for every malformed message: a message whose schema lacks
+    a field or has one of another type (AttributeError, TypeError, ...) is malformed input too."""
+
+    @functools.wraps(convert)
+    def wrapper(*args: Any, **kwargs: Any) -> T:
+        try:
+            return convert(*args, **kwargs)
+        except (AttributeError, TypeError, KeyError, IndexError, OverflowError) as exc:
+            raise ValueError(f"message does not have the layout of its type ({type(exc).__name__}: {exc})") from exc
+
+    return wrapper
 
 
 def stamp_of(msg: Any, fallback: float | None = None) -> float:
@@ -112,6 +129,7 @@ def _field_names(msg: Any) -> set[str]:
     return names
 
 
+@malformed_as_value_error
 def pointcloud2_to_cloud(msg: Any) -> Cloud:
     """sensor_msgs/PointCloud2 → Cloud: finite xyz (N, 3) float32, with rgb / intensity when present.
 
@@ -141,6 +159,7 @@ def pointcloud2_to_cloud(msg: Any) -> Cloud:
     return Cloud(stamp=stamp_of(msg), frame_id=msg.header.frame_id, xyz=xyz_out, rgb=rgb, intensity=intensity)
 
 
+@malformed_as_value_error
 def pointcloud2_to_xyz_cloud(msg: Any) -> Cloud:
     """sensor_msgs/PointCloud2 → Cloud of x, y, z only, **non-finite points kept**, no copy.
 
@@ -174,6 +193,7 @@ def _image_array(msg: Any, dtype: str, channels: int) -> np.ndarray:
     return np.ndarray(shape, dtype=dt, buffer=buf, strides=strides)
 
 
+@malformed_as_value_error
 def image_to_color(msg: Any) -> ColorImage:
     """sensor_msgs/Image (rgb8, bgr8, rgba8, bgra8, mono8; 8UC3 as bgr8) → RGB uint8."""
     enc = msg.encoding
@@ -200,6 +220,7 @@ def _depth_metres(raw: np.ndarray, millimetres: bool) -> np.ndarray:
     return d
 
 
+@malformed_as_value_error
 def image_to_depth(msg: Any) -> DepthImage:
     """sensor_msgs/Image 16UC1 / mono16 (mm) or 32FC1 (m) → metres float32, NaN where invalid."""
     if msg.encoding in ("16UC1", "mono16"):
@@ -211,12 +232,14 @@ def image_to_depth(msg: Any) -> DepthImage:
     return DepthImage(stamp=stamp_of(msg), frame_id=msg.header.frame_id, depth_m=depth)
 
 
+@malformed_as_value_error
 def is_compressed_depth(msg: Any) -> bool:
     """A CompressedImage whose format marks it as depth (compressedDepth, or 16UC1/32FC1 PNG)."""
     fmt = msg.format.lower()
     return "compresseddepth" in fmt or fmt.startswith(("16uc1", "32fc1", "mono16"))
 
 
+@malformed_as_value_error
 def compressed_to_color(msg: Any) -> ColorImage:
     """sensor_msgs/CompressedImage (jpeg / png) → RGB uint8 (OpenCV decodes)."""
     if is_compressed_depth(msg):
@@ -227,6 +250,7 @@ def compressed_to_color(msg: Any) -> ColorImage:
     return ColorImage(stamp=stamp_of(msg), frame_id=msg.header.frame_id, rgb=cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
 
 
+@malformed_as_value_error
 def compressed_to_depth(msg: Any) -> DepthImage:
     """ROS compressedDepth (``"16UC1; compressedDepth png"``: 12-byte ConfigHeader then PNG) → metres.
 
@@ -261,6 +285,7 @@ def compressed_to_depth(msg: Any) -> DepthImage:
     return DepthImage(stamp=stamp_of(msg), frame_id=msg.header.frame_id, depth_m=depth)
 
 
+@malformed_as_value_error
 def camera_info_to_intrinsics(msg: Any) -> CameraIntrinsics:
     """sensor_msgs/CameraInfo → pinhole intrinsics from the K matrix."""
     k = np.asarray(msg.k if hasattr(msg, "k") else msg.K, dtype=np.float64).reshape(-1)  # ROS 2 k, ROS 1 K
@@ -273,6 +298,7 @@ def camera_info_to_intrinsics(msg: Any) -> CameraIntrinsics:
 # ----------------------------------------------------------------------------------- navigation
 
 
+@malformed_as_value_error
 def navsatfix_to_fix(msg: Any) -> GpsFix:
     """sensor_msgs/NavSatFix → GpsFix (status -1 no fix .. 2 RTK; covariance empty when unknown)."""
     cov = tuple(float(c) for c in np.asarray(msg.position_covariance).reshape(-1)) if msg.position_covariance_type else ()
@@ -280,6 +306,7 @@ def navsatfix_to_fix(msg: Any) -> GpsFix:
                   altitude=float(msg.altitude), status=int(msg.status.status), covariance=cov)
 
 
+@malformed_as_value_error
 def odometry_to_odom(msg: Any) -> Odometry:
     """nav_msgs/Odometry → planar pose (x, y, yaw) and body twist (v = linear.x, w = angular.z)."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
@@ -289,6 +316,7 @@ def odometry_to_odom(msg: Any) -> Odometry:
                     v=float(t.linear.x), w=float(t.angular.z))
 
 
+@malformed_as_value_error
 def twist_to_twist(msg: Any, stamp: float | None = None) -> Twist:
     """geometry_msgs/Twist (stamped with ``stamp``, e.g. the log time) or TwistStamped (its header)."""
     if hasattr(msg, "twist"):
@@ -298,6 +326,7 @@ def twist_to_twist(msg: Any, stamp: float | None = None) -> Twist:
     return Twist(stamp=float(stamp), v=float(msg.linear.x), w=float(msg.angular.z))
 
 
+@malformed_as_value_error
 def tf_to_transforms(msg: Any, static: bool) -> list[Transform]:
     """tf2_msgs/TFMessage → one Transform (parent = header.frame_id, child) per entry."""
     out = []
