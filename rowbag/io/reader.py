@@ -13,15 +13,23 @@ definitions when a bag carries none), so every message object has ROS field name
 A message that fails to decode is skipped, counted in ``Bag.warnings`` and warned about once per
 topic. Types with no usable definition are *unknown*: listed, never decoded.
 
-A truncated MCAP (no summary/footer, e.g. a recorder killed mid-write) is read by a linear scan
-of the records that are intact, in file order (log-time order within each chunk), with a warning.
-In an indexed MCAP every chunk read is CRC-checked: a damaged chunk is skipped with a counted
-warning and reading goes on with the next. (zstd and lz4 chunks carry no checksum of their own:
-without the CRC, a flipped byte decompresses silently into wrong point coordinates.) Chunks are
-read with one file read and one decompression each, and messages are views into the
-decompressed records (no per-message copy). ``McapBag.chunk_plan`` / ``chunk_messages`` and
-``merge_chunks`` expose the indexed reading order, so that other processes can read chunks
-ahead (rowbag.replay_prefetch) and yield exactly what ``messages()`` yields.
+An MCAP's summary (channels, statistics, chunk indexes) is a hint: it is checked against the
+data section (``McapBag``), every disagreement is a counted warning and the data is used. Chunks
+are read through a chunk list built from the data section, so a truncated MCAP (no
+summary/footer, e.g. a recorder killed mid-write) is read from its intact chunks like an indexed
+one, with a warning; only files with messages outside chunks are read by a linear scan. Every
+chunk read is CRC-checked when it has a CRC: a damaged chunk is skipped with a counted warning
+and reading goes on with the next. (zstd and lz4 chunks carry no checksum of their own: without
+the CRC, a flipped byte decompresses silently into wrong point coordinates.) ``Bag.integrity``
+says what is checksummed. Chunks are read with one file read and one decompression each, and
+messages are views into the decompressed records (no per-message copy).
+``McapBag.chunk_plan`` / ``chunk_messages`` and ``merge_chunks`` expose the reading order, so
+that other processes can read chunks ahead (rowbag.replay_prefetch) and yield exactly what
+``messages()`` yields.
+
+Every format yields messages with equal log times in topic-name order (each topic's in
+recorded order), drops a message recorded twice, and warns when fewer messages are read than
+indexed (in a ``start`` / ``end`` window too).
 """
 
 from __future__ import annotations
@@ -249,14 +257,15 @@ class Bag(ABC):
         if len(group) < 2:
             return group
         group.sort(key=lambda m: m[0])  # stable: recorded order within a topic
-        out, seen = [], set()
+        out: list[tuple[str, int, Any]] = []
+        seen: dict[tuple[str, int], list[Any]] = {}
         for topic, t, data in group:
-            key = (topic, bytes(data))
-            if key in seen:
+            same = seen.setdefault((topic, len(data)), [])
+            if any(d == data for d in same):  # bytes compared only for the same topic, time and size
                 self.warnings.warn("duplicate:message", f"{self.path}: a message of {topic} is recorded twice "
                                    f"(log time {t / 1e9:.6f} s); read once")
                 continue
-            seen.add(key)
+            same.append(data)
             out.append((topic, t, data))
         return out
 
@@ -732,16 +741,15 @@ class McapBag(Bag):
             self._warn_damaged(index.chunk_start_offset, exc, warn)
             return []
         self._verify_chunk(index, recs, warn)
-        out, seen = [], set()
+        out, seen = [], {}
         for cid, seq, t, data in recs.messages:
             if cid not in ids or (s is not None and t < s) or (e is not None and t >= e):
                 continue
-            key = (cid, seq, t, bytes(data))
-            if key in seen:
+            twin = seen.setdefault((cid, seq, t), data)
+            if twin is not data and twin == data:  # bytes compared only for the same channel, sequence and time
                 warn("duplicate:message", f"{self.path}: a message of {self._channels[cid].topic} is recorded twice "
                      f"(sequence {seq}, log time {t / 1e9:.6f} s); read once")
                 continue
-            seen.add(key)
             out.append((t, (self._channels[cid].topic, t, data)))
         return out
 
