@@ -54,11 +54,15 @@ class StubNavigator:
                 tuple(np.round(s2b, 6).ravel()))
 
 
-def output(path: Path) -> tuple[tuple, bool]:
-    """(what a replay of ``path`` is made of, whether anything was warned); InputError propagates."""
+def output(path: Path, reference: tuple | None = None) -> tuple[tuple, bool]:
+    """(what a replay of ``path`` is made of, whether anything was warned); InputError propagates.
+    The frames are a function of the bag's topics, start time and message stream: when these
+    equal ``reference``'s, so do its frames (not replayed again, which halves the test's time)."""
     with open_bag(path) as bag:
         meta = (bag.format, bag.start_time, tuple((t.name, t.msgtype, t.count, t.known) for t in bag.topics.values()))
         stream = tuple((m.topic, m.log_time, hashlib.sha1(bytes(m.msg)).hexdigest()) for m in bag.messages(decode=False))
+        if reference is not None and (meta, stream) == reference[:2]:
+            return reference, bool(bag.warnings)
         nav = StubNavigator()
         rep = Replayer(bag, Config(), navigator=nav, pipeline=False)
         frames = []
@@ -95,7 +99,7 @@ def test_every_damaged_copy_is_an_input_error_or_warned_when_it_differs(intact, 
             bad.write_bytes(blob)
             signal.alarm(PER_MUTANT_S)
             try:
-                out, warned = output(bad)
+                out, warned = output(bad, reference)
             except InputError:
                 tally["exit 2"] += 1
                 continue
