@@ -25,7 +25,7 @@ from typer.testing import CliRunner
 
 from rowbag.cli import Interrupts, app
 from rowbag.config import Config, load_config
-from rowbag.errors import ConfigError, InputError
+from rowbag.errors import ConfigError
 from rowbag.io import messages as M
 from rowbag.io.reader import open_bag
 from rowbag.io.stamps import StampGuard

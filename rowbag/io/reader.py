@@ -69,7 +69,6 @@ from rowbag.io.mcap_records import (
     RECORD,
     CHUNK,
     ChunkRecords,
-    DamagedChunkError,
     DataChunk,
     DataSection,
     chunk_bytes,
@@ -339,11 +338,6 @@ class ChunkPlan:
     start_ns: int | None  # [start_ns, end_ns) log-time window
     end_ns: int | None
     chunks: tuple[ChunkIndex, ...]  # sorted by (message start time, file offset): the reading order
-
-
-def chunk_message_records(records: memoryview) -> list[tuple[int, int, memoryview]]:
-    """(channel id, log time ns, message bytes as a view) of the Message records, in file order."""
-    return [(cid, t, data) for cid, _seq, t, data in split_chunk(records).messages]
 
 
 def merge_chunks(chunks: Iterable[ChunkIndex], load: Callable[[ChunkIndex], list[tuple[int, Any]]],
