@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rowbag import bench
+from rowbag.config import Config
 from rowbag.types import Line
 
 from tests.conftest import SHARED
@@ -169,7 +170,7 @@ def test_nmpc_trailing_segmin_says_why() -> None:
 def test_one_segmin_run_in_closed_loop(tmp_path) -> None:
     """The SegMin driver really drives the simulator (the scripted driver would weave ±0.15 m)."""
     case = bench.Case("segmin", "straight", "d455", "center", 0, 3.0)
-    rec = bench.run_case(case, tmp_path, bench.Config(), None, keep_logs=False)
+    rec = bench.run_case(case, tmp_path, Config(), None, keep_logs=False)
     assert rec["error"] is None and rec["collisions"] == 0 and rec["min_clearance"] > 0.2
     assert rec["metrics"]["completed"] and rec["metrics"]["mae"] < 0.05
     assert rec["metrics"]["v_avg"] > 0.3 and rec["gps_evaluate"]["mae"] is not None
@@ -185,7 +186,7 @@ def reduced(tmp_path_factory) -> dict:
     worlds = [w for w in bench.WORLDS if w != "riseholme" or vines.is_file()]
     cases = bench.build_matrix(reduced=True, worlds=worlds)
     t0 = time.perf_counter()
-    report = bench.run_bench(cases, out, bench.Config(), jobs=2, vines_csv=vines if vines.is_file() else None)
+    report = bench.run_bench(cases, out, Config(), jobs=2, vines_csv=vines if vines.is_file() else None)
     print(f"reduced matrix: {len(cases)} runs in {time.perf_counter() - t0:.0f} s")
     doc = json.loads((out / "bench.json").read_text())
     assert (out / "bench.md").read_text() == report["markdown"]

@@ -1,0 +1,79 @@
+"""The closed-loop matrix of ``rowbag bench``: worlds × sensors × lanes × seeds × controllers,
+plus the target-approach rows."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any, Iterable
+
+WORLDS = ("straight", "curved", "pergola", "riseholme")
+SENSORS = ("vlp16", "d435", "d455")
+CAMERAS = ("d435", "d455")
+LANES = ("center", "right")
+CONTROLLERS = ("nmpc", "segmin")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One closed-loop run."""
+
+    controller: str  # "nmpc" | "segmin"
+    world: str
+    sensor: str
+    lane: str  # "center" | "right"
+    seed: int
+    row_length: float  # m
+    n_boxes: int = 0  # fruit boxes in the row (target-approach runs)
+    odom_drift: bool = False
+
+    @property
+    def name(self) -> str:
+        kind = f"-boxes{self.n_boxes}" if self.n_boxes else ""
+        return f"{self.controller}-{self.world}-{self.sensor}-{self.lane}{kind}-s{self.seed}"
+
+    @property
+    def group(self) -> tuple[str, str, str, str]:
+        return (self.controller, self.world, self.sensor, self.lane)
+
+
+FULL_ROW_LENGTH = 20.0  # m; the simulator's default row (thesis' Gazebo rows: ≈ 20 m at 0.4 m/s)
+REDUCED_ROW_LENGTH = 6.0  # m; the test-suite matrix
+TARGET_ROW_LENGTH = 16.0  # m; rows with 3-5 fruit boxes need room (boxes from 4 m to L - 3 m)
+REDUCED_TARGET_ROW_LENGTH = 12.0  # m; 3 boxes 2.5 m apart
+
+
+def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool = False,
+                 worlds: Iterable[str] = WORLDS, controllers: Iterable[str] = CONTROLLERS,
+                 target_runs: bool = True, lanes: Iterable[str] = LANES) -> list[Case]:
+    """The navigation matrix plus the target-approach runs, in a fixed order.
+
+    SegMin runs only with camera sensors (it needs a depth image) and in the centre lane (it has
+    no lane selection). ``reduced``: one seed per cell (the test-suite matrix). Target runs: NMPC,
+    D435, straight rows with 3, 4, 5, 3 boxes (15 in all) and odometry drift; one row when reduced.
+    ``worlds`` / ``controllers`` / ``lanes`` select cells (matrix order is kept).
+    """
+    if reduced:
+        seeds = 1
+    if row_length is None:
+        row_length = REDUCED_ROW_LENGTH if reduced else FULL_ROW_LENGTH
+    controllers = [c for c in CONTROLLERS if c in set(controllers)]
+    cases: list[Case] = []
+    for world in [w for w in WORLDS if w in set(worlds)]:
+        for lane in [ln for ln in LANES if ln in set(lanes)]:
+            for sensor in SENSORS:
+                for controller in controllers:
+                    if controller == "segmin" and (sensor not in CAMERAS or lane != "center"):
+                        continue
+                    for seed in range(seeds):
+                        cases.append(Case(controller, world, sensor, lane, seed, row_length))
+    if target_runs and "nmpc" in controllers:
+        boxes = (3,) if reduced else (3, 4, 5, 3)
+        length = max(row_length, REDUCED_TARGET_ROW_LENGTH if reduced else TARGET_ROW_LENGTH)
+        for i, n in enumerate(boxes):
+            cases.append(Case("nmpc", "straight", "d435", "center", 100 + i, length, n_boxes=n, odom_drift=True))
+    return cases
+
+
+
+def case_dict(case: Case) -> dict[str, Any]:
+    return {**asdict(case), "name": case.name}
