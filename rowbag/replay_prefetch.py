@@ -49,7 +49,7 @@ from rowbag.io.reader import ChunkPlan, McapBag, merge_chunks, open_bag
 from rowbag.io.roles import Roles
 from rowbag.io.tf import TfTree, sensor_to_base
 from rowbag.perceive.rows import ReducedCloud, RowDetector
-from rowbag.replay import decode_role_message, malformed_warning, scaled
+from rowbag.role_messages import decode_role_message, malformed_warning, scaled
 from rowbag.types import Cloud, Transform
 
 Warning_ = tuple[str, str]  # (key, message) of WarningCounter.warn
@@ -85,7 +85,7 @@ class RoleMessage:
 
     topic: str
     log_time: float  # s (epoch)
-    value: Any  # rowbag value (rowbag.replay.decode_role_message), PrefetchedCloud for clouds
+    value: Any  # rowbag value (rowbag.role_messages.decode_role_message), PrefetchedCloud for clouds
     ok: bool  # False: undecodable or malformed, skipped (its warnings say why)
     warnings: tuple[Warning_, ...] = ()
 
