@@ -251,3 +251,17 @@ def test_reduced_matrix_target_row_every_box_once(reduced: dict) -> None:
     # ok): the NMPC rejects the lines for a frame or two and keeps its decayed command; a longer run
     # of rejections goes to the fallback (never a standstill counted as a second stop).
     assert t["double_stops"] == 0, t
+
+
+@pytest.mark.parametrize("passed, code", [(True, 0), (False, 1)])
+def test_bench_command_exits_1_when_a_check_fails(tmp_path, monkeypatch, passed: bool, code: int) -> None:
+    """The command's exit code follows the checks of the report run_bench returns."""
+    from typer.testing import CliRunner
+
+    from rowbag.cli import app
+
+    check = {"check": "straight/vlp16/center MAE <= 0.05", "value": 0.2, "pass": passed}
+    monkeypatch.setattr(bench, "run_bench", lambda *a, **k: {"checks": [check], "markdown": "table\n"})
+    result = CliRunner().invoke(app, ["bench", "-o", str(tmp_path), "--worlds", "straight", "--no-targets"])
+    assert result.exit_code == code, result.output
+    assert ("1 of 1 checks failed" in result.output) == (not passed)

@@ -44,6 +44,7 @@ from rowbag.bench.report import (
     aggregate_targets,
     baseline_reason,
     checks,
+    failed_checks,
     failure_reason,
     markdown,
 )

@@ -229,3 +229,8 @@ def _thesis_cell(ref: dict | None) -> str:
     note = f" ({ref['note']})" if ref["note"] else ""
     return f"T{ref['table']} {ref['label']}: " + ", ".join(parts) + note
 
+
+
+def failed_checks(check_list: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The checks that did not pass (``rowbag bench`` exits 1 when there is any)."""
+    return [c for c in check_list if not c["pass"]]

@@ -28,7 +28,7 @@ def register(app: typer.Typer) -> None:
         keep_logs: bool = typer.Option(False, "--keep-logs", help="Keep every run's MCAP and truth sidecar."),
         config: ConfigOption = None,
     ) -> None:
-        """Closed-loop runs of the thesis' controller and the SegMin baseline; tables in the thesis' format (6.5-6.8)."""
+        """Closed-loop runs of the thesis' controller and the SegMin baseline; tables in the thesis' format (6.5-6.8). Exits 1 when a check fails."""
         from rowbag import bench
 
         cfg = load_config(config)
@@ -46,6 +46,10 @@ def register(app: typer.Typer) -> None:
         report = bench.run_bench(cases, output, cfg, jobs=jobs, vines_csv=vines, keep_logs=keep_logs, progress=True)
         typer.echo(report["markdown"], nl=False)
         typer.echo(f"wrote {output / 'bench.json'} and {output / 'bench.md'}")
+        failed = bench.failed_checks(report["checks"])
+        if failed:
+            typer.echo(f"rowbag bench: {len(failed)} of {len(report['checks'])} checks failed", err=True)
+            raise typer.Exit(1)
 
 
 def _choices(text: str, allowed: tuple[str, ...], flag: str) -> list[str]:
