@@ -417,6 +417,12 @@ class EvaluateConfig:
     max_lag: float = 2.0  # s; largest command→motion delay searched by cross-correlation
     max_align_gap: float = 0.5  # s; recorded cmd/odometry older than this is "missing" at a frame
     max_fix_sigma: float = 0.0  # m; reject fixes reporting a horizontal std above this (canopy, 6.4); 0 = keep
+    lag_min_correlation: float = 0.5  # a lag is reported only where the cross-correlation peak reaches this
+    max_row_distance: float = 20.0  # m; a row that no fix comes this close to is an input error
+    min_pass_length: float = 10.0  # m; shorter stretches through a row gap are not passes
+    vine_smoothing: float = 3.0  # m; bandwidth of the smooth row line through the surveyed vines
+    vine_step: float = 0.5  # m; vertex spacing of the vine-row and gap polylines
+    gap_tolerance: float = 1.0  # m; track-fitted passes this close across the rows share a gap
 
 
 @dataclass

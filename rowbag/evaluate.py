@@ -1,15 +1,19 @@
 """``rowbag evaluate``: the thesis' navigation metrics (seed 6.2, tables 6.5-6.8) from the GPS
-track of one or more bags, against a geo-referenced row (seed 6.4).
+track of one or more bags (or GNSS text logs), against geo-referenced rows (seed 6.4).
 
-Per bag: NavSatFix → UTM (rowbag.geo); fixes below ``evaluate.min_fix_status`` (no fix) are
-rejected and counted; the desired path is the row centre line or the centre of the chosen lane.
-Metrics are taken over the *clearance window*: from the first to the last fix at which the rover
-is inside the row (0 <= along <= length) and moving. v and ω come from the odometry twist when
-the bag has odometry (GPS speed and heading rate otherwise; the source is reported).
+Per track: NavSatFix → UTM (rowbag.geo); fixes below ``evaluate.min_fix_status`` (no fix) are
+rejected and counted. The rows are a polyline given by the user (one row), the gaps of a surveyed
+vineyard (``--vines``: every pass through a gap is scored on its own) or straight lines fitted to
+the track's own passes (``--rows-from-track``). The desired path is the row centre line or the
+centre of the chosen lane, both along the local normal of the polyline. Metrics are taken over the
+*clearance window* of each pass: from the first to the last fix at which the rover is inside the
+row (0 <= station <= length) and moving. v and ω come from the odometry twist when the bag has
+odometry (GPS speed and heading rate otherwise; the source is reported).
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,12 +27,12 @@ from rowbag.errors import InputError
 from rowbag.geo import (
     RowLine,
     UtmZone,
-    desired_path,
     lane_offset,
     latlon_to_utm,
-    load_row_geojson,
+    load_row_file,
     parse_row_latlon,
     parse_utm_row,
+    utm_to_latlon,
     zone_for,
 )
 from rowbag.metrics import (
@@ -46,7 +50,7 @@ from rowbag.metrics import (
 )
 from rowbag.outputs.summary import json_safe
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 METRICS = ("clearance_time_s", "cum_heading_avg", "heading_std", "v_avg", "w_std", "mae", "mse", "max_abs_error")
 
 
@@ -61,6 +65,7 @@ class GpsTrack:
     rejected_status: int  # no valid fix status
     rejected_other: int  # non-finite coordinates or duplicated stamps
     rejected_sigma: int = 0  # reported horizontal std above evaluate.max_fix_sigma
+    status: np.ndarray | None = None  # NavSatFix status per kept fix (None: the source has none)
 
 
 @dataclass
@@ -74,26 +79,40 @@ class Series:
 
 @dataclass
 class RowSpec:
-    """How the user gave the row; resolved to a RowLine once the UTM zone is known."""
+    """How the user gave the rows; resolved once the UTM zone is known. Exactly one of: a row
+    (``utm_row``, ``row_latlon`` or a ``geojson`` / CSV row file), a ``vines`` survey CSV, or
+    ``from_track`` (rows fitted to the track's passes)."""
 
     utm_row: str | None = None
     row_latlon: str | None = None
     geojson: Path | None = None
+    vines: Path | None = None
+    from_track: bool = False
+
+    @property
+    def kind(self) -> str:
+        return "vines" if self.vines else "track" if self.from_track else "row"
 
     def validate(self, zone: UtmZone | None) -> None:
         """Fail on a malformed row before any bag is read (the UTM zone does not matter here)."""
-        self.resolve(zone or UtmZone(31, True), zone_given=zone is not None)
+        if self.kind == "row" or sum(bool(x) for x in (self.utm_row, self.row_latlon, self.geojson, self.vines, self.from_track)) != 1:
+            self.resolve(zone or UtmZone(31, True), zone_given=zone is not None)
+        elif self.vines and not Path(self.vines).is_file():
+            raise InputError(f"vine CSV not found: {self.vines}")
 
     def resolve(self, zone: UtmZone, zone_given: bool = True) -> RowLine:
         """The row in ``zone``; lat/lon rows use the zone of their first end when not ``zone_given``."""
-        given = [x for x in (self.utm_row, self.row_latlon, self.geojson) if x]
+        given = [x for x in (self.utm_row, self.row_latlon, self.geojson, self.vines, self.from_track) if x]
         if len(given) != 1:
-            raise InputError("give the row exactly once: --utm-row E1,N1,E2,N2, --row-latlon lat1,lon1,lat2,lon2 or --row-file ROW.geojson")
+            raise InputError("give the rows exactly once: --utm-row E1,N1,E2,N2, --row-latlon lat1,lon1,lat2,lon2, "
+                             "--row-file ROW.geojson|ROW.csv, --vines VINES.csv or --rows-from-track")
+        if self.vines or self.from_track:
+            raise InputError("a vineyard or track-fitted rows have no single row")
         if self.utm_row:
             return parse_utm_row(self.utm_row, zone)
         if self.row_latlon:
             return parse_row_latlon(self.row_latlon, zone if zone_given else None)
-        return load_row_geojson(self.geojson, zone if zone_given else None)  # type: ignore[arg-type]
+        return load_row_file(self.geojson, zone if zone_given else None)  # type: ignore[arg-type]
 
 
 def horizontal_sigma(fix: Any) -> float:
@@ -117,8 +136,9 @@ def gps_track(fixes: list[Any], t0: float, min_status: int, max_sigma: float = 0
         keep[1:] = np.diff(t) > 0
     lat = np.array([f.latitude for f in good], float)[keep]
     lon = np.array([f.longitude for f in good], float)[keep]
+    status = np.array([f.status for f in good], int)[keep]
     return GpsTrack(t[keep], lat, lon, total, total - len(ok_status), len(precise) - int(keep.sum()),
-                    len(ok_status) - len(precise))
+                    len(ok_status) - len(precise), status)
 
 
 def moving_speed(t: np.ndarray, en: np.ndarray, odom: Series | None, span: float) -> np.ndarray:
@@ -178,7 +198,7 @@ def evaluate_track(
             "fixes_used": i1 - i0 + 1, "series": series}
 
 
-def command_stats_from_frames(frames_csv: Path, max_lag_s: float) -> dict[str, Any]:
+def command_stats_from_frames(frames_csv: Path, max_lag_s: float, min_lag_correlation: float = 0.0) -> dict[str, Any]:
     """Commanded-vs-actual statistics of a replay's frames.csv (``--replay OUTDIR``)."""
     from rowbag.outputs.frames_csv import float_column, read_frames_csv
 
@@ -188,9 +208,28 @@ def command_stats_from_frames(frames_csv: Path, max_lag_s: float) -> dict[str, A
     if "t" not in cols or "v_cmd" not in cols:
         raise InputError(f"{frames_csv} is not a rowbag frames.csv (no t / v_cmd column)")
     c = {k: np.asarray(float_column(cols, k)) for k in ("t", "v_cmd", "w_cmd", "v_odom", "w_odom", "v_rec_cmd", "w_rec_cmd")}
-    return {q: {"vs_odom": tracking_stats(c["t"], c[f"{q}_cmd"], c[f"{q}_odom"], max_lag_s).to_dict(),
-                "vs_recorded_cmd": tracking_stats(c["t"], c[f"{q}_cmd"], c[f"{q}_rec_cmd"], max_lag_s).to_dict()}
+    return {q: {"vs_odom": tracking_stats(c["t"], c[f"{q}_cmd"], c[f"{q}_odom"], max_lag_s, min_lag_correlation).to_dict(),
+                "vs_recorded_cmd": tracking_stats(c["t"], c[f"{q}_cmd"], c[f"{q}_rec_cmd"], max_lag_s,
+                                                  min_lag_correlation).to_dict()}
             for q in ("v", "w")}
+
+
+@dataclass
+class Track:
+    """The valid fixes of one input (bag or GNSS text log) in UTM, with what else it recorded."""
+
+    path: Path
+    name: str
+    zone: UtmZone
+    t: np.ndarray  # s since the input's start
+    lat: np.ndarray
+    lon: np.ndarray
+    en: np.ndarray  # (N, 2) UTM easting, northing
+    status: np.ndarray | None  # NavSatFix status per fix (None: a text log has none)
+    facts: dict[str, Any]  # bag, format, start_time, duration_s, gps_topic, odom_topic, decode_failures
+    fixes: dict[str, int]  # total, valid, rejected_status, rejected_sigma, rejected_other
+    odom: Series | None = None
+    recorded_cmd: Series | None = None
 
 
 def read_bag_tracks(path: Path, cfg: Config) -> tuple[list[Any], Series | None, Series | None, dict[str, Any]]:
@@ -234,40 +273,161 @@ def _series(rows: list[tuple[float, float, float]]) -> Series | None:
     return Series(a[:, 0], a[:, 1], a[:, 2])
 
 
-def evaluate_bag(
-    path: Path, spec: RowSpec, cfg: Config, zone: UtmZone | None = None, replay_dir: Path | None = None
-) -> tuple[dict[str, Any], RowLine, dict[str, Any]]:
-    """One run of the report, the resolved row and the plot series."""
+def check_zone(lat: np.ndarray, lon: np.ndarray, zone: UtmZone, what: str) -> None:
+    """InputError unless the fixes lie in ``zone``'s hemisphere and within 1° of longitude of its
+    band (a neighbour zone is fine near a zone border; a zone on the other side of the world is
+    not)."""
+    mlat, mlon = float(np.median(lat)), float(np.median(lon))
+    lo = -180.0 + 6.0 * (zone.number - 1)
+    dlon = (mlon - lo + 180.0) % 360.0 - 180.0  # longitude east of the band's west edge, wrapped
+    natural = zone_for(mlat, mlon).label
+    if (mlat >= 0.0) != zone.north or not -1.0 <= dlon <= 7.0:
+        raise InputError(f"{what}: UTM zone {zone.label} does not contain the track "
+                         f"(fixes around lat {mlat:.4f}, lon {mlon:.4f}: zone {natural})")
+
+
+def bag_track(path: Path, cfg: Config, zone: UtmZone | None) -> Track:
+    """The GPS track of a bag; InputError without two valid fixes or in a zone not its own."""
     fixes, odom, recorded_cmd, facts = read_bag_tracks(path, cfg)
-    track = gps_track(fixes, facts["start_time"], cfg.evaluate.min_fix_status, cfg.evaluate.max_fix_sigma)
-    if track.t.size < 2:
+    tr = gps_track(fixes, facts["start_time"], cfg.evaluate.min_fix_status, cfg.evaluate.max_fix_sigma)
+    if tr.t.size < 2:
         raise InputError(f"{path}: fewer than two valid GPS fixes on {facts['gps_topic']} "
-                         f"({track.total} read, {track.rejected_status} without a valid fix)")
-    zone = zone or zone_for(float(track.lat[0]), float(track.lon[0]))
-    row = spec.resolve(zone)
-    offset = lane_offset(cfg.evaluate.lane, effective_row_width(cfg), cfg.rows.safety_margin)
-    en = latlon_to_utm(track.lat, track.lon, zone)
-    result = evaluate_track(track.t, en, row, offset, odom, cfg)
-    run = {
-        **facts,
-        "zone": zone.label,
-        "fixes": {"total": track.total, "valid": int(track.t.size), "rejected_status": track.rejected_status,
-                  "rejected_sigma": track.rejected_sigma, "rejected_other": track.rejected_other,
-                  "used": result["fixes_used"]},
-        "window": result["window"],
-        "metrics": result["metrics"],
-        "sources": result["sources"],
-        "commands": command_stats_from_frames(replay_dir / "frames.csv", cfg.evaluate.max_lag) if replay_dir else None,
-    }
-    series = result["series"]
-    series["odom"] = odom
-    series["recorded_cmd"] = recorded_cmd
-    series["frames"] = replay_dir / "frames.csv" if replay_dir else None
-    return run, row, series
+                         f"({tr.total} read, {tr.rejected_status} without a valid fix)")
+    if zone is not None:
+        check_zone(tr.lat, tr.lon, zone, str(path))
+    zone = zone or zone_for(float(tr.lat[0]), float(tr.lon[0]))
+    counts = {"total": tr.total, "valid": int(tr.t.size), "rejected_status": tr.rejected_status,
+              "rejected_sigma": tr.rejected_sigma, "rejected_other": tr.rejected_other}
+    return Track(Path(path), facts["bag"], zone, tr.t, tr.lat, tr.lon, latlon_to_utm(tr.lat, tr.lon, zone),
+                 tr.status, facts, counts, odom, recorded_cmd)
+
+
+def text_track(path: Path, zone: UtmZone | None, columns: tuple[int, int, int]) -> Track:
+    """A GNSS text log: whitespace-separated numbers, one fix per line, ``columns`` (1-based) the
+    time (s), UTM easting and northing (m) in ``zone`` — e.g. the LFuji RTK track (1, 3, 4 in
+    zone 31N). Lines starting with ``#`` are skipped; non-finite or repeated stamps are dropped
+    and counted."""
+    if zone is None:
+        raise InputError(f"{path}: a text track is in UTM: give its zone with --utm-zone (e.g. 31N)")
+    try:
+        a = np.loadtxt(path, comments="#", ndmin=2)
+    except FileNotFoundError:
+        raise InputError(f"track not found: {path}") from None
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not a whitespace-separated numeric track ({str(exc).splitlines()[0]})") from None
+    if a.shape[0] == 0 or max(columns) > a.shape[1]:
+        raise InputError(f"{path}: needs columns {','.join(map(str, columns))}, has {a.shape[1] if a.size else 0}")
+    t, e, n = (a[:, c - 1] for c in columns)
+    ok = np.isfinite(t) & np.isfinite(e) & np.isfinite(n)
+    order = np.argsort(t[ok], kind="stable")
+    t, e, n = t[ok][order], e[ok][order], n[ok][order]
+    keep = np.concatenate(([True], np.diff(t) > 0)) if t.size else np.zeros(0, bool)
+    t, e, n = t[keep], e[keep], n[keep]
+    if t.size < 2:
+        raise InputError(f"{path}: fewer than two valid fixes")
+    if not (np.all((e > 100_000.0) & (e < 900_000.0)) and np.all((n >= 0.0) & (n <= 10_000_000.0))):
+        raise InputError(f"{path}: columns {columns[1]},{columns[2]} are not UTM easting / northing "
+                         f"(easting {e.min():.0f}-{e.max():.0f} m, northing {n.min():.0f}-{n.max():.0f} m)")
+    en = np.column_stack([e, n])
+    latlon = utm_to_latlon(en, zone)
+    facts = {"bag": Path(path).name, "format": "text", "start_time": float(t[0]), "duration_s": float(t[-1] - t[0]),
+             "gps_topic": f"columns {','.join(map(str, columns))}", "odom_topic": None, "decode_failures": 0}
+    counts = {"total": int(a.shape[0]), "valid": int(t.size), "rejected_status": 0, "rejected_sigma": 0,
+              "rejected_other": int(a.shape[0] - t.size)}
+    return Track(Path(path), facts["bag"], zone, t - t[0], latlon[:, 0], latlon[:, 1], en, None, facts, counts)
+
+
+def check_replay_dir(replay_dir: Path, bag: Path) -> None:
+    """InputError unless ``replay_dir`` holds a replay of this bag (summary.json ``bag.sha256``,
+    rowbag.identity); a summary without an identity is accepted (older rowbag)."""
+    from rowbag.identity import bag_sha256
+
+    summary = replay_dir / "summary.json"
+    if not summary.is_file():
+        raise InputError(f"--replay {replay_dir}: no summary.json (run 'rowbag replay {bag} -o {replay_dir}' first)")
+    try:
+        recorded = json.loads(summary.read_text()).get("bag", {}).get("sha256")
+    except (ValueError, AttributeError, UnicodeDecodeError):
+        raise InputError(f"--replay {replay_dir}: summary.json is not valid JSON") from None
+    if recorded and Path(bag).exists() and recorded != bag_sha256(bag):
+        raise InputError(f"--replay {replay_dir} was made from another bag than {bag} (bag sha256 {recorded[:12]}… differs)")
 
 
 def effective_row_width(cfg: Config) -> float:
     return cfg.evaluate.row_width if cfg.evaluate.row_width > 0 else cfg.rows.width_init
+
+
+def find_passes(track: Track, spec: RowSpec, cfg: Config, vineyard: Any = None) -> list[Any]:
+    """The passes of a track: the whole track against the one given row, every pass through a
+    surveyed gap (``vineyard``), or the passes found from the track with fitted rows. InputError
+    when the rows are nowhere near the track (says how far)."""
+    from rowbag.passes import Pass, passes_from_track, passes_through_gaps
+    from rowbag.vineyard import gap_of_fixes
+
+    ev = cfg.evaluate
+    if spec.kind == "row":
+        row = spec.resolve(track.zone)
+        if row.zone != track.zone:
+            raise InputError(f"{track.path}: its fixes are in UTM zone {track.zone.label}, the row in {row.zone.label}; give --utm-zone")
+        closest = float(np.min(row.distance(track.en)))
+        if closest > ev.max_row_distance:
+            raise InputError(f"{track.path}: no fix comes within {ev.max_row_distance:g} m of the row "
+                             f"(closest fix {closest:.1f} m away): wrong row, zone or bag?")
+        return [Pass(1, 0, track.t.size - 1, row, row.name, "forward", fitted=False)]
+    if spec.kind == "vines":
+        passes = passes_through_gaps(track.t, track.en, vineyard.gaps, ev.min_pass_length)
+        if not passes:
+            _, nearest = gap_of_fixes(track.en, vineyard.gaps)
+            raise InputError(f"{track.path}: no pass of at least {ev.min_pass_length:g} m through a gap of the surveyed "
+                             f"vineyard (closest fix {float(np.min(nearest)):.1f} m from a gap's centre line)")
+        return passes
+    passes = passes_from_track(track.t, track.en, track.zone, ev.min_pass_length, ev.min_speed, ev.speed_span,
+                               ev.gap_tolerance)
+    if not passes:
+        raise InputError(f"{track.path}: no straight pass of at least {ev.min_pass_length:g} m found in the track")
+    return passes
+
+
+def evaluate_pass(track: Track, p: Any, offset: float, cfg: Config) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Metrics of one pass (rowbag.passes.Pass) and its per-fix series."""
+    sl = slice(p.i0, p.i1 + 1)
+    result = evaluate_track(track.t[sl], track.en[sl], p.row, offset, track.odom, cfg)
+    run = {
+        **track.facts,
+        "zone": track.zone.label,
+        "pass": {"index": p.index, "row": p.gap, "direction": p.direction, "row_fitted": p.fitted,
+                 "t_first": float(track.t[p.i0]), "t_last": float(track.t[p.i1])},
+        "fixes": {**track.fixes, "used": result["fixes_used"]},
+        "window": result["window"],
+        "metrics": result["metrics"],
+        "sources": result["sources"],
+    }
+    return run, result["series"]
+
+
+def pooled_metrics(series: list[dict[str, Any]], runs: list[dict[str, Any]]) -> dict[str, float | None]:
+    """The total over several passes: clearance times summed, v_avg and ω_std weighted by
+    clearance time, heading and lateral-error statistics over all fixes in the passes' windows."""
+    ok = [(s, r) for s, r in zip(series, runs) if r["window"] is not None]
+    if not ok:
+        return {k: None for k in METRICS}
+    err = np.concatenate([s["error"][s["in_window"]] for s, _ in ok])
+    head = np.concatenate([s["heading"][s["in_window"]] for s, _ in ok])
+    head = head[np.isfinite(head)]
+    times = np.array([r["metrics"]["clearance_time_s"] for _, r in ok], float)
+    v = np.array([r["metrics"]["v_avg"] if r["metrics"]["v_avg"] is not None else np.nan for _, r in ok], float)
+    w = np.array([r["metrics"]["w_std"] if r["metrics"]["w_std"] is not None else np.nan for _, r in ok], float)
+    fin_v, fin_w = np.isfinite(v), np.isfinite(w)
+    return {
+        "clearance_time_s": float(times.sum()),
+        "cum_heading_avg": mean(head),
+        "heading_std": std(head),
+        "v_avg": float(np.average(v[fin_v], weights=times[fin_v])) if fin_v.any() and times[fin_v].sum() > 0 else None,
+        "w_std": float(np.sqrt(np.average(w[fin_w] ** 2, weights=times[fin_w]))) if fin_w.any() and times[fin_w].sum() > 0 else None,
+        "mae": mae(err),
+        "mse": mse(err),
+        "max_abs_error": float(np.max(np.abs(err))) if err.size else None,
+    }
 
 
 def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -279,23 +439,38 @@ def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def build_report(runs: list[dict[str, Any]], row: RowLine, cfg: Config) -> dict[str, Any]:
-    """The report.json document (schemas/report.schema.json)."""
+def row_record(row: RowLine, source: str) -> dict[str, Any]:
+    return {"name": row.name, "zone": row.zone.label, "start": list(row.start), "end": list(row.end),
+            "length_m": row.length, "bearing_deg": (90.0 - math.degrees(row.heading)) % 360.0,
+            "vertices": len(row.vertices), "source": source}
+
+
+def build_report(runs: list[dict[str, Any]], rows: list[RowLine] | RowLine, cfg: Config,
+                 total: dict[str, Any] | None = None, source: str = "row") -> dict[str, Any]:
+    """The report.json document (schemas/report.schema.json): one run per bag and pass."""
+    rows = [rows] if isinstance(rows, RowLine) else rows
     width = effective_row_width(cfg)
-    desired = desired_path(row, cfg.evaluate.lane, width, cfg.rows.safety_margin)
+    seen: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        seen.setdefault(r.name, row_record(r, source))
     doc = {
         "schema_version": SCHEMA_VERSION,
         "rowbag_version": __version__,
         "config_hash": cfg.hash(),
-        "row": {"zone": row.zone.label, "start": list(row.start), "end": list(row.end), "length_m": row.length,
-                "bearing_deg": (90.0 - math.degrees(row.heading)) % 360.0},
+        "rows": list(seen.values()),
         "desired": {"lane": cfg.evaluate.lane, "row_width_m": width,
-                    "offset_m": lane_offset(cfg.evaluate.lane, width, cfg.rows.safety_margin),
-                    "start": list(desired.start), "end": list(desired.end)},
+                    "offset_m": lane_offset(cfg.evaluate.lane, width, cfg.rows.safety_margin)},
         "runs": runs,
         "aggregate": aggregate(runs),
+        "total": total if total is not None else aggregate_total(runs),
+        "lag_min_correlation": cfg.evaluate.lag_min_correlation,
     }
     return json_safe(doc)
+
+
+def aggregate_total(runs: list[dict[str, Any]]) -> dict[str, float | None]:
+    """A total from the runs' own metrics when the per-fix series are not at hand."""
+    return {k: (aggregate(runs)[k]["mean"]) for k in METRICS}
 
 
 # Columns of the Markdown table, in the order of the thesis' tables 6.5-6.8.
@@ -314,60 +489,156 @@ def _cell(x: float | None) -> str:
     return "–" if x is None else f"{x:.3f}"
 
 
-def report_markdown(report: dict[str, Any]) -> str:
-    """A Markdown table like the thesis' tables 6.5-6.8: one row per bag, then mean ± std."""
-    lane = {"center": "Centered", "right": "Right lane", "left": "Left lane"}[report["desired"]["lane"]]
-    head = ["Bag", "Position"] + [title for _, title in TABLE_COLUMNS]
-    lines = ["| " + " | ".join(head) + " |", "| :--- | :---: | " + " | ".join(":---:" for _ in TABLE_COLUMNS) + " |"]
+def _stats_line(label: str, s: dict[str, Any]) -> str:
+    lag = "–" if s["lag_s"] is None else f"{s['lag_s']:.2f}"
+    peak = "–" if s.get("lag_correlation") is None else f"{s['lag_correlation']:.2f}"
+    return f"| {label} | {s['n']} | {_cell(s['mae'])} | {_cell(s['rmse'])} | {_cell(s['bias'])} | {_cell(s['correlation'])} | {lag} | {peak} |"
+
+
+def commands_markdown(report: dict[str, Any]) -> list[str]:
+    """Commanded-vs-actual statistics per bag with a replay (lag only where its peak is strong)."""
+    lines: list[str] = []
+    done = set()
     for run in report["runs"]:
-        lines.append("| " + " | ".join([run["bag"], lane] + [_cell(run["metrics"][k]) for k, _ in TABLE_COLUMNS]) + " |")
-    if len(report["runs"]) > 1:
+        c = run.get("commands")
+        if not c or run["bag"] in done:
+            continue
+        done.add(run["bag"])
+        lines += ["", f"Commanded (rowbag replay) vs actual, {run['bag']}:", "",
+                  "| Series | n | MAE | RMSE | Bias | r | Lag [s] | Peak r |", "| :--- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for q, unit in (("v", "m/s"), ("w", "rad/s")):
+            lines.append(_stats_line(f"{q} [{unit}] vs odometry", c[q]["vs_odom"]))
+            lines.append(_stats_line(f"{q} [{unit}] vs recorded cmd_vel", c[q]["vs_recorded_cmd"]))
+    if lines:
+        lines += ["", f"Lag: delay of the actual series behind rowbag's command at the cross-correlation peak, "
+                  f"shown only where the peak reaches {report.get('lag_min_correlation', 0.5):g}."]
+    return lines
+
+
+def report_markdown(report: dict[str, Any]) -> str:
+    """A Markdown table like the thesis' tables 6.5-6.8: one row per bag and pass, then mean ±
+    std and the pooled total over the passes; commanded-vs-actual statistics when replayed."""
+    lane = {"center": "Centered", "right": "Right lane", "left": "Left lane"}[report["desired"]["lane"]]
+    head = ["Bag", "Pass", "Row", "Position"] + [title for _, title in TABLE_COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "| :--- | :---: | :--- | :---: | " + " | ".join(":---:" for _ in TABLE_COLUMNS) + " |"]
+    for run in report["runs"]:
+        p = run["pass"]
+        arrow = "" if p["direction"] == "forward" else " (reverse)"
+        lines.append("| " + " | ".join([run["bag"], str(p["index"]), p["row"] + arrow, lane]
+                                       + [_cell(run["metrics"][k]) for k, _ in TABLE_COLUMNS]) + " |")
+    n = len(report["runs"])
+    if n > 1:
         agg = report["aggregate"]
         cells = [("–" if agg[k]["mean"] is None else f"{agg[k]['mean']:.3f} ± {agg[k]['std']:.3f}") for k, _ in TABLE_COLUMNS]
-        lines.append("| " + " | ".join([f"mean ± std ({len(report['runs'])} runs)", lane] + cells) + " |")
-    row = report["row"]
-    caption = (f"Row {row['start'][0]:.2f},{row['start'][1]:.2f} → {row['end'][0]:.2f},{row['end'][1]:.2f} "
-               f"(UTM {row['zone']}, {row['length_m']:.2f} m); desired path: {lane.lower()} "
-               f"(offset {report['desired']['offset_m']:+.3f} m, row width {report['desired']['row_width_m']:.2f} m).")
-    notes = []
+        lines.append("| " + " | ".join([f"mean ± std ({n} runs)", "", "", lane] + cells) + " |")
+        tot = report["total"]
+        lines.append("| " + " | ".join([f"total ({n} runs)", "", "", lane] + [_cell(tot[k]) for k, _ in TABLE_COLUMNS]) + " |")
+    rows = report["rows"]
+    if len(rows) == 1:
+        r = rows[0]
+        caption = (f"Row {r['name']}: {r['start'][0]:.2f},{r['start'][1]:.2f} → {r['end'][0]:.2f},{r['end'][1]:.2f} "
+                   f"(UTM {r['zone']}, {r['length_m']:.2f} m, {r['vertices']} vertices, {r['source']})")
+    else:
+        caption = f"{len(rows)} rows ({rows[0]['source']}, UTM {rows[0]['zone']}): " + ", ".join(
+            f"{r['name']} {r['length_m']:.1f} m" for r in rows)
+    caption += (f"; desired path: {lane.lower()} (offset {report['desired']['offset_m']:+.3f} m along the row's normal, "
+                f"row width {report['desired']['row_width_m']:.2f} m). Total: clearance times summed, v_avg / ω_std "
+                "weighted by clearance time, heading and error statistics over all fixes of the passes.")
+    notes, done = [], set()
     for run in report["runs"]:
+        if run["bag"] in done:
+            continue
+        done.add(run["bag"])
         f = run["fixes"]
+        used = sum(r["fixes"]["used"] for r in report["runs"] if r["bag"] == run["bag"])
+        passes = sum(1 for r in report["runs"] if r["bag"] == run["bag"])
         notes.append(f"- {run['bag']}: {f['valid']}/{f['total']} fixes valid ({f['rejected_status']} without a fix, "
                      f"{f['rejected_sigma']} too imprecise, {f['rejected_other']} malformed/duplicate), "
-                     + (f"{f['used']} in the clearance window; v/ω from {run['sources'].get('v_avg', 'n/a')}."
-                        if run["window"] else "no valid fix inside the row while moving: no metrics."))
-    return "\n".join(lines) + "\n\n" + caption + "\n\n" + "\n".join(notes) + "\n"
+                     f"{used} in the clearance windows of {passes} pass(es); v/ω from {run['sources'].get('v_avg', 'n/a')}.")
+    no_window = [f"{r['bag']} pass {r['pass']['index']}" for r in report["runs"] if r["window"] is None]
+    if no_window:
+        notes.append(f"- no valid fix inside the row while moving (no metrics): {', '.join(no_window)}.")
+    return "\n".join(lines + ["", caption, ""] + notes + commands_markdown(report)) + "\n"
+
+
+def evaluate_bag(
+    path: Path, spec: RowSpec, cfg: Config, zone: UtmZone | None = None, replay_dir: Path | None = None
+) -> tuple[dict[str, Any], RowLine, dict[str, Any]]:
+    """The first pass of one bag against one row: its run, the row and the plot series (the
+    single-row case ``rowbag bench`` uses)."""
+    track = bag_track(path, cfg, zone)
+    run, p, series = evaluate_tracks([track], spec, cfg, [replay_dir] if replay_dir else None)[0][0]
+    return run, p.row, series
+
+
+def evaluate_tracks(tracks: list[Track], spec: RowSpec, cfg: Config, replay_dirs: list[Path] | None = None,
+                    vineyard: Any = None) -> list[list[tuple[dict[str, Any], Any, dict[str, Any]]]]:
+    """Per track, its passes as (run, pass, series)."""
+    offset = lane_offset(cfg.evaluate.lane, effective_row_width(cfg), cfg.rows.safety_margin)
+    out = []
+    for i, track in enumerate(tracks):
+        commands = None
+        if replay_dirs:
+            check_replay_dir(replay_dirs[i], track.path)
+            commands = command_stats_from_frames(replay_dirs[i] / "frames.csv", cfg.evaluate.max_lag,
+                                                 cfg.evaluate.lag_min_correlation)
+        per = []
+        for p in find_passes(track, spec, cfg, vineyard):
+            run, series = evaluate_pass(track, p, offset, cfg)
+            run["commands"] = commands
+            series.update(odom=track.odom, recorded_cmd=track.recorded_cmd,
+                          frames=replay_dirs[i] / "frames.csv" if replay_dirs else None, row=p.row, i0=p.i0)
+            per.append((run, p, series))
+        out.append(per)
+    return out
 
 
 def evaluate_bags(
     bags: list[Path], spec: RowSpec, cfg: Config, outdir: Path, zone: UtmZone | None = None,
-    replay_dirs: list[Path] | None = None, plots: bool = True,
+    replay_dirs: list[Path] | None = None, plots: bool = True, text_tracks: list[Path] | None = None,
+    track_columns: tuple[int, int, int] = (1, 3, 4),
 ) -> dict[str, Any]:
-    """Evaluate every bag against the same row, write report.json, report.md and plots."""
+    """Evaluate every bag (and GNSS text track) against the rows; write report.json, report.md,
+    the per-fix table (fixes.csv, fixes.parquet) and the plots."""
+    from rowbag.outputs.fix_table import fix_table, write_fix_table
     from rowbag.outputs.plots import plot_commands, plot_lateral_error, plot_track
     from rowbag.outputs.summary import write_json
 
     if replay_dirs and len(replay_dirs) != len(bags):
-        raise InputError(f"--replay given {len(replay_dirs)} times for {len(bags)} bags (give one per bag, same order)")
+        raise InputError(f"--replay given {len(replay_dirs)} directories for {len(bags)} bags (give one per bag, same order)")
     spec.validate(zone)
+    tracks: list[Track] = []
+    for bag in bags:
+        tracks.append(bag_track(bag, cfg, zone))
+        zone = zone or tracks[0].zone
+        if tracks[-1].zone != zone:
+            raise InputError(f"{bag}: its fixes are in UTM zone {tracks[-1].zone.label}, the first bag's in {zone.label}; give --utm-zone")
+    for path in text_tracks or []:
+        tracks.append(text_track(path, zone, track_columns))
+    if not tracks:
+        raise InputError("no bag or --track given")
+    vineyard = None
+    if spec.kind == "vines":
+        from rowbag.vineyard import build_vineyard
+
+        vineyard = build_vineyard(spec.vines, tracks[0].zone, cfg.evaluate.vine_smoothing, cfg.evaluate.vine_step)  # type: ignore[arg-type]
+    per_track = evaluate_tracks(tracks, spec, cfg, (list(replay_dirs) + [None] * len(text_tracks or [])) if replay_dirs else None, vineyard)
+    items = [x for per in per_track for x in per]
+    runs = [r for r, _, _ in items]
+    all_series = [s for _, _, s in items]
+    source = {"row": "given", "vines": f"vine survey {Path(spec.vines).name}" if spec.vines else "", "track": "fitted to the pass"}[spec.kind]
+    rows = [g.centre for g in vineyard.gaps if any(p.gap == g.name for _, p, _ in items)] if vineyard else [p.row for _, p, _ in items]
+    report = build_report(runs, rows, cfg, pooled_metrics(all_series, runs), source)
     outdir.mkdir(parents=True, exist_ok=True)
-    runs, all_series, row = [], [], None
-    for i, bag in enumerate(bags):
-        run, r, series = evaluate_bag(bag, spec, cfg, zone, replay_dirs[i] if replay_dirs else None)
-        if row is not None and r.zone != row.zone:
-            raise InputError(f"{bag}: its fixes are in UTM zone {r.zone.label}, the first bag's in {row.zone.label}; give --utm-zone")
-        zone = r.zone
-        row = r
-        runs.append(run)
-        all_series.append((run["bag"], series))
-    assert row is not None
-    report = build_report(runs, row, cfg)
     write_json(outdir / "report.json", report)
     (outdir / "report.md").write_text(report_markdown(report))
+    write_fix_table(outdir, fix_table(tracks, per_track, cfg.evaluate.lane))
     if plots:
-        desired = desired_path(row, cfg.evaluate.lane, effective_row_width(cfg), cfg.rows.safety_margin)
-        plot_track(outdir / "track_utm.png", row, desired, all_series)
-        plot_lateral_error(outdir / "lateral_error.png", all_series, row.length)
-        if any(s.get("frames") or s.get("odom") is not None or s.get("recorded_cmd") is not None for _, s in all_series):
-            plot_commands(outdir / "commands.png", all_series)
+        labelled = [(f"{r['bag']} #{r['pass']['index']}" if len(items) > 1 else r["bag"], s) for r, _, s in items]
+        plot_track(outdir / "track_utm.png", labelled, offset=report["desired"]["offset_m"],
+                   half_width=effective_row_width(cfg) / 2.0, vineyard=vineyard)
+        plot_lateral_error(outdir / "lateral_error.png", labelled)
+        per_bag = [(per[0][0]["bag"], per[0][2]) for per in per_track if per]
+        if any(s.get("frames") or s.get("odom") is not None or s.get("recorded_cmd") is not None for _, s in per_bag):
+            plot_commands(outdir / "commands.png", per_bag)
     return report

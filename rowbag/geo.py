@@ -1,9 +1,10 @@
 """Geo-referencing for evaluation (thesis 6.4): WGS84 ↔ UTM with pyproj and the row line.
 
-A row is the straight centre line of the intra-row space, from its start ``(E1, N1)`` to its end
-``(E2, N2)`` in one UTM zone; the direction of travel is start → end. Along-row coordinates are
-measured from the start, lateral ones are positive to the LEFT of the direction of travel (like
-the rover frame's y axis).
+A row is the centre line of the intra-row space as a polyline in one UTM zone (two vertices for a
+straight row, every surveyed vertex for a curved one); the direction of travel is first → last
+vertex. Stations (along-row coordinates) are arc lengths from the start, lateral offsets are the
+signed distance to the polyline, positive to the LEFT of the direction of travel (like the rover
+frame's y axis).
 """
 
 from __future__ import annotations
@@ -81,29 +82,94 @@ def utm_to_latlon(en: np.ndarray, zone: UtmZone) -> np.ndarray:
     return np.column_stack([lat, lon])
 
 
+def project_onto_polyline(xy: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Along-line distance (station), signed distance (left of the line's direction positive)
+    and line heading at the foot point, for every point of ``xy`` (N, 2) against the polyline
+    ``line`` (M, 2), M >= 2: the nearest point of the polyline, found for all points at once.
+
+    Points beyond the ends are extrapolated along the first / last segment, so a point before the
+    start has a negative station. Work is done in blocks of points (memory O(block x segments)).
+    """
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    line = np.asarray(line, float)
+    seg = np.diff(line, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    keep = seg_len > 1e-9
+    seg, seg_len, starts = seg[keep], seg_len[keep], line[:-1][keep]
+    cum = np.concatenate(([0.0], np.cumsum(seg_len)))
+    lo = np.zeros(seg.shape[0])
+    hi = np.ones(seg.shape[0])
+    lo[0], hi[-1] = -np.inf, np.inf  # extrapolate before the first and after the last segment
+    along = np.empty(xy.shape[0])
+    lateral = np.empty(xy.shape[0])
+    best_all = np.empty(xy.shape[0], int)
+    block = max(1, 1_000_000 // max(seg.shape[0], 1))
+    for i0 in range(0, xy.shape[0], block):
+        p = xy[i0:i0 + block]
+        rel = p[:, None, :] - starts[None, :, :]  # (n, S, 2)
+        u = np.clip(np.einsum("nsk,sk->ns", rel, seg) / seg_len**2, lo, hi)
+        off = rel - u[..., None] * seg[None]  # point minus foot point
+        dist = np.hypot(off[..., 0], off[..., 1])
+        best = np.argmin(dist, axis=1)
+        n = np.arange(p.shape[0])
+        d, r = seg[best], rel[n, best]
+        side = np.where(d[:, 0] * r[:, 1] - d[:, 1] * r[:, 0] >= 0.0, 1.0, -1.0)
+        along[i0:i0 + block] = cum[best] + u[n, best] * seg_len[best]
+        lateral[i0:i0 + block] = side * dist[n, best]
+        best_all[i0:i0 + block] = best
+    heading = np.arctan2(seg[best_all, 1], seg[best_all, 0])
+    return along, lateral, heading
+
+
 @dataclass(frozen=True)
 class RowLine:
-    """A directed straight line segment in UTM (metres)."""
+    """A directed row centre line in UTM (metres): a polyline of two or more vertices (two for a
+    straight row). Stations are arc lengths from the first vertex; lateral offsets are measured
+    along the local normal, left of the direction of travel positive."""
 
-    start: tuple[float, float]
-    end: tuple[float, float]
+    vertices: tuple[tuple[float, float], ...]
     zone: UtmZone
+    name: str = "row"
 
     def __post_init__(self) -> None:
-        values = (*self.start, *self.end)
-        if not all(math.isfinite(v) for v in values):
-            raise InputError(f"row end points must be finite numbers, got {values}")
-        if math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1]) < 1e-6:
+        pts = np.asarray(self.vertices, float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
+            raise InputError(f"a row needs two or more (easting, northing) vertices, got {len(self.vertices)}")
+        if not np.all(np.isfinite(pts)):
+            raise InputError(f"row vertices must be finite numbers, got {self.vertices[:4]}")
+        step = np.hypot(*np.diff(pts, axis=0).T)
+        if float(step.sum()) < 1e-6:
             raise InputError("row start and end points are equal: the row has no direction")
+        kept = pts[np.concatenate(([True], step > 1e-9))]  # repeated vertices carry no direction
+        object.__setattr__(self, "vertices", tuple((float(e), float(n)) for e, n in kept))
+
+    @classmethod
+    def straight(cls, start: tuple[float, float], end: tuple[float, float], zone: UtmZone, name: str = "row") -> RowLine:
+        return cls((tuple(start), tuple(end)), zone, name)
+
+    @property
+    def points(self) -> np.ndarray:
+        """(M, 2) vertices."""
+        return np.asarray(self.vertices, float)
+
+    @property
+    def start(self) -> tuple[float, float]:
+        return self.vertices[0]
+
+    @property
+    def end(self) -> tuple[float, float]:
+        return self.vertices[-1]
 
     @property
     def length(self) -> float:
-        return math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1])
+        """Arc length (m)."""
+        return float(np.hypot(*np.diff(self.points, axis=0).T).sum())
 
     @property
     def direction(self) -> np.ndarray:
-        """Unit vector start → end (east, north)."""
-        return (np.asarray(self.end) - np.asarray(self.start)) / self.length
+        """Unit vector first → last vertex (east, north)."""
+        d = np.asarray(self.end) - np.asarray(self.start)
+        return d / np.linalg.norm(d)
 
     @property
     def left_normal(self) -> np.ndarray:
@@ -112,23 +178,43 @@ class RowLine:
 
     @property
     def heading(self) -> float:
-        """Direction of travel as an ENU yaw (rad, counter-clockwise from east)."""
+        """Overall direction of travel (first → last vertex) as an ENU yaw (rad, counter-clockwise from east)."""
         d = self.direction
         return math.atan2(d[1], d[0])
 
     def project(self, en: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Along-row (from start) and lateral (left positive) coordinates of (N, 2) UTM points."""
-        rel = np.atleast_2d(np.asarray(en, float)) - np.asarray(self.start)
-        return rel @ self.direction, rel @ self.left_normal
+        """Station (from the start) and lateral offset (left positive) of (N, 2) UTM points."""
+        along, lateral, _ = project_onto_polyline(en, self.points)
+        return along, lateral
+
+    def tangent_heading(self, en: np.ndarray) -> np.ndarray:
+        """ENU yaw of the row's tangent at the foot point of each (N, 2) UTM point."""
+        return project_onto_polyline(en, self.points)[2]
+
+    def distance(self, en: np.ndarray) -> np.ndarray:
+        """Distance (m) of each point to the row itself (its segments, not their extensions)."""
+        along, lateral = self.project(en)
+        beyond = np.maximum(np.maximum(-along, along - self.length), 0.0)
+        return np.hypot(lateral, beyond)
 
     def offset(self, lateral: float) -> RowLine:
-        """The parallel line ``lateral`` metres to the left (negative: right)."""
-        shift = self.left_normal * lateral
-        return RowLine(
-            (self.start[0] + shift[0], self.start[1] + shift[1]),
-            (self.end[0] + shift[0], self.end[1] + shift[1]),
-            self.zone,
-        )
+        """The parallel polyline ``lateral`` metres to the left (negative: right): each vertex
+        moved along the bisector of its segments' normals, scaled so every segment moves by
+        exactly ``lateral`` (a mitred offset)."""
+        pts = self.points
+        d = np.diff(pts, axis=0)
+        n = np.column_stack([-d[:, 1], d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None]
+        vn = np.vstack([n[:1], n[:-1] + n[1:], n[-1:]])
+        vn /= np.hypot(vn[:, 0], vn[:, 1])[:, None]
+        scale = np.ones(len(pts))
+        if len(pts) > 2:
+            scale[1:-1] = 1.0 / np.maximum(np.einsum("ij,ij->i", vn[1:-1], n[1:]), 0.2)
+        moved = pts + lateral * scale[:, None] * vn
+        return RowLine(tuple(map(tuple, moved)), self.zone, self.name)
+
+    def reversed(self) -> RowLine:
+        """The same row driven the other way."""
+        return RowLine(self.vertices[::-1], self.zone, self.name)
 
 
 def lane_offset(lane: str, row_width: float, margin: float = 0.0) -> float:
@@ -169,16 +255,22 @@ def _numbers(text: str, count: int, what: str) -> list[float]:
 def parse_utm_row(text: str, zone: UtmZone) -> RowLine:
     """``--utm-row E1,N1,E2,N2``."""
     e1, n1, e2, n2 = _numbers(text, 4, "--utm-row")
-    return RowLine((e1, n1), (e2, n2), zone)
+    return RowLine.straight((e1, n1), (e2, n2), zone)
+
+
+def _latlon_polyline(lat: np.ndarray, lon: np.ndarray, zone: UtmZone | None, what: str) -> RowLine:
+    lat, lon = np.asarray(lat, float), np.asarray(lon, float)
+    bad = ~((lat >= -90.0) & (lat <= 90.0) & (lon >= -180.0) & (lon <= 180.0))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"{what}: latitude/longitude out of range: {lat[i]}, {lon[i]}")
+    zone = zone or zone_for(float(lat[0]), float(lon[0]))
+    en = latlon_to_utm(lat, lon, zone)
+    return RowLine(tuple(map(tuple, en)), zone)
 
 
 def _latlon_row(lat1: float, lon1: float, lat2: float, lon2: float, zone: UtmZone | None, what: str) -> RowLine:
-    for lat, lon in ((lat1, lon1), (lat2, lon2)):
-        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
-            raise InputError(f"{what}: latitude/longitude out of range: {lat}, {lon}")
-    zone = zone or zone_for(lat1, lon1)
-    en = latlon_to_utm(np.array([lat1, lat2]), np.array([lon1, lon2]), zone)
-    return RowLine((float(en[0, 0]), float(en[0, 1])), (float(en[1, 0]), float(en[1, 1])), zone)
+    return _latlon_polyline(np.array([lat1, lat2]), np.array([lon1, lon2]), zone, what)
 
 
 def parse_row_latlon(text: str, zone: UtmZone | None = None) -> RowLine:
@@ -187,9 +279,66 @@ def parse_row_latlon(text: str, zone: UtmZone | None = None) -> RowLine:
     return _latlon_row(lat1, lon1, lat2, lon2, zone, "--row-latlon")
 
 
+def load_row_file(path: str | Path, zone: UtmZone | None = None) -> RowLine:
+    """``--row-file``: a GeoJSON row (see ``load_row_geojson``) or a CSV of its vertices (see
+    ``load_row_csv``), told apart by the ``.csv`` suffix."""
+    p = Path(path)
+    return load_row_csv(p, zone) if p.suffix.lower() == ".csv" else load_row_geojson(p, zone)
+
+
+_LAT = ("lat", "latitude")
+_LON = ("lon", "lng", "long", "longitude")
+_EAST = ("e", "easting", "x", "utm_e", "utm_easting")
+_NORTH = ("n", "northing", "y", "utm_n", "utm_northing")
+
+
+def load_row_csv(path: str | Path, zone: UtmZone | None = None) -> RowLine:
+    """A CSV of the row's vertices in driving order, with a header naming the columns:
+    ``lat, lon`` (WGS84; also ``latitude, longitude``) or ``easting, northing`` (UTM in the
+    track's zone or ``--utm-zone``; also ``e, n`` or ``x, y``). Other columns are ignored."""
+    import csv
+
+    p = Path(path)
+    try:
+        with p.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except FileNotFoundError:
+        raise InputError(f"row file not found: {p}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"row file {p} is not a readable CSV: {exc}") from None
+    if not rows:
+        raise InputError(f"row file {p} is empty")
+    header = [h.strip().lower() for h in rows[0]]
+
+    def col(names: tuple[str, ...]) -> int | None:
+        return next((header.index(n) for n in names if n in header), None)
+
+    ilat, ilon, ie, inn = col(_LAT), col(_LON), col(_EAST), col(_NORTH)
+    pair = (ilat, ilon) if ilat is not None and ilon is not None else (ie, inn)
+    if pair[0] is None or pair[1] is None:
+        raise InputError(f"row file {p}: the header must name lat,lon or easting,northing columns (has: {', '.join(header)})")
+    values = []
+    for lineno, rec in enumerate(rows[1:], start=2):
+        if not any(c.strip() for c in rec):
+            continue
+        try:
+            values.append((float(rec[pair[0]]), float(rec[pair[1]])))
+        except (IndexError, ValueError):
+            raise InputError(f"row file {p} line {lineno}: not two numbers in the vertex columns") from None
+    if len(values) < 2:
+        raise InputError(f"row file {p} holds {len(values)} vertex; a row needs two or more")
+    a = np.array(values, float)
+    if pair == (ilat, ilon):
+        return _latlon_polyline(a[:, 0], a[:, 1], zone, f"row file {p}")
+    if zone is None:
+        raise InputError(f"row file {p} is in UTM: give its zone with --utm-zone")
+    return RowLine(tuple(map(tuple, a)), zone)
+
+
 def load_row_geojson(path: str | Path, zone: UtmZone | None = None) -> RowLine:
-    """A GeoJSON file (RFC 7946: lon, lat) holding the row as one LineString (first and last
-    vertex) or as exactly two Points, bare or inside a Feature / FeatureCollection."""
+    """A GeoJSON file (RFC 7946: lon, lat) holding the row as one LineString (every vertex, in
+    driving order), one MultiLineString (its parts joined in order) or exactly two Points, bare or
+    inside a Feature / FeatureCollection."""
     p = Path(path)
     try:
         data = json.loads(p.read_text())
@@ -198,23 +347,25 @@ def load_row_geojson(path: str | Path, zone: UtmZone | None = None) -> RowLine:
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise InputError(f"row file {p} is not valid JSON: {exc}") from None
     geometries = list(_geometries(data))
-    lines = [g for g in geometries if g.get("type") == "LineString"]
+    lines = [g for g in geometries if g.get("type") in ("LineString", "MultiLineString")]
     points = [g for g in geometries if g.get("type") == "Point"]
     try:
         if len(lines) == 1 and not points:
-            coords = lines[0]["coordinates"]
-            ends = [coords[0], coords[-1]]
+            g = lines[0]
+            coords = g["coordinates"] if g["type"] == "LineString" else [c for part in g["coordinates"] for c in part]
         elif len(points) == 2 and not lines:
-            ends = [points[0]["coordinates"], points[1]["coordinates"]]
+            coords = [points[0]["coordinates"], points[1]["coordinates"]]
         else:
             raise InputError(
-                f"row file {p} must hold one LineString or exactly two Points "
-                f"(found {len(lines)} LineString(s), {len(points)} Point(s))"
+                f"row file {p} must hold one LineString / MultiLineString or exactly two Points "
+                f"(found {len(lines)} line(s), {len(points)} Point(s))"
             )
-        (lon1, lat1), (lon2, lat2) = [(float(c[0]), float(c[1])) for c in ends]
+        lonlat = np.array([(float(c[0]), float(c[1])) for c in coords], float).reshape(-1, 2)
     except (KeyError, IndexError, TypeError, ValueError):
         raise InputError(f"row file {p} has malformed coordinates") from None
-    return _latlon_row(lat1, lon1, lat2, lon2, zone, f"row file {p}")
+    if lonlat.shape[0] < 2:
+        raise InputError(f"row file {p}: the line has fewer than two vertices")
+    return _latlon_polyline(lonlat[:, 1], lonlat[:, 0], zone, f"row file {p}")
 
 
 def _geometries(obj: object):
@@ -229,5 +380,5 @@ def _geometries(obj: object):
     elif kind == "GeometryCollection":
         for g in obj.get("geometries") or []:
             yield from _geometries(g)
-    elif kind in ("LineString", "Point"):
+    elif kind in ("LineString", "MultiLineString", "Point"):
         yield obj

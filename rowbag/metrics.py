@@ -135,16 +135,19 @@ class TrackingStats:
     rmse: float | None
     bias: float | None  # mean(actual - commanded)
     correlation: float | None  # Pearson r
-    lag_s: float | None  # actual ≈ commanded delayed by lag_s (cross-correlation peak)
+    lag_s: float | None  # actual ≈ commanded delayed by lag_s (cross-correlation peak); None when the peak is weak
+    lag_correlation: float | None = None  # normalised cross-correlation at that peak
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 def tracking_stats(
-    t: np.ndarray, commanded: np.ndarray, actual: np.ndarray, max_lag_s: float = 2.0
+    t: np.ndarray, commanded: np.ndarray, actual: np.ndarray, max_lag_s: float = 2.0, min_lag_correlation: float = 0.0
 ) -> TrackingStats:
-    """MAE, RMSE, bias, correlation and lag between a commanded and an actual series."""
+    """MAE, RMSE, bias, correlation and lag between a commanded and an actual series; the lag
+    only when the cross-correlation at its peak reaches ``min_lag_correlation`` (a delay read off
+    a flat or uncorrelated correlation curve means nothing)."""
     t = np.asarray(t, float)
     c = np.asarray(commanded, float)
     a = np.asarray(actual, float)
@@ -152,25 +155,35 @@ def tracking_stats(
     t, c, a = t[ok], c[ok], a[ok]
     n = int(t.size)
     if n == 0:
-        return TrackingStats(0, None, None, None, None, None)
+        return TrackingStats(0, None, None, None, None, None, None)
     e = a - c
     corr = None
     if n >= 3 and np.std(c) > 1e-12 and np.std(a) > 1e-12:
         corr = _opt(np.corrcoef(c, a)[0, 1])
+    lag = lag_peak(t, c, a, max_lag_s)
+    meaningful = lag is not None and lag[1] >= min_lag_correlation
     return TrackingStats(
         n=n,
         mae=_opt(np.mean(np.abs(e))),
         rmse=_opt(np.sqrt(np.mean(e * e))),
         bias=_opt(np.mean(e)),
         correlation=corr,
-        lag_s=estimate_lag(t, c, a, max_lag_s),
+        lag_s=lag[0] if meaningful else None,
+        lag_correlation=_opt(lag[1]) if lag is not None else None,
     )
 
 
 def estimate_lag(t: np.ndarray, commanded: np.ndarray, actual: np.ndarray, max_lag_s: float) -> float | None:
     """Delay (s) that maximises the normalised cross-correlation of ``actual`` against
-    ``commanded`` after resampling both onto a uniform grid at the median sample interval;
-    None for too short or constant series."""
+    ``commanded`` (see ``lag_peak``); None for too short or constant series."""
+    peak = lag_peak(np.asarray(t, float), np.asarray(commanded, float), np.asarray(actual, float), max_lag_s)
+    return None if peak is None else peak[0]
+
+
+def lag_peak(t: np.ndarray, commanded: np.ndarray, actual: np.ndarray, max_lag_s: float) -> tuple[float, float] | None:
+    """(delay s, normalised cross-correlation there) of the cross-correlation peak of ``actual``
+    against ``commanded`` after resampling both onto a uniform grid at the median sample
+    interval; None for too short or constant series."""
     order = np.argsort(t, kind="stable")
     t, c, a = t[order], commanded[order], actual[order]
     if t.size < 8:
@@ -197,7 +210,7 @@ def estimate_lag(t: np.ndarray, commanded: np.ndarray, actual: np.ndarray, max_l
         r = np.dot(x, y) / den if den > 0 else -np.inf
         if r > best_r + 1e-12:
             best_k, best_r = k, r
-    return float(best_k * dt)
+    return float(best_k * dt), float(best_r)
 
 
 def align_to(t_query: np.ndarray, t_src: np.ndarray, values: np.ndarray, max_gap: float) -> np.ndarray:

@@ -415,6 +415,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
                  "duration_s": bag.duration, "replayed_s": replayed, "cloud_source": rep.cloud_source},
             roles=dict(sorted(rep.roles.as_dict().items())),
             config_hash=cfg.hash(), events=ew.kinds, warnings=warnings, max_lag_s=cfg.evaluate.max_lag,
+            min_lag_correlation=cfg.evaluate.lag_min_correlation,
             wall_s=time.perf_counter() - wall0, replayed_duration_s=replayed,
         )
     # execution facts, beside the wall-clock figures (outputs do not depend on them)

@@ -23,7 +23,7 @@ BEARING = math.radians(170.0)  # Riseholme rows
 DIR = np.array([math.sin(BEARING), math.cos(BEARING)])  # east, north
 LEFT = np.array([-DIR[1], DIR[0]])
 START = np.array([665100.0, 5904960.0])
-ROW = RowLine(tuple(START), tuple(START + 16.0 * DIR), ZONE)
+ROW = RowLine.straight(tuple(START), tuple(START + 16.0 * DIR), ZONE)
 
 
 def drive(offset: float, noise: float, v: float = 0.4, rate: float = 10.0, seed: int = 0):
@@ -88,6 +88,8 @@ def _run(name: str, offset: float, seed: int) -> dict:
     n = int(t.size)
     return {"bag": name, "format": "mcap-ros2", "start_time": 0.0, "duration_s": float(t[-1]), "gps_topic": "/fix",
             "odom_topic": None, "decode_failures": 0, "zone": "30N",
+            "pass": {"index": 1, "row": "row", "direction": "forward", "row_fitted": False, "t_first": 0.0,
+                     "t_last": float(t[-1])},
             "fixes": {"total": n, "valid": n, "rejected_status": 0, "rejected_sigma": 0, "rejected_other": 0,
                       "used": out["fixes_used"]},
             "window": out["window"], "metrics": out["metrics"], "sources": out["sources"], "commands": None}
@@ -96,16 +98,17 @@ def _run(name: str, offset: float, seed: int) -> dict:
 def test_report_schema_and_thesis_table():
     rep = build_report([_run("a.mcap", 0.1, 1), _run("b.mcap", 0.2, 2)], ROW, Config())
     validate_against(rep, "report.schema.json")
-    assert rep["row"]["bearing_deg"] == pytest.approx(170.0)
+    assert rep["rows"][0]["bearing_deg"] == pytest.approx(170.0)
     assert rep["aggregate"]["mae"]["n"] == 2
     assert rep["aggregate"]["mae"]["mean"] == pytest.approx(0.15, abs=0.02)
     md = report_markdown(rep)
     lines = md.splitlines()
-    assert lines[0].startswith("| Bag | Position | Clearance time [s] | Cum. γ_avg [rad]")
+    assert lines[0].startswith("| Bag | Pass | Row | Position | Clearance time [s] | Cum. γ_avg [rad]")
     assert "MAE [m]" in lines[0] and "MSE [m²]" in lines[0]
     assert lines[-1].startswith("- b.mcap") or "mean ± std (2 runs)" in md
     agg_line = next(x for x in lines if x.startswith("| mean ± std"))
     assert agg_line.count("±") == 7 + 1  # the label plus one per metric column
+    assert any(x.startswith("| total (2 runs)") for x in lines)
 
 
 # ------------------------------------------------------------------------ end to end on bags
@@ -207,7 +210,7 @@ def test_mae_on_simulated_run_matches_ground_truth(tmp_path):
     assert run["commands"]["w"]["vs_odom"]["n"] >= 25 and run["commands"]["v"]["vs_recorded_cmd"]["mae"] is not None
     assert (out / "commands.png").is_file()
     assert run["zone"] == truth["geo_origin"]["utm_zone"]
-    row = RowLine((e1, n1), (e2, n2), UtmZone.parse(run["zone"]))
+    row = RowLine.straight((e1, n1), (e2, n2), UtmZone.parse(run["zone"]))
     p = truth["poses"]
     t = np.asarray(p["t"]) - truth["start_time"]
     inw = (t >= run["window"]["t_start"]) & (t <= run["window"]["t_end"])

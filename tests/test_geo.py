@@ -60,14 +60,14 @@ def test_parse_utm_row_and_validation():
 
 
 def test_project_along_and_lateral_left_positive():
-    row = RowLine((0.0, 0.0), (10.0, 0.0), Z32)  # heading east
+    row = RowLine.straight((0.0, 0.0), (10.0, 0.0), Z32)  # heading east
     along, lat = row.project(np.array([[2.0, 0.5], [7.0, -0.25]]))
     np.testing.assert_allclose(along, [2.0, 7.0])
     np.testing.assert_allclose(lat, [0.5, -0.25])  # north of an eastward row is left
 
 
 def test_lanes_follow_the_controllers_lane_lines():
-    row = RowLine((0.0, 0.0), (0.0, 10.0), Z32)  # heading north: right is east
+    row = RowLine.straight((0.0, 0.0), (0.0, 10.0), Z32)  # heading north: right is east
     assert lane_offset("center", 0.0) == 0.0
     right = desired_path(row, "right", 2.5)  # no margin: a quarter of the width
     left = desired_path(row, "left", 2.5)
@@ -123,6 +123,6 @@ def test_riseholme_row_spacing(riseholme_dir):
     r1, r2 = np.array(rows["row_1"]), np.array(rows["row_2"])
     zone = zone_for(*r1[0])
     e1, e2 = latlon_to_utm(r1[:, 0], r1[:, 1], zone), latlon_to_utm(r2[:, 0], r2[:, 1], zone)
-    row = RowLine(tuple(e1[0]), tuple(e1[-1]), zone)
+    row = RowLine.straight(tuple(e1[0]), tuple(e1[-1]), zone)
     _, lat2 = row.project(e2)
     assert abs(abs(np.median(lat2)) - 2.49) < 0.15

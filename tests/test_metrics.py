@@ -26,7 +26,7 @@ from rowbag.geometry import wrap_angle
 
 def test_mae_mse_known_lateral_error():
     # a rover 0.1 m left of a tilted row, with a +-0.05 m square wave on top
-    row = RowLine((500.0, 100.0), (510.0, 110.0), UtmZone(32, True))
+    row = RowLine.straight((500.0, 100.0), (510.0, 110.0), UtmZone(32, True))
     s = np.linspace(0.5, 13.5, 200)
     e = 0.1 + 0.05 * np.where(np.arange(200) % 2 == 0, 1.0, -1.0)
     pts = np.asarray(row.start) + np.outer(s, row.direction) + np.outer(e, row.left_normal)

@@ -14,44 +14,10 @@ import numpy as np
 from rowbag import metrics
 from rowbag.bench.matrix import Case, case_dict
 from rowbag.config import Config
+from rowbag.geo import project_onto_polyline
 from rowbag.geometry import pose_matrix, wrap_angle
 
 
-def project_onto_polyline(xy: np.ndarray, line: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Along-line distance, signed lateral offset (left positive) and line heading at the foot
-    point, for every point of ``xy`` (N, 2) against the polyline ``line`` (M, 2), M >= 2.
-
-    Points beyond the ends are extrapolated along the first / last segment, so a rover before the
-    row start has a negative along coordinate.
-    """
-    xy = np.asarray(xy, float).reshape(-1, 2)
-    line = np.asarray(line, float)
-    seg = np.diff(line, axis=0)  # (M-1, 2)
-    seg_len = np.hypot(seg[:, 0], seg[:, 1])
-    keep = seg_len > 1e-9
-    seg, seg_len, starts = seg[keep], seg_len[keep], line[:-1][keep]
-    cum = np.concatenate(([0.0], np.cumsum(seg_len)))
-    rel = xy[:, None, :] - starts[None, :, :]  # (N, S, 2)
-    u = np.einsum("nsk,sk->ns", rel, seg) / seg_len**2
-    lo = np.zeros_like(u)
-    hi = np.ones_like(u)
-    lo[:, 0] = -np.inf  # extrapolate before the first and after the last segment
-    hi[:, -1] = np.inf
-    uc = np.clip(u, lo, hi)
-    foot = starts[None] + uc[..., None] * seg[None]
-    dist = np.hypot(*(xy[:, None, :] - foot).transpose(2, 0, 1))
-    best = np.argmin(dist, axis=1)
-    n = np.arange(xy.shape[0])
-    ub = uc[n, best]
-    d = seg[best]
-    r = rel[n, best]
-    along = cum[best] + ub * seg_len[best]
-    lateral = (d[:, 0] * r[:, 1] - d[:, 1] * r[:, 0]) / seg_len[best]
-    heading = np.arctan2(d[:, 1], d[:, 0])
-    return along, lateral, heading
-
-
-# ------------------------------------------------------------------------------ run scoring
 @dataclass
 class TrackMetrics:
     """The thesis' metrics (seed 6.2) of one run; None where undefined."""

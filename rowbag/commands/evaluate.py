@@ -13,23 +13,27 @@ from rowbag.errors import InputError
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("evaluate")
+    @app.command("evaluate", epilog=EXAMPLES)
     def evaluate_cmd(
-        bags: list[Path] = typer.Argument(..., metavar="BAG", help="Bags (MCAP, ROS 1 .bag, ROS 2 directory) of runs along the same row."),
-        out: Path = typer.Option(..., "--out", "-o", help="Output directory (report.json, report.md, *.png)."),
-        utm_row: Optional[str] = typer.Option(None, "--utm-row", help="Row centre line start and end in UTM: E1,N1,E2,N2 (m)."),
-        row_latlon: Optional[str] = typer.Option(None, "--row-latlon", help="Row centre line in WGS84: lat1,lon1,lat2,lon2."),
-        row_file: Optional[Path] = typer.Option(None, "--row-file", help="GeoJSON with the row as a LineString or two Points."),
-        utm_zone: Optional[str] = typer.Option(None, "--utm-zone", help="UTM zone such as 32N (default: zone of the first fix)."),
+        bags: Optional[list[Path]] = typer.Argument(None, metavar="BAG...", help="Bags (MCAP, ROS 1 .bag, ROS 2 directory) to score."),
+        out: Path = typer.Option(..., "--out", "-o", help="Output directory (report.json, report.md, fixes.csv, fixes.parquet, *.png)."),
+        utm_row: Optional[str] = typer.Option(None, "--utm-row", help="A straight row's centre line in UTM: E1,N1,E2,N2 (m)."),
+        row_latlon: Optional[str] = typer.Option(None, "--row-latlon", help="A straight row's centre line in WGS84: lat1,lon1,lat2,lon2."),
+        row_file: Optional[Path] = typer.Option(None, "--row-file", help="The row centre line with every vertex: GeoJSON LineString / MultiLineString (or two Points), or a CSV with lat,lon or easting,northing columns."),
+        vines: Optional[Path] = typer.Option(None, "--vines", help="Surveyed vines CSV (Vine ID, Latitude, Longitude, Vine Row): every pass through a row gap is scored."),
+        rows_from_track: bool = typer.Option(False, "--rows-from-track", help="No survey: split the track into its passes and score each against a straight row fitted to it."),
+        track: Optional[list[Path]] = typer.Option(None, "--track", metavar="FILE.txt", help="A GNSS text log (whitespace columns, UTM; needs --utm-zone); repeat for several."),
+        track_columns: str = typer.Option("1,3,4", "--track-columns", help="1-based columns of time (s), easting, northing (m) in --track files."),
+        utm_zone: Optional[str] = typer.Option(None, "--utm-zone", help="UTM zone such as 32N (default: zone of the first fix); must contain the track."),
         lane: Optional[str] = typer.Option(None, "--lane", help="Desired path: center | right | left (default from config)."),
         row_width: Optional[float] = typer.Option(None, "--row-width", help="Row width (m) for the right/left lane."),
-        replay: Optional[list[Path]] = typer.Option(None, "--replay", help="A replay output dir per bag: adds commanded-vs-actual statistics."),
+        replay: Optional[list[Path]] = typer.Option(None, "--replay", metavar="DIR...", help="Replay output directories, one per bag in bag order (--replay dA dB or --replay dA --replay dB): adds commanded-vs-actual statistics."),
         config: ConfigOption = None,
         gps_topic: GpsTopicOption = None,
         odom_topic: OdomTopicOption = None,
         no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
     ) -> None:
-        """Thesis metrics (6.2) of each bag's GPS track against the row: clearance time, v_avg, heading, ω std, MAE, MSE."""
+        """Thesis metrics (6.2) of each bag's GPS track against the rows, one table row per bag and pass: clearance time, v_avg, heading, ω std, MAE, MSE."""
         from rowbag.evaluate import RowSpec, evaluate_bags, report_markdown
         from rowbag.geo import LANES, UtmZone
 
@@ -44,23 +48,69 @@ def register(app: typer.Typer) -> None:
                 raise InputError(f"--row-width must be > 0, got {row_width}")
             ev["row_width"] = row_width
         cfg = apply_topic_overrides(cfg.replace(evaluate=ev) if ev else cfg, gps=gps_topic, odom=odom_topic)
-        for b in bags:
+        bag_list, replay_dirs = split_replay_dirs(list(bags or []), list(replay) if replay else None)
+        for b in bag_list + list(track or []):
             if not b.exists():
-                raise InputError(f"bag not found: {b}")
-        spec = RowSpec(utm_row=utm_row, row_latlon=row_latlon, geojson=row_file)
+                raise InputError(f"bag not found: {b}" if b in bag_list else f"track not found: {b}")
+        if vines is not None and not vines.is_file():
+            raise InputError(f"vine CSV not found: {vines}")
+        spec = RowSpec(utm_row=utm_row, row_latlon=row_latlon, geojson=row_file, vines=vines, from_track=rows_from_track)
         zone = UtmZone.parse(utm_zone) if utm_zone else None
-        report = evaluate_bags(list(bags), spec, cfg, out, zone, list(replay) if replay else None, plots=not no_plots)
+        report = evaluate_bags(bag_list, spec, cfg, out, zone, replay_dirs, plots=not no_plots,
+                               text_tracks=list(track or []), track_columns=parse_columns(track_columns))
         typer.echo(report_markdown(report), nl=False)
         for line in damaged_data_warnings(report):
             typer.echo(f"rowbag: warning: {line}", err=True)
-        typer.echo(f"wrote {out / 'report.json'}, {out / 'report.md'}", err=True)
+        typer.echo(f"wrote {out / 'report.json'}, {out / 'report.md'}, {out / 'fixes.csv'}, {out / 'fixes.parquet'}", err=True)
+
+
+EXAMPLES = """Examples:
+
+  rowbag evaluate run.mcap --utm-row 436838.2,4972153.0,436854.2,4972153.0 -o out/eval
+
+  rowbag evaluate curved.mcap --row-file lane.geojson --replay out/curved -o out/curved-eval
+
+  rowbag evaluate A.mcap B.mcap --replay out/A out/B --vines vines_latlon.csv -o out/vineyard
+
+  rowbag evaluate --track lfuji_gnss_track.txt --utm-zone 31N --rows-from-track -o out/lfuji
+"""
+
+
+def is_replay_dir(path: Path) -> bool:
+    """A rowbag replay output directory (not a bag): it holds summary.json and frames.csv."""
+    return path.is_dir() and (path / "summary.json").is_file() and (path / "frames.csv").is_file()
+
+
+def split_replay_dirs(args: list[Path], replay: list[Path] | None) -> tuple[list[Path], list[Path] | None]:
+    """Bags and replay directories: with ``--replay dA dB`` the option takes dA and the parser
+    leaves dB among the bags; replay output directories among the arguments are therefore taken
+    as further --replay directories, in the order given."""
+    if not replay:
+        return args, None
+    extra = [a for a in args if is_replay_dir(a)]
+    return [a for a in args if not is_replay_dir(a)], replay + extra
+
+
+def parse_columns(text: str) -> tuple[int, int, int]:
+    """``--track-columns T,E,N`` (1-based)."""
+    try:
+        cols = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        cols = ()
+    if len(cols) != 3 or min(cols) < 1:
+        raise InputError(f"--track-columns must be three 1-based column numbers T,E,N, got '{text}'")
+    return cols  # type: ignore[return-value]
 
 
 def damaged_data_warnings(report: dict) -> list[str]:
     """One line per run whose bag had undecodable messages or malformed fixes (left out of the metrics)."""
     out = []
+    seen = set()
     for run in report["runs"]:
         bad_fixes, failures = run["fixes"]["rejected_other"], run["decode_failures"]
+        if run["bag"] in seen:
+            continue
+        seen.add(run["bag"])
         if bad_fixes or failures:
             out.append(f"{run['bag']}: left out {failures} undecodable messages and {bad_fixes} fixes with "
                        "non-finite coordinates or duplicated stamps")

@@ -64,14 +64,14 @@ class SummaryAccumulator:
         for stage, ms in (timings_ms or {}).items():
             self.stage_ms.setdefault(stage, []).append(float(ms))
 
-    def command_error(self, max_lag_s: float) -> dict[str, Any]:
+    def command_error(self, max_lag_s: float, min_lag_correlation: float = 0.0) -> dict[str, Any]:
         c = {k: np.asarray(v, float) for k, v in self._cols.items()}
         out: dict[str, Any] = {}
         for q in ("v", "w"):
             out[q] = {
-                "vs_odom": tracking_stats(c["t"], c[f"{q}_cmd"], c[f"{q}_odom"], max_lag_s).to_dict(),
-                "vs_recorded_cmd": tracking_stats(c["t"], c[f"{q}_cmd"], c[f"{q}_rec"], max_lag_s).to_dict(),
-                "recorded_cmd_vs_odom": tracking_stats(c["t"], c[f"{q}_rec"], c[f"{q}_odom"], max_lag_s).to_dict(),
+                "vs_odom": tracking_stats(c["t"], c[f"{q}_cmd"], c[f"{q}_odom"], max_lag_s, min_lag_correlation).to_dict(),
+                "vs_recorded_cmd": tracking_stats(c["t"], c[f"{q}_cmd"], c[f"{q}_rec"], max_lag_s, min_lag_correlation).to_dict(),
+                "recorded_cmd_vs_odom": tracking_stats(c["t"], c[f"{q}_rec"], c[f"{q}_odom"], max_lag_s, min_lag_correlation).to_dict(),
             }
         return out
 
@@ -102,6 +102,7 @@ def build_summary(
     events: dict[str, int],
     warnings: dict[str, int],
     max_lag_s: float,
+    min_lag_correlation: float = 0.0,
     wall_s: float,
     replayed_duration_s: float,
 ) -> dict[str, Any]:
@@ -120,7 +121,7 @@ def build_summary(
         "events": dict(sorted(events.items())),
         "warnings": dict(sorted(warnings.items())),
         "command": acc.command_stats(),
-        "command_error": acc.command_error(max_lag_s),
+        "command_error": acc.command_error(max_lag_s, min_lag_correlation),
         "timing": acc.timing(wall_s, replayed_duration_s),
     }
     return json_safe(doc)
