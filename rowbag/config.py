@@ -703,6 +703,8 @@ def validate(cfg: Config) -> Config:
 def config_schema() -> dict[str, Any]:
     """JSON Schema (draft 2020-12) of the YAML configuration."""
 
+    from rowbag.config_help import HELP, describe
+
     def for_type(hint: Any, default: Any, path: tuple[str, str] | None) -> dict[str, Any]:
         if dataclasses.is_dataclass(hint):
             return for_class(hint)
@@ -735,6 +737,8 @@ def config_schema() -> dict[str, Any]:
                 default = None
             section = {v: k for k, v in _SECTIONS.items()}.get(cls)
             props[f.name] = for_type(hints[f.name], default, (section, f.name) if section else None)
+            if section and f"{section}.{f.name}" in HELP:
+                props[f.name]["description"] = describe(f"{section}.{f.name}") + f" (source: {HELP[f'{section}.{f.name}'][2]})"
         return {"type": "object", "additionalProperties": False, "properties": props}
 
     schema = for_class(Config)

@@ -92,3 +92,22 @@ def test_signed_status_threshold_is_allowed(tmp_path) -> None:
     path = tmp_path / "c.yaml"
     path.write_text("evaluate:\n  min_fix_status: -1\n")
     assert load_config(path).evaluate.min_fix_status == -1
+
+
+def test_every_key_has_a_one_line_help_with_unit_and_source():
+    from rowbag.config import Config, config_schema
+    from rowbag.config_help import HELP, commented_yaml, explain, leaf_keys
+
+    keys = leaf_keys(Config())
+    missing = [k for k in keys if k not in HELP]
+    stale = [k for k in HELP if k not in keys]
+    assert not missing and not stale, (missing, stale)
+    assert all(d and "\n" not in d and len(d) <= 160 and s for d, _, s in HELP.values())
+    schema = config_schema()
+    assert schema["properties"]["nmpc"]["properties"]["horizon"]["description"].startswith("Prediction horizon T_H [steps]")
+    text = commented_yaml(Config())
+    assert "  safety_margin: 0.3  # Safety margin R_m" in text and "[m]" in text
+    import yaml
+
+    assert Config.from_dict(yaml.safe_load(text)).to_dict() == Config().to_dict()  # the comments load back
+    assert "source:  thesis eq. 5.4" in explain("rows.safety_margin", Config())
