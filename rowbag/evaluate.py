@@ -358,10 +358,11 @@ def effective_row_width(cfg: Config) -> float:
 
 
 def find_passes(track: Track, spec: RowSpec, cfg: Config, vineyard: Any = None) -> list[Any]:
-    """The passes of a track: the whole track against the one given row, every pass through a
-    surveyed gap (``vineyard``), or the passes found from the track with fitted rows. InputError
-    when the rows are nowhere near the track (says how far)."""
-    from rowbag.passes import Pass, passes_from_track, passes_through_gaps
+    """The passes of a track: along the one given row (split where the rover turns, each pass
+    against the row directed the way it drove), through every surveyed gap (``vineyard``), or
+    found from the track with fitted rows. InputError when the rows are nowhere near the track
+    (says how far)."""
+    from rowbag.passes import Pass, passes_from_track, passes_through_gaps, split_at_turns
     from rowbag.vineyard import gap_of_fixes
 
     ev = cfg.evaluate
@@ -373,7 +374,15 @@ def find_passes(track: Track, spec: RowSpec, cfg: Config, vineyard: Any = None) 
         if closest > ev.max_row_distance:
             raise InputError(f"{track.path}: no fix comes within {ev.max_row_distance:g} m of the row "
                              f"(closest fix {closest:.1f} m away): wrong row, zone or bag?")
-        return [Pass(1, 0, track.t.size - 1, row, row.name, "forward", fitted=False)]
+        s, _ = row.project(track.en)
+        passes = []
+        for i, j in split_at_turns(s, min(ev.min_pass_length, 0.5 * row.length)):
+            if max(s[i], s[j]) < 0.0 or min(s[i], s[j]) > row.length:
+                continue  # a stretch beyond the row's ends (headland)
+            forward = s[j] >= s[i]
+            passes.append(Pass(len(passes) + 1, i, j, row if forward else row.reversed(), row.name,
+                               "forward" if forward else "reverse", fitted=False))
+        return passes or [Pass(1, 0, track.t.size - 1, row, row.name, "forward", fitted=False)]
     if spec.kind == "vines":
         passes = passes_through_gaps(track.t, track.en, vineyard.gaps, ev.min_pass_length)
         if not passes:
@@ -571,23 +580,24 @@ def evaluate_bag(
     return run, p.row, series
 
 
-def evaluate_tracks(tracks: list[Track], spec: RowSpec, cfg: Config, replay_dirs: list[Path] | None = None,
+def evaluate_tracks(tracks: list[Track], spec: RowSpec, cfg: Config, replay_dirs: list[Path | None] | None = None,
                     vineyard: Any = None) -> list[list[tuple[dict[str, Any], Any, dict[str, Any]]]]:
     """Per track, its passes as (run, pass, series)."""
     offset = lane_offset(cfg.evaluate.lane, effective_row_width(cfg), cfg.rows.safety_margin)
     out = []
     for i, track in enumerate(tracks):
         commands = None
-        if replay_dirs:
-            check_replay_dir(replay_dirs[i], track.path)
-            commands = command_stats_from_frames(replay_dirs[i] / "frames.csv", cfg.evaluate.max_lag,
+        replay_dir = replay_dirs[i] if replay_dirs else None
+        if replay_dir is not None:
+            check_replay_dir(replay_dir, track.path)
+            commands = command_stats_from_frames(replay_dir / "frames.csv", cfg.evaluate.max_lag,
                                                  cfg.evaluate.lag_min_correlation)
         per = []
         for p in find_passes(track, spec, cfg, vineyard):
             run, series = evaluate_pass(track, p, offset, cfg)
             run["commands"] = commands
             series.update(odom=track.odom, recorded_cmd=track.recorded_cmd,
-                          frames=replay_dirs[i] / "frames.csv" if replay_dirs else None, row=p.row, i0=p.i0)
+                          frames=replay_dir / "frames.csv" if replay_dir is not None else None, row=p.row, i0=p.i0)
             per.append((run, p, series))
         out.append(per)
     return out

@@ -259,3 +259,21 @@ def test_wrong_zone_and_far_row_are_refused(two_bags, tmp_path):
     r = rowbag_cli("evaluate", str(two_bags[0]), "--utm-row", f"{e1 + 5000},{n1},{e2 + 5000},{n2}", "-o", str(tmp_path / "x"))
     assert r.returncode == 2 and "no fix comes within 20 m of the row" in r.stderr and "4" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_one_row_driven_up_and_back_is_two_passes(tmp_path):
+    """Along a given row and back: two passes, the second against the reversed row (its left is
+    the other side), each with its own clearance window."""
+    y = np.concatenate([np.arange(-2.0, 22.0, 0.08), np.arange(22.0, -2.0, -0.08)])
+    x = np.where(np.arange(y.size) < y.size // 2, 1.35, 1.15)  # 0.1 m east, then 0.1 m west of x = 1.25
+    t = np.arange(y.size) / 5.0
+    bag = write_gps_bag(tmp_path / "back.mcap", t, ORIGIN + np.column_stack([x, y]), odom=False)
+    e, n = ORIGIN + [1.25, 0.0]
+    out = tmp_path / "eval"
+    r = rowbag_cli("evaluate", str(bag), "--utm-row", f"{e},{n},{e},{n + 20.0}", "-o", str(out), "--no-plots")
+    assert r.returncode == 0, r.stderr
+    runs = json.loads((out / "report.json").read_text())["runs"]
+    assert [x["pass"]["direction"] for x in runs] == ["forward", "reverse"]
+    for run in runs:  # east of a northward drive is right; west of a southward drive is right too
+        assert run["metrics"]["mae"] == pytest.approx(0.1, abs=0.01)
+        assert run["metrics"]["clearance_time_s"] == pytest.approx(20.0 / 0.4, abs=1.0)
