@@ -6,7 +6,8 @@ subset of the sections below (unknown keys are rejected with the dotted key name
 generates ``schemas/config.schema.json`` (a test checks the committed file is up to date).
 
 Where the thesis (seed, chapter 5/6) gives a number it is used and cited; elsewhere the value is
-our choice, documented on the field.
+our choice: a one-line comment on the field, the reasons and measurements in docs/defaults.md
+(RowsConfig still keeps them on its fields). Every key's help: rowbag/config_help.py.
 """
 
 from __future__ import annotations
@@ -43,9 +44,7 @@ class TopicsConfig:
 @dataclass
 class FramesConfig:
     base_frame: str = "base_link"
-    # Fallback camera/LIDAR -> base_link extrinsics when the bag has no /tf_static for the
-    # sensor frame: translation (m) and roll, pitch, yaw (rad) of the sensor in base_link.
-    # Default: a camera 0.3 m ahead, 0.5 m up, optical frame (z forward, x right, y down).
+    # m; fallback sensor position in base_link when the bag has no /tf_static for it (docs/defaults.md)
     sensor_translation: list[float] = field(default_factory=lambda: [0.3, 0.0, 0.5])
     sensor_rpy: list[float] = field(default_factory=lambda: [-1.5707963267948966, 0.0, -1.5707963267948966])
     cloud_scale: float = 1.0  # thesis 5.2.1 step 1: multiply cloud coordinates to get metres
@@ -140,129 +139,43 @@ class RowsConfig:
 class NmpcConfig:
     """NMPC (thesis 5.2.2). The thesis does not give horizon or weights; ours are documented."""
 
-    # Horizon: 20 x 0.2 s = 4 s ≈ 1.6 m at v_max, inside the ~5 m camera range the lane lines are
-    # fitted on. The travel reward is a Meyer term only, so the horizon must reach past an
-    # obstacle for passing it to beat stopping in front of it: with 2 s (0.8 m) the closed-loop
-    # box test stops at the box, with 4 s it passes. 20 steps keep the NLP small.
-    horizon: int = 20  # steps (T_H)
+    horizon: int = 20  # steps; prediction horizon T_H (docs/defaults.md)
     dt: float = 0.2  # s per prediction step (the controller itself runs at the frame rate)
     v_max: float = 0.4  # m/s; thesis 6.3 sets v_max = 0.4 in simulation
     v_min: float = 0.0  # m/s; no reversing inside a row (the fallback controller may reverse)
     w_max: float = 1.0  # rad/s; skid-steer rovers of this size turn ~1 rad/s in place
-    # Weights (our choice; the thesis gives none), tuned in the closed-loop tests
-    # (tests/test_nmpc.py): C_lane is 1 on the lane lines and C_align is 1 at 45 deg, so
-    # K_lane = K_orientation = 1 per step; K_travel = 10 per metre makes full speed optimal and
-    # makes detouring around an obstacle (C_lane ~0.25 for ~10 steps) cheaper than stopping.
-    # Closed loop (simulated straight 20 m row, D435, no grass): K_ang 0.5 → 2 takes omega_std
-    # from 0.045 to 0.037 rad/s (MAE 0.025 m either way). Raising K_orientation / K_lane to 4 damps
-    # more (0.013 m, 0.018 rad/s) but slows convergence from a 0.2 m offset (8 s → ~16 s).
-    # Before the obstacle solidity test (rows.obstacle_min_extent / obstacle_min_rise), with the
-    # simulator's tall grass (default) omega_std on straight rows was 0.08-0.16 rad/s: grass
-    # blades above rows.min_height reached the NMPC as obstacle points on the lane path in ~20 %
-    # of frames and it detoured or slowed for them (rowbag bench "why"; that test took them to
-    # 0, see RowsConfig); without grass (sim.grass_patches 0) 0.013 / 0.030 / 0.029 rad/s
-    # (VLP-16 / D435 / D455, 20 m, seed 0).
-    # Not controller chatter: scaling the du_0 R-term by (dt / frame period)^2 (the command is
-    # applied for one frame, not one step) gave 0.035 rad/s on the cameras, no better.
-    k_lane: float = 1.0  # K_lane, eq. 5.16
+    k_lane: float = 1.0  # weight K_lane of the distance to the lane centre (docs/defaults.md)
     k_orientation: float = 1.0  # K_orientation, eq. 5.16
     k_lin: float = 1.0  # K_lin, diagonal of R in eq. 5.13 (per (m/s)^2 of change per step)
     k_ang: float = 2.0  # K_ang, diagonal of R (per (rad/s)^2 of change per step)
     k_travel: float = 10.0  # K_travel, eq. 5.15 (per metre travelled along the mid line)
-    # Heading cap (not in the thesis, which gives no weights): k_heading * (sin(theta -
-    # theta_lane) / sin(heading_cap))^8 per step (rowbag.control.objective.heading_cap_cost): ~0
-    # below the cap, 1 at it, 18 at 1.5x. Closed loop (rowbag bench, right lane from a start on
-    # the row centre, pergola, D435/D455): without it the NMPC turned ~0.7 rad into the lane, the
-    # camera lost the left wall and the run failed; with it both complete. Only in the NLP
-    # without obstacle slots (no obstacle point within reach): obstacle avoidance may need to
-    # turn further (with the cap on, a box met in the lane was no longer passed: the rover
-    # stopped in front of it). 0.45 rather than 0.3 rad: at 0.3 the lane change is slower (MAE
-    # 0.15 vs 0.09 m in the 6 m pergola right lane). Raising K_orientation to 4 instead also
-    # fixed the lane change, but the rover then stopped for good in front of tall grass seen
-    # as obstacle points. 0 disables it (the thesis' eq. 5.16 exactly).
+    # weight of the heading cap (a steep cost beyond heading_cap from the lane direction) (docs/defaults.md)
     k_heading: float = 1.0
     heading_cap: float = 0.45  # rad
     obstacle_radius: float = 0.35  # R in eq. 5.12 (m): rover half-width plus clearance
-    # Obstacle memory (not in the thesis; used only when the caller passes the odometry pose to
-    # NmpcController.solve): obstacle points are kept in the odometry frame, on a grid of this
-    # cell size, until they are behind the rover (x < -R) or out of reach. Measured (closed loop,
-    # 20 m straight row, Jackal, one 0.5 m box on the lane centre): the sensors stop seeing the
-    # box close in, VLP-16 (mast 0.75 m, lowest beam -15 deg) sees only its top beyond x = 1.03 m
-    # and nothing once its far face is nearer; D435 loses it with its near face at 0.52 m. The
-    # NMPC, given only this frame's points, then planned straight through the box at 0.4 m/s and
-    # hit it (all three sensors). 0 disables the memory.
-    obstacle_memory_cell: float = 0.05  # m
-    # A remembered point (one the sensor no longer reports) is used only once it was seen in this
-    # many frames (within 2 cells of each other, odometry frame). Not in the thesis. Closed loop
-    # (rowbag bench, right lanes, 20 m): a single blade of tall grass that passed the solidity
-    # test (rows.obstacle_min_rise) in ONE frame stayed in the memory on the lane path; the NMPC
-    # squeezed between it and the row, then stood still for good (straight vlp16/d435 seeds 1-3).
-    # Real obstacles are seen in tens of frames before they leave the field of view. 1: every
-    # point is remembered (the behaviour before).
+    obstacle_memory_cell: float = 0.05  # m; cell size of the obstacle memory in the odometry frame (docs/defaults.md)
+    # frames; a remembered obstacle point is used once seen in this many frames (docs/defaults.md)
     obstacle_memory_min_views: int = 2
-    # Radius (m) of the straight-ahead guard (NmpcController.free_distance: how far the rover may
-    # drive straight on before a remembered point comes this close to base_link; the mission's
-    # coast stops on it, mission.coast_stop_distance). Not in the thesis. Smaller than R: R is the
-    # clearance the NMPC keeps over a 4 s plan, the guard only has to stop the body (Jackal
-    # half-width 0.215 m) in front of what a camera lost close in (a box on the path). Closed loop
-    # (rowbag bench, curved/d435/right seed 1, 20 m): with R the coast at the row end stopped for
-    # leaves of the curving wall 0.33-0.35 m beside the straight path, 1.1 m before the end, and
-    # the run did not complete (with the parallel-refit row detector: stopped at 19.2 m, 20.5 m
-    # with 0.30); right lanes 60/60 complete, 0 collisions with it; the closed-loop box test still
-    # stops cleanly. 0 = R.
-    guard_radius: float = 0.30
-    # Eq. 5.12 is softened with one slack s_k >= 0 per step shared by all obstacles
-    # (R^2 - d^2 <= s_k), penalised by slack_weight * sum(s_k) (exact L1 penalty): when a point is
-    # already within R the problem stays feasible and the solver pushes away from it; otherwise
-    # a local solution of the hard-constrained problem is one of the softened problem (the weight
-    # exceeds the constraint multipliers); the softened problem also has a spurious local minimum
-    # "through" a cluster, which the multi-start below escapes.
-    slack_weight: float = 1000.0  # per m^2 of violation
+    guard_radius: float = 0.30  # m; radius of the straight-ahead guard against remembered points (docs/defaults.md)
+    slack_weight: float = 1000.0  # cost per m² of obstacle-constraint violation (docs/defaults.md)
     max_obstacles: int = 50  # candidate obstacle points per solve, most relevant first
-    # Constraint screening: eq. 5.12 is imposed at step k for the obstacles_per_step candidates
-    # nearest to the expected x_k (warm start), a fixed-size parameter block, so the NLP is built
-    # once. The solution is then checked against ALL candidates at every step; if one is
-    # violated the set is re-selected around the new trajectory and solved again (max_resolves),
-    # so an accepted solution satisfies eq. 5.12 for every point exactly like the full problem
-    # (N x M constraints), at a fraction of the cost (benchmarks/nmpc.py).
-    # K slots per step. 8 rather than 4: with 4, a plan sliding along a box face leaves the screened
-    # window and needs re-solves (fatrop has no dual warm start, so each re-solve costs about as
-    # many iterations as the first); 8 halves the frames that re-solve and cuts the tail.
-    obstacles_per_step: int = 8
+    obstacles_per_step: int = 8  # points; obstacle constraints per prediction step after screening (docs/defaults.md)
     max_resolves: int = 2  # re-selections per solve when the check above finds a violation
-    # Multi-start: if obstacles are in reach and the plan travels less than detour_trigger x
-    # v_max T_H (stuck in front of an obstacle), needs slack (drives through a cluster) or the
-    # solve failed / hit the cap (and on a cold start whose rollout hits a point), ONE more start
-    # is made: of the cheap guesses detour-left / detour-right / stand-still, scored by eq. 5.13
-    # of their rollout + slack, the best one of another class than the result; the lower
-    # objective wins; then at most one backup-solver start (<= 3 starts per frame). 0 disables it.
+    # multi-start when the plan travels less than this fraction of v_max T_H (docs/defaults.md)
     detour_trigger: float = 0.5
     detour_turn_rate: float = 0.8  # rad/s, largest turn rate of the detour guess
     detour_margin: float = 0.1  # m beyond R at which the detour guess passes the outermost point
-    # After a "slow"-triggered multi-start that the warm start won, skip that trigger for this
-    # many frames (the warm start then follows the same local plan; failed / capped / slack
-    # results still trigger every frame).
+    # frames; frames a "slow" multi-start trigger is skipped after the warm start won (docs/defaults.md)
     detour_cooldown: int = 3
-    # Per-frame wall-time budget (s) for the extra starts (multi-start, backup solver): none is
-    # begun after it, so a frame costs at most ~budget + one solve; the first solve always runs.
-    # 0 = unlimited (default): the starts are bounded in number anyway, and a wall-clock budget
-    # would make offline replay results depend on machine load (not deterministic).
-    time_budget: float = 0.0
+    time_budget: float = 0.0  # s; per-frame wall-time budget for extra starts (docs/defaults.md)
     max_iter: int = 60  # solver iteration cap per solve (best iterate used, status max_iter)
-    # s per solve, IPOPT only (max_cpu_time; fatrop has no time cap); 0 = no cap (default): a CPU
-    # time cap makes results depend on machine load (closed-loop runs diverged under load with
-    # 0.2), and max_iter bounds every solve anyway.
-    max_cpu_time: float = 0.0
+    max_cpu_time: float = 0.0  # s; CPU time per solve (IPOPT only) (docs/defaults.md)
     tol: float = 1e-6  # solver tolerance (IPOPT tol / fatrop tolerance)
     warm_start: bool = True  # start from the previous solution shifted by one step
     failure_mode: str = "decay"  # "stop" | "decay": command after a failed solve
     decay: float = 0.5  # factor applied to the previous command per failed solve
-    # NLP solver: "fatrop" (casadi's structure-exploiting OCP interior point; ~3-4x faster than
-    # IPOPT here at the same objective, benchmarks/nmpc.py) or "ipopt" (IPOPT + MUMPS; also
-    # warm starts the dynamics multipliers and honours max_cpu_time). Same OCP either way.
-    solver: str = "fatrop"
-    # Solver for a second round when the best result is failed / capped / needs slack (rare:
-    # cold starts next to clusters); "" disables. IPOPT is the more robust of the two there.
+    solver: str = "fatrop"  # NLP solver: "fatrop" or "ipopt" (docs/defaults.md)
+    # solver for a second round when the best result failed or needs slack (docs/defaults.md)
     backup_solver: str = "ipopt"
 
 
@@ -288,9 +201,7 @@ class TargetsConfig:
     # OpenCV HSV (H 0-179). Default: the simulator's orange fruit boxes.
     hsv_lower: list[int] = field(default_factory=lambda: [5, 150, 120])
     hsv_upper: list[int] = field(default_factory=lambda: [22, 255, 255])
-    # target-coloured pixels needed for a detection; 60 = a 0.3 m box near max_depth (4 m) in the
-    # simulator's 160x90 images (150 missed a box the rover passed, closed-loop target rows)
-    min_pixels: int = 60
+    min_pixels: int = 60  # px; target-coloured pixels needed for a detection (docs/defaults.md)
     max_depth: float = 4.0  # m
     voxel_size: float = 0.03
     dbscan_eps: float = 0.10
@@ -298,22 +209,17 @@ class TargetsConfig:
     min_cluster_points: int = 20
     match_distance: float = 0.6  # m; a detection within this of a known target is that target
     match_volume_ratio: float = 4.0  # ... and with bounding-box volumes within this ratio
-    min_box_side: float = 0.2  # m; box sides are floored to this for the volume test (a face seen
-    # head-on has ~zero depth; a fruit box side is >= ~0.25 m)
-    border_margin_px: float = 2.0  # clusters reaching this close to the image border are cut off
-    # by it (wrong centre and size) and are not used
+    # m; box sides are floored to this for the volume test (a face seen head-on has no depth) (docs/defaults.md)
+    min_box_side: float = 0.2
+    # px; clusters this close to the image border are cut off and ignored (docs/defaults.md)
+    border_margin_px: float = 2.0
     max_pose_age: float = 0.2  # s; odometry must bracket the image stamp within this
-    # A view is truncated (extent a lower bound, see rowbag.mission.targets) when at least
-    # occlusion_min_pixels pixels within occlusion_ring_px of the box's image region are either
-    # target-coloured beyond max_depth, or non-target, occlusion_margin nearer than the box's
-    # nearest point and occluder_min_height above its bottom (lower: the ground in front of it).
-    occlusion_margin: float = 0.10  # m; well above the depth noise at 4 m, below a box's depth
+    # m; an occluder is this much nearer than the box (above the depth noise at 4 m) (docs/defaults.md)
+    occlusion_margin: float = 0.10
     occluder_min_height: float = 0.08  # m; above ground undulation between the box and the occluder
     occlusion_ring_px: int = 2
     occlusion_min_pixels: int = 3  # isolated noisy depth pixels do not occlude
-    # s; the weight of a target's past views decays with this time constant (the odometry frame
-    # drifts, so old views disagree with the current one); <= 0: all views count alike. 3 s = the
-    # last ~1.2 m of approach at 0.4 m/s, ~20 views at 15 Hz with a third dropped.
+    # s; time constant with which a target's past views lose weight (odometry drift) (docs/defaults.md)
     view_memory_s: float = 3.0
 
 
@@ -323,79 +229,39 @@ class MissionConfig:
 
     pause_s: float = 3.0  # pause beside a reached target
     reach_offset: float = 0.0  # m; reached when x_rover >= x_target + reach_offset (row frame)
-    # m travelled without any row in view → end of row. A camera loses the rows ~2 m before their
-    # end (its FOV starts ~1 m ahead and the empty test needs a few metres of canopy), so 1.5 m
-    # stopped the rover inside the row; 2.5 m takes the body past the last vine.
+    # m; distance travelled without any row in view that ends the row (docs/defaults.md)
     end_of_row_distance: float = 2.5
     end_of_row_time: float = 8.0  # s without a row in view → end of row (2.5 m at 0.4 m/s + margin)
     start_on_topic: bool = False  # wait for the start topic even when the bag has none
-    fallback_after_s: float = 0.2  # s; rows misaligned / too narrow, or lane lines the NMPC rejects
-    # (bad_input, e.g. crossed borders), this long start the fallback; shorter blips hold the rover
-    # still (v = w = 0; the NMPC's own safe command on bad_input) instead of reversing it
-    max_heading_error_deg: float = 75.0  # rover yaw this far from the row frame's direction
-    # (e.g. turned around beside an obstacle) makes the rows unusable → hold, then fallback
-    # deg; during a fallback, rows count as usable again only with the rover this close to the row
-    # frame's heading (at most max_heading_error_deg): handing back at the edge of the limit let
-    # the NMPC turn the rover away again, fallback and NMPC alternating every ~0.5 s
+    # s; rows misaligned / too narrow this long hands over to the fallback (docs/defaults.md)
+    fallback_after_s: float = 0.2
+    # deg; rover yaw this far from the row direction triggers the fallback (docs/defaults.md)
+    max_heading_error_deg: float = 75.0
+    # deg; the NMPC resumes once the yaw error is below this (docs/defaults.md)
     resume_heading_error_deg: float = 30.0
-    recovery_wait_s: float = 5.0  # s; after the fallback manoeuvre ends, hold still this long for
-    # usable rows before declaring a mission failure
-    target_max_lateral: float = 2.0  # m; targets farther than this across the row from the rover
-    # (e.g. in the neighbouring row, ~2.5 m away at Riseholme) are tracked but not approached
-    # s; time constant with which the row frame's heading follows the row direction seen in frames
-    # whose lane lines agree (odometry yaw drift, see rowbag.mission.approach); <= 0 keeps it fixed
-    # at the row start as in thesis 5.3. 2 s averages ~30 frames of lane-slope noise; the lag at a
-    # 0.01 rad/s gyro drift is 0.02 rad.
-    row_heading_tau: float = 2.0
-    row_heading_max_spread_deg: float = 5.0  # lane lines differing more in direction than this
-    # (one bent by a box or a canopy gap) do not update the row heading
-    # rad/s; the row frame's heading turns at most this fast: odometry yaw drift is ~0.01 rad/s
-    # (0.015 in the drift tests), while wrong lines (a box or the row end taken for a border)
-    # would drag the frame, and with it the heading check, round with the rover
+    # s; after the fallback manoeuvre, wait this long for usable rows before failing (docs/defaults.md)
+    recovery_wait_s: float = 5.0
+    # m; targets farther than this across the row are tracked but not approached (docs/defaults.md)
+    target_max_lateral: float = 2.0
+    row_heading_tau: float = 2.0  # s; time constant of the row-direction average (docs/defaults.md)
+    # deg; lane lines differing more in direction than this do not update the row heading (docs/defaults.md)
+    row_heading_max_spread_deg: float = 5.0
+    # rad/s; lane lines turning faster than this do not update the row heading (docs/defaults.md)
     row_heading_max_rate: float = 0.05
-    # deg; lane lines pointing farther than this from the row frame's heading do not become the
-    # fallback goal (which takes the row frame's heading): after a swerve on one wrong border the
-    # goal yaw was the rover's own, and the fallback aligned it across the row
+    # deg; lane lines farther than this from the row heading do not become the fallback goal (docs/defaults.md)
     goal_max_heading_error_deg: float = 20.0
-    same_stop_distance: float = 0.3  # m; a target whose along-row position is within this of an
-    # approached one is not approached again (the rover stood there already): the mission's guard
-    # against a box labelled twice (thesis 6.4: 2 of 14 boxes double-stopped). 0.3 m = the stop
-    # tolerance of issue 6; two boxes this close along the row are served by one stop
-    # Coasting (rows absent, before end of row): drive on along the row frame's heading, not the
-    # rover's own (after a swerve it points at the end post). w = coast_k_heading * heading error,
-    # bounded by coast_w_max; while the error exceeds coast_max_heading_error_deg, v = 0 (turn on
-    # the spot). Defaults: measured in closed loop (straight/d435/right, see the mission report).
-    coast_k_heading: float = 1.0  # 1/s; 0.2 rad off → 0.2 rad/s
+    # m; a target this close along the row to one already reached is the same stop (docs/defaults.md)
+    same_stop_distance: float = 0.3
+    coast_k_heading: float = 1.0  # 1/s; heading gain while coasting without rows (docs/defaults.md)
     coast_w_max: float = 0.3  # rad/s; the NMPC's typical in-row yaw rates, far below w_max
     coast_max_heading_error_deg: float = 20.0  # deg; beyond this the rover turns before moving on
-    # Standstill guard (not in the thesis, which has none): frames of row navigation ("navigating")
-    # commanding |v| < blocked_speed for blocked_after_s s in a row, with no target approach or
-    # pause, emit a counted "blocked" event and hand over to the fallback: back off to the lane
-    # centre blocked_backoff metres behind the rover and re-align, then the NMPC restarts cold
-    # (its obstacle memory kept). Without drivable lane lines in that frame (e.g. a coast / hold
-    # livelock) the mission fails at once: the fallback to the last accepted lane centre drives
-    # blind, and did hit trunks so (curved 6 m row, D435). In a side lane (rows.lane right / left) the goal and the NMPC's
-    # lane lines are those of the whole row gap (both borders moved in by rows.safety_margin)
-    # until the rover has travelled blocked_clear_distance from the block, so that it may pass
-    # what blocks its half of the gap. More than blocked_recoveries blocks before that distance
-    # fail the mission (reason "blocked"). Fallback frames neither count nor end a standstill (a
-    # coast / hold / fallback livelock is one). Closed loop (rowbag bench, right lanes, 20 m):
-    # the NMPC stood still in front of tall grass taken for an obstacle (the VLP-16 no longer
-    # sees it close in; the memory keeps it) for the rest of the run, state "navigating", no
-    # event. 5 s: well above a hold (fallback_after_s) or a coast turn on the spot (< 2 s);
-    # target pauses are not counted.
-    blocked_after_s: float = 5.0  # s; <= 0 disables the guard
+    # s; standing still this long in front of an obstacle starts a recovery (<= 0: off) (docs/defaults.md)
+    blocked_after_s: float = 5.0
     blocked_speed: float = 0.02  # m/s; |v| below this counts as standing still
     blocked_recoveries: int = 1  # fallbacks for a standstill before the mission fails
-    # m; the rover stops ~R = 0.35 m before a point; 1 m back gives the NMPC's 1.6 m horizon room
-    # to plan around it (the fallback reverses over ground it has just driven)
-    blocked_backoff: float = 1.0
-    # m travelled from the block that ends the whole-row pass and resets the count: past a
-    # ~0.5 m body ~1 m ahead of the stop
-    blocked_clear_distance: float = 2.0
-    # m; coasting stops when a remembered obstacle point (NMPC obstacle memory) lies within R of
-    # the straight path this close ahead: the cameras lose rows and obstacle at ~0.5 m, and the
-    # coast drove into the box (closed loop, 20 m rows: 5-13 collisions without this, 0 with it)
+    blocked_backoff: float = 1.0  # m; distance backed off before a recovery (docs/defaults.md)
+    blocked_clear_distance: float = 2.0  # m; distance from the block that ends the recovery pass (docs/defaults.md)
+    # m; coasting stops for a remembered obstacle this close ahead on the path (docs/defaults.md)
     coast_stop_distance: float = 0.5
 
 
@@ -404,15 +270,11 @@ class EvaluateConfig:
     """Metrics from the GPS track (thesis 6.2, 6.4) and commanded-vs-actual statistics."""
 
     lane: str = "center"  # "center" | "right" | "left"; desired path (thesis 6.4, eq. 5.5/5.6)
-    # m; border-to-border width of the free space (what rows.width tracks), needed for right/left
-    # lanes (0 = rows.width_init); the lane centre is (row_width/2 - rows.safety_margin)/2 off
-    # the row centre, the controller's lane of eq. 5.4/5.5 (rowbag.geo.lane_offset)
+    # m; free border-to-border width for right/left lanes (0 = rows.width_init) (docs/defaults.md)
     row_width: float = 0.0
     min_fix_status: int = 0  # reject fixes with status below this (-1 no fix)
     min_speed: float = 0.05  # m/s; clearance starts/ends when the rover moves faster than this
-    # s; without odometry the speed for that test is taken over a chord of this span (fix-to-fix
-    # GPS noise reads as ~0.1 m/s at standstill; over 1 s as ~0.02 m/s)
-    speed_span: float = 1.0
+    speed_span: float = 1.0  # s; chord over which the GPS speed is taken without odometry (docs/defaults.md)
     heading_step: float = 0.5  # m along the row over which the GPS heading is taken (fix noise)
     max_lag: float = 2.0  # s; largest command→motion delay searched by cross-correlation
     max_align_gap: float = 0.5  # s; recorded cmd/odometry older than this is "missing" at a frame
@@ -434,8 +296,7 @@ class BaselineConfig:
     segmentation weights are available offline.
     """
 
-    max_depth: float = 3.5  # m; a pixel is a "near obstacle" closer than this (camera z); must
-    # reach the walls of a 4 m pergola lane in the D435 FOV (visible from ≈ 2.6 m)
+    max_depth: float = 3.5  # m; a pixel closer than this (camera z) is a near obstacle (docs/defaults.md)
     min_depth: float = 0.2  # m; closer pixels are sensor artefacts
     min_height: float = 0.45  # m above base_link ground; lower pixels are ground or tall grass, not crop
     use_color: bool = False  # also require the HSV "greenness" range below (CNN-mask stand-in)
@@ -443,16 +304,16 @@ class BaselineConfig:
     hsv_upper: list[int] = field(default_factory=lambda: [95, 255, 255])
     stride: int = 2  # pixel subsampling of the depth image before masking
     smooth_sigma: float = 0.03  # Gaussian smoothing of the column histogram, fraction of width
-    min_tolerance: float = 0.05  # columns within this fraction of (max-min) above the minimum
-    # count as "minimal"; the centre of the widest such run is the desired column
+    # columns within this fraction of (max - min) above the minimum count as minimal (docs/defaults.md)
+    min_tolerance: float = 0.05
     min_mask_fraction: float = 0.01  # fewer mask pixels than this fraction → no crops seen
     v_max: float = 0.4  # m/s; same limit as the NMPC in the thesis' simulations (6.3)
     w_max: float = 1.0  # rad/s
     k_v: float = 1.0  # v = v_max * (1 - k_v * e^2), e = normalised column offset in [-1, 1]
     k_w: float = 4.0  # w = -k_w * sign(e) * e^2 (quadratic law of [10])
     empty_action: str = "stop"  # "stop" | "straight": command when no crops are seen
-    empty_grace_s: float = 6.0  # s; straight on at v_max this long after crops were last seen
-    # (the row end leaves the near field ≈ 1.5 m before the rover gets there), then empty_action
+    # s; drive straight on at v_max this long after crops were last seen (docs/defaults.md)
+    empty_grace_s: float = 6.0
 
 
 @dataclass
@@ -533,21 +394,12 @@ class ReplayConfig:
     """``rowbag replay`` execution (not in the thesis): how, never what, is computed; the
     outputs are byte-identical for every value."""
 
-    # Pipelined replay (rowbag.replay_prefetch): worker processes read, CRC-check, decompress,
-    # decode and reduce (row detection steps 1-6) MCAP chunks ahead of the navigator.
-    # "auto": on for indexed MCAP bags with a PointCloud2 topic holding >= pipeline_min_mb of
-    # chunk data (below that, starting the workers costs more than it saves) while at least
-    # pipeline_min_idle_cpus CPUs are idle (benchmarks/replay.py on 2 CPUs: ~30 % faster than
-    # serial with both idle, 20-30 % slower while other sessions keep one busy, where the
-    # workers only add CPU time); "on": whenever the bag allows it; "off": the serial replay.
-    pipeline: str = "auto"
+    pipeline: str = "auto"  # pipelined replay: "auto" | "on" | "off" (docs/defaults.md)
     pipeline_min_mb: float = 150.0  # MB of (uncompressed) chunk data for "auto" (benchmarks/replay.py)
     pipeline_min_idle_cpus: float = 1.5  # idle CPUs (over 0.1 s at the start) for "auto"; 0: no check
     workers: int = 2  # prefetch worker processes, each reading whole chunks (0: the serial replay)
     prefetch_chunks: int = 3  # chunks in flight per worker (bounds memory: window x chunk results)
-    # Niceness added to the worker processes: the navigator in the main process is the critical
-    # path, the workers run ahead in the CPU time it leaves (0: same priority).
-    worker_nice: int = 5
+    worker_nice: int = 5  # niceness added to the prefetch workers (docs/defaults.md)
 
 
 @dataclass
