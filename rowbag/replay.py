@@ -402,7 +402,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
                 events = sorted(fr.rgbd_events + list(fr.result.events), key=lambda e: e.stamp)
                 for ev in events:
                     ew.write(ev, t0)
-                mw.write_frame(fr.result, fr.log_time, events)
+                mw.write_frame(fr.result, fr.log_time, events, fr.pose, fr.sensor_to_base, fr.cloud.frame_id)
                 advance()
                 interrupts.check()
         replayed = _replayed_duration(bag, start, end)

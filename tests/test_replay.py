@@ -104,6 +104,14 @@ def test_replay_mcap_readable(left_replay):
         msgs = list(bag.messages(topics=["/rowbag/nmpc/predicted"]))
         assert len(msgs) == 30 and len(msgs[0].msg.poses) > 1
         assert bag.start_time == pytest.approx(T0)  # on the recorded time line
+        # opens alone in Foxglove: the frame tree and the mission state are in the file
+        assert bag.topics["/tf"].msgtype == "tf2_msgs/msg/TFMessage"
+        static = [t for bm in bag.messages(topics=["/tf_static"]) for t in bm.msg.transforms]
+        assert [t.header.frame_id for t in static] == ["base_link"] and static[0].child_frame_id
+        tf = [bm.msg.transforms[0] for bm in bag.messages(topics=["/tf"])]
+        assert len(tf) >= 25 and {(t.header.frame_id, t.child_frame_id) for t in tf} == {("odom", "base_link")}
+        states = [bm.msg.data for bm in bag.messages(topics=["/rowbag/mission_state"])]
+        assert states and all(a != b for a, b in zip(states, states[1:]))  # written when it changes
 
 
 def test_deterministic_without_timings(left_bag, left_replay, tmp_path):

@@ -1,9 +1,13 @@
-"""``replay.mcap``: rowbag's outputs as ROS 2 messages on the recorded time line, to overlay
-on the original bag in Foxglove / RViz. Lines, obstacles and the predicted path are in the
-rover frame (``base_link``) at the cloud stamp; targets in the odometry frame."""
+"""``replay.mcap``: rowbag's outputs as ROS 2 messages on the recorded time line, to open alone
+or overlay on the original bag in Foxglove / RViz. Lines, obstacles and the predicted path are in
+the rover frame (``base_link``) at the cloud stamp; targets in the odometry frame. ``/tf`` carries
+odom → base_link from the odometry pose of each frame, ``/tf_static`` base_link → the sensor
+frame that was used, so the file needs no other bag to be shown; ``/rowbag/mission_state``
+(std_msgs/String) the behaviour tree's state whenever it changes."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +21,10 @@ TOPIC_ROWS = "/rowbag/rows"
 TOPIC_OBSTACLES = "/rowbag/obstacles"
 TOPIC_PATH = "/rowbag/nmpc/predicted"
 TOPIC_TARGETS = "/rowbag/targets"
+TOPIC_TF = "/tf"
+TOPIC_TF_STATIC = "/tf_static"
+TOPIC_MISSION_STATE = "/rowbag/mission_state"
+STRING = "std_msgs/msg/String"
 
 _LINE = m.MARKER_TYPES["line_strip"]
 _COLORS = {"left": (0.1, 0.4, 1.0, 1.0), "right": (1.0, 0.3, 0.1, 1.0),
@@ -37,11 +45,21 @@ class ReplayMcapWriter:
         self.odom_frame = odom_frame
         self.line_length = line_length
         self._targets: dict[int, tuple[float, float, float]] = {}
+        self._static_frames: set[str] = set()
+        self._state: str | None = None
 
-    def write_frame(self, result: Any, log_time: float, events: list[Any] | None = None) -> None:
+    def write_frame(self, result: Any, log_time: float, events: list[Any] | None = None, pose: Any = None,
+                    sensor_to_base: np.ndarray | None = None, sensor_frame: str = "") -> None:
         """The frame's command, lines, obstacles, predicted path; targets when ``events`` (default:
-        the frame's own) carry a new or moved target."""
+        the frame's own) carry a new or moved target; the odometry ``pose`` (Pose2D) as /tf, the
+        sensor mounting (4x4 ``sensor_to_base``) of a new ``sensor_frame`` as /tf_static, the
+        mission state when it changed."""
         st = float(result.stamp)
+        self._write_transforms(st, log_time, pose, sensor_to_base, sensor_frame)
+        state = getattr(result, "mission_state", None)
+        if state is not None and state != self._state:
+            self._state = state
+            self._w.write(TOPIC_MISSION_STATE, STRING, _string(str(state)), log_time)
         self._w.write(TOPIC_CMD, m.TWIST_STAMPED, m.twist_stamped(st, self.base_frame, result.command.v, result.command.w), log_time)
         markers = []
         for i, name in enumerate(("left", "right", "lane_left", "lane_right")):
@@ -67,6 +85,24 @@ class ReplayMcapWriter:
         if changed:
             self._write_targets(st, log_time)
 
+    def _write_transforms(self, stamp: float, log_time: float, pose: Any, sensor_to_base: np.ndarray | None,
+                          sensor_frame: str) -> None:
+        from scipy.spatial.transform import Rotation
+
+        from rowbag.types import Transform
+
+        if sensor_to_base is not None and sensor_frame and sensor_frame != self.base_frame and sensor_frame not in self._static_frames:
+            self._static_frames.add(sensor_frame)
+            m4 = np.asarray(sensor_to_base, float)
+            q = Rotation.from_matrix(m4[:3, :3]).as_quat()
+            tf = Transform(self.base_frame, sensor_frame, tuple(map(float, m4[:3, 3])), tuple(map(float, q)), stamp, static=True)
+            self._w.write(TOPIC_TF_STATIC, m.TF_MESSAGE, m.tf_message([tf]), log_time)
+        if pose is not None:
+            half = 0.5 * float(pose.yaw)
+            tf = Transform(self.odom_frame, self.base_frame, (float(pose.x), float(pose.y), 0.0),
+                           (0.0, 0.0, math.sin(half), math.cos(half)), stamp)
+            self._w.write(TOPIC_TF, m.TF_MESSAGE, m.tf_message([tf]), log_time)
+
     def _write_targets(self, stamp: float, log_time: float) -> None:
         markers = []
         for tid, (x, y, z) in sorted(self._targets.items()):
@@ -84,6 +120,12 @@ class ReplayMcapWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _string(text: str) -> Any:
+    from rowbag.io.typestore import ros2_store
+
+    return ros2_store().types[STRING](data=text)
 
 
 def target_of(event: Any) -> tuple[int | None, tuple[float, float, float] | None]:
