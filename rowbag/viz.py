@@ -1,11 +1,17 @@
 """``rowbag viz``: a Rerun recording of the replay (like the thesis' Fig. 5.2), on the bag's time
 line (``bag_time``, absolute stamps) plus a ``frame`` sequence.
 
-Entity paths (3D ones in the rover frame, base_link):
+Entity paths (world/ in the rover frame, base_link):
   world/raw_points, world/kept_points, world/grid, world/rows/{left,right},
   world/lanes/{left,right}, world/obstacles, world/nmpc/predicted, world/targets,
-  gps/utm_track (metres relative to the first fix), plots/v/{cmd,recorded,actual},
-  plots/w/{cmd,recorded,actual}, timings/<stage>, events (TextLog).
+  odom/trajectory (the odometry path, static) and odom/rover (one point per odometry message),
+  gps/utm_track (UTM metres relative to the first fix, static) and gps/utm_fix (one point per fix),
+  gps/map/track and gps/map/fix (the same on a map, WGS84), camera/rgb (colour images, at most
+  one per IMAGE_PERIOD_S), plots/v/{cmd,recorded,actual}, plots/w/{cmd,recorded,actual},
+  timings/<stage>, events (TextLog).
+
+The file carries a blueprint (``blueprint``): the rover-frame 3-D view, the camera, the odometry
+trajectory, the GPS map and UTM track, and the v / ω / timing series.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from rowbag.types import Pose2D
 
 TIMELINE = "bag_time"
 MAX_RAW_POINTS = 30_000  # raw cloud is strided down to this many points per frame (file size)
+IMAGE_PERIOD_S = 0.5  # s; at most one colour image per this period (JPEG, file size)
 _LINE_COLORS = {"rows/left": (30, 100, 255), "rows/right": (255, 80, 30),
                 "lanes/left": (100, 200, 255), "lanes/right": (255, 180, 80)}
 
@@ -35,7 +42,8 @@ def recording_id(bag_name: str) -> str:
 class RerunRecorder:
     """Thin wrapper over one ``rr.RecordingStream``."""
 
-    def __init__(self, bag_name: str, path: Path | None = None, spawn: bool = False, line_length: float = 5.0) -> None:
+    def __init__(self, bag_name: str, path: Path | None = None, spawn: bool = False, line_length: float = 5.0,
+                 camera: bool = False) -> None:
         self.stream = rr.RecordingStream("rowbag", recording_id=recording_id(bag_name))
         if spawn:
             rr.spawn(connect=False)  # start a viewer, then stream to it (and to the file) via sinks
@@ -44,7 +52,7 @@ class RerunRecorder:
             sinks.append(rr.GrpcSink())
         if path is not None:
             sinks.append(rr.FileSink(str(path)))
-        self.stream.set_sinks(*sinks)
+        self.stream.set_sinks(*sinks, default_blueprint=blueprint(camera))
         self.line_length = line_length
         self._frame = 0
         self._targets: dict[int, tuple[float, float, float]] = {}
@@ -112,21 +120,51 @@ class RerunRecorder:
         self.stream.log("world/targets", rr.Points3D(rover, colors=[(255, 140, 0)], radii=0.15,
                                                      labels=[f"target {i}" for i in ids]))
 
-    def log_gps(self, t_abs: np.ndarray, en: np.ndarray, zone_label: str) -> None:
-        """The GPS track in UTM as a growing line, relative to the first fix."""
+    def log_gps(self, t_abs: np.ndarray, en: np.ndarray, zone_label: str, latlon: np.ndarray | None = None) -> None:
+        """The GPS track: the whole line once (static, UTM relative to the first fix, and on the
+        map) and each fix once, at its stamp."""
         if len(en) == 0:
             return
-        rel = np.column_stack([en - en[0], np.zeros(len(en))]).astype(np.float32)
+        rel = (en - en[0]).astype(np.float32)
         self.stream.log("gps/utm_track", rr.TextDocument(f"UTM {zone_label}, origin E {en[0, 0]:.2f} N {en[0, 1]:.2f}"), static=True)
-        step = max(1, len(en) // 500)  # at most ~500 updates of the line
-        for k in range(step, len(en) + step, step):
-            k = min(k, len(en))
-            self.stream.set_time(TIMELINE, timestamp=float(t_abs[k - 1]))
-            self.stream.log("gps/utm_track", rr.LineStrips3D([rel[:k]], colors=[(255, 0, 255)], radii=0.03))
+        self.stream.log("gps/utm_track", rr.LineStrips2D([rel], colors=[(255, 0, 255)], radii=0.03), static=True)
+        times = [rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_abs, float))]
+        self.stream.send_columns("gps/utm_fix", indexes=times, columns=rr.Points2D.columns(positions=rel))
+        if latlon is not None:
+            self.stream.log("gps/map/track", rr.GeoLineStrings(lat_lon=[latlon], colors=[(255, 0, 255)], radii=rr.Radius.ui_points(2.0)), static=True)
+            self.stream.send_columns("gps/map/fix", indexes=times, columns=rr.GeoPoints.columns(positions=latlon))
+
+    def log_odometry(self, t_abs: np.ndarray, xy: np.ndarray) -> None:
+        """The odometry trajectory (odometry frame): the whole path once, the rover once per message."""
+        if len(xy) == 0:
+            return
+        pts = np.column_stack([xy, np.zeros(len(xy))]).astype(np.float32)
+        self.stream.log("odom/trajectory", rr.LineStrips3D([pts], colors=[(0, 180, 255)], radii=0.02), static=True)
+        self.stream.send_columns("odom/rover", indexes=[rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_abs, float))],
+                                 columns=rr.Points3D.columns(positions=pts))
+
+    def log_image(self, stamp: float, rgb: np.ndarray) -> None:
+        self.stream.set_time(TIMELINE, timestamp=stamp)
+        self.stream.log("camera/rgb", rr.Image(np.ascontiguousarray(rgb), color_model="RGB").compress(jpeg_quality=75))
 
     def close(self) -> None:
         self.stream.flush()
         self.stream.disconnect()
+
+
+def blueprint(camera: bool) -> Any:
+    """The viewer layout: the rover-frame 3-D view, camera and odometry beside it, the GPS map and
+    UTM track, and the time series."""
+    import rerun.blueprint as rrb
+
+    left = [rrb.Spatial3DView(origin="world", name="Rover frame (base_link)")]
+    bottom = ([rrb.Spatial2DView(origin="camera", name="Camera")] if camera else []) + [
+        rrb.Spatial3DView(origin="odom", name="Odometry trajectory")]
+    right = [rrb.MapView(origin="gps/map", name="GPS map"), rrb.Spatial2DView(origin="gps", contents=["gps/utm_track", "gps/utm_fix"], name="GPS (UTM)"),
+             rrb.TimeSeriesView(origin="plots/v", name="v [m/s]"), rrb.TimeSeriesView(origin="plots/w", name="ω [rad/s]"),
+             rrb.TimeSeriesView(origin="timings", name="timings [ms]")]
+    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left, rrb.Horizontal(*bottom), row_shares=[2, 1]),
+                                        rrb.Vertical(*right), column_shares=[3, 2]), collapse_panels=False)
 
 
 def grid_cells(grid: np.ndarray, origin: tuple[float, float], resolution: float) -> np.ndarray:
@@ -137,37 +175,58 @@ def grid_cells(grid: np.ndarray, origin: tuple[float, float], resolution: float)
     return np.column_stack([x, y, np.zeros_like(x)]).astype(np.float32)
 
 
+def log_side_topics(bag: Any, roles: Any, rec: RerunRecorder, cfg: Any, start: float | None, end: float | None) -> None:
+    """GPS, odometry and colour images of the bag, each message once (undecodable ones are
+    counted warnings, as in evaluate)."""
+    from rowbag.evaluate import gps_track
+    from rowbag.geo import latlon_to_utm, zone_for
+    from rowbag.io.decode import navsatfix_to_fix, odometry_to_odom
+    from rowbag.role_messages import decode_role_message
+
+    wanted = [t for t in (roles.gps, roles.odom, roles.rgb) if t]
+    if not wanted:
+        return
+    fixes, odom, last_image = [], [], -math.inf
+    for bm in bag.messages(topics=wanted, start=start, end=end):
+        try:
+            if bm.topic == roles.gps:
+                fixes.append(navsatfix_to_fix(bm.msg))
+            elif bm.topic == roles.odom:
+                o = odometry_to_odom(bm.msg)
+                odom.append((o.stamp, o.pose.x, o.pose.y))
+            elif bm.log_time - last_image >= IMAGE_PERIOD_S:
+                img = decode_role_message(roles, bm.topic, bag.topics[bm.topic].msgtype, bm.msg, bm.log_time)
+                rec.log_image(img.stamp, img.rgb)
+                last_image = bm.log_time
+        except (ValueError, AttributeError, TypeError) as exc:
+            bag.warnings.warn(f"decode:{bm.topic}", f"{bm.topic}: skipped an undecodable message ({exc})")
+    track = gps_track(fixes, 0.0, cfg.evaluate.min_fix_status, cfg.evaluate.max_fix_sigma)  # t: absolute stamps
+    if track.t.size:
+        zone = zone_for(float(track.lat[0]), float(track.lon[0]))
+        rec.log_gps(track.t, latlon_to_utm(track.lat, track.lon, zone), zone.label, np.column_stack([track.lat, track.lon]))
+    if odom:
+        a = np.array(sorted(odom), float)
+        rec.log_odometry(a[:, 0], a[:, 1:3])
+
+
 def viz_bag(path: Path, out: Path | None, cfg: Any, *, start: float | None = None, end: float | None = None,
             spawn: bool = False, progress: bool = True) -> int:
     """Write the Rerun recording of ``path``; returns the number of frames logged."""
     from rowbag.errors import InputError
-    from rowbag.evaluate import gps_track
-    from rowbag.geo import latlon_to_utm, zone_for
-    from rowbag.io.decode import navsatfix_to_fix
     from rowbag.io.reader import open_bag
-    from rowbag.replay import Replayer, ProgressBar
+    from rowbag.replay import ProgressBar, Replayer
 
     if out is None and not spawn:
         raise InputError("give -o FILE.rrd and/or --spawn")
-    rec = RerunRecorder(Path(path).name, out, spawn, line_length=cfg.rows.max_range)
     n = 0
     with open_bag(path) as bag:
         rep = Replayer(bag, cfg, start=start, end=end, debug=True)
+        rec = RerunRecorder(Path(path).name, out, spawn, line_length=cfg.rows.max_range, camera=bool(rep.roles.rgb))
         with ProgressBar(progress, rep.expected_frames, Path(path).name) as advance:
             for fr in rep.frames():
                 rec.log_frame(fr)
                 n += 1
                 advance()
-        if rep.roles.gps:
-            fixes = []
-            for bm in bag.messages(topics=[rep.roles.gps], start=start, end=end):
-                try:
-                    fixes.append(navsatfix_to_fix(bm.msg))
-                except (ValueError, AttributeError, TypeError) as exc:  # counted, as in evaluate
-                    bag.warnings.warn(f"decode:{bm.topic}", f"{bm.topic}: skipped an undecodable NavSatFix ({exc})")
-            track = gps_track(fixes, 0.0, cfg.evaluate.min_fix_status, cfg.evaluate.max_fix_sigma)  # t: absolute stamps
-            if track.t.size:
-                zone = zone_for(float(track.lat[0]), float(track.lon[0]))
-                rec.log_gps(track.t, latlon_to_utm(track.lat, track.lon, zone), zone.label)
+        log_side_topics(bag, rep.roles, rec, cfg, start, end)
     rec.close()
     return n

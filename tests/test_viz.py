@@ -62,8 +62,14 @@ def test_gps_logged_with_clouds(tmp_path):
             w.write("/points", m.POINTCLOUD2, m.point_cloud2(t, "base_link", xyz), t)
             w.write("/fix", m.NAV_SAT_FIX, m.nav_sat_fix(t, "gps", 53.268 - 1e-6 * i, -0.524, 80.0, 0), t)
     viz_bag(bag, tmp_path / "both.rrd", Config(), progress=False)
-    paths = {c.entity_path for c in rrc.RrdReader(tmp_path / "both.rrd").stream()}
-    assert "/gps/utm_track" in paths
+    chunks = list(rrc.RrdReader(tmp_path / "both.rrd").stream())
+    paths = {c.entity_path for c in chunks}
+    assert {"/gps/utm_track", "/gps/utm_fix", "/gps/map/track", "/gps/map/fix"} <= paths
+    # each fix once: 5 rows in time, the line itself only once (static)
+    assert sum(c.num_rows for c in chunks if c.entity_path == "/gps/utm_fix") == 5
+    assert all(c.is_static for c in chunks if c.entity_path == "/gps/map/track")
+    reader = rrc.RrdReader(tmp_path / "both.rrd")
+    assert list(reader.blueprints()), "the recording carries a blueprint"
 
 
 def test_helpers():
@@ -81,4 +87,5 @@ def test_sample_fruitbox_run_has_targets_and_gps(tmp_path):
     out = tmp_path / "fb.rrd"
     viz_bag(bag, out, Config(), end=20.0, progress=False)
     paths = {c.entity_path for c in rrc.RrdReader(out).stream()}
-    assert {"/world/targets", "/gps/utm_track", "/events", "/world/grid"} <= paths
+    assert {"/world/targets", "/gps/utm_track", "/events", "/world/grid", "/camera/rgb", "/odom/trajectory",
+            "/odom/rover"} <= paths
