@@ -93,21 +93,26 @@ class RowSpec:
     def kind(self) -> str:
         return "vines" if self.vines else "track" if self.from_track else "row"
 
+    def check_given_once(self) -> None:
+        given = [x for x in (self.utm_row, self.row_latlon, self.geojson, self.vines, self.from_track) if x]
+        if len(given) != 1:
+            raise InputError("give the rows exactly once: --utm-row E1,N1,E2,N2, --row-latlon lat1,lon1,lat2,lon2, "
+                             "--row-file ROW.geojson|ROW.csv, --vines VINES.csv or --rows-from-track")
+
     def validate(self, zone: UtmZone | None) -> None:
-        """Fail on a malformed row before any bag is read (the UTM zone does not matter here)."""
-        if self.kind == "row" or sum(bool(x) for x in (self.utm_row, self.row_latlon, self.geojson, self.vines, self.from_track)) != 1:
+        """Fail on malformed rows before any bag is read (the UTM zone does not matter here)."""
+        self.check_given_once()
+        if self.kind == "row":
             self.resolve(zone or UtmZone(31, True), zone_given=zone is not None)
         elif self.vines and not Path(self.vines).is_file():
             raise InputError(f"vine CSV not found: {self.vines}")
 
     def resolve(self, zone: UtmZone, zone_given: bool = True) -> RowLine:
-        """The row in ``zone``; lat/lon rows use the zone of their first end when not ``zone_given``."""
-        given = [x for x in (self.utm_row, self.row_latlon, self.geojson, self.vines, self.from_track) if x]
-        if len(given) != 1:
-            raise InputError("give the rows exactly once: --utm-row E1,N1,E2,N2, --row-latlon lat1,lon1,lat2,lon2, "
-                             "--row-file ROW.geojson|ROW.csv, --vines VINES.csv or --rows-from-track")
-        if self.vines or self.from_track:
-            raise InputError("a vineyard or track-fitted rows have no single row")
+        """The one given row in ``zone``; lat/lon rows use the zone of their first end when not
+        ``zone_given``."""
+        self.check_given_once()
+        if self.kind != "row":
+            raise InputError("a vine survey or track-fitted rows are not one row")
         if self.utm_row:
             return parse_utm_row(self.utm_row, zone)
         if self.row_latlon:
@@ -357,6 +362,13 @@ def effective_row_width(cfg: Config) -> float:
     return cfg.evaluate.row_width if cfg.evaluate.row_width > 0 else cfg.rows.width_init
 
 
+def lane_bounds(cfg: Config) -> tuple[float, float]:
+    """Lateral bounds (left +) of the desired lane: the free space's borders moved in by the
+    safety margin (eq. 5.4), halved towards the chosen side for a right / left lane (eq. 5.5/5.6)."""
+    half = max(effective_row_width(cfg) / 2.0 - cfg.rows.safety_margin, 0.0)
+    return {"center": (-half, half), "right": (-half, 0.0), "left": (0.0, half)}[cfg.evaluate.lane]
+
+
 def find_passes(track: Track, spec: RowSpec, cfg: Config, vineyard: Any = None) -> list[Any]:
     """The passes of a track: along the one given row (split where the rover turns, each pass
     against the row directed the way it drove), through every surveyed gap (``vineyard``), or
@@ -414,28 +426,38 @@ def evaluate_pass(track: Track, p: Any, offset: float, cfg: Config) -> tuple[dic
     return run, result["series"]
 
 
-def pooled_metrics(series: list[dict[str, Any]], runs: list[dict[str, Any]]) -> dict[str, float | None]:
-    """The total over several passes: clearance times summed, v_avg and ω_std weighted by
-    clearance time, heading and lateral-error statistics over all fixes in the passes' windows."""
-    ok = [(s, r) for s, r in zip(series, runs) if r["window"] is not None]
+def total_metrics(runs: list[dict[str, Any]]) -> dict[str, float | None]:
+    """The total over several runs (passes), as if their clearance windows were one run:
+    clearance times summed; v_avg and ω_std (root mean square) weighted by clearance time; MAE,
+    MSE, the heading mean and std pooled over the fixes of the windows (each run weighted by
+    its fixes used); the largest error."""
+    ok = [r for r in runs if r["window"] is not None]
     if not ok:
         return {k: None for k in METRICS}
-    err = np.concatenate([s["error"][s["in_window"]] for s, _ in ok])
-    head = np.concatenate([s["heading"][s["in_window"]] for s, _ in ok])
-    head = head[np.isfinite(head)]
-    times = np.array([r["metrics"]["clearance_time_s"] for _, r in ok], float)
-    v = np.array([r["metrics"]["v_avg"] if r["metrics"]["v_avg"] is not None else np.nan for _, r in ok], float)
-    w = np.array([r["metrics"]["w_std"] if r["metrics"]["w_std"] is not None else np.nan for _, r in ok], float)
-    fin_v, fin_w = np.isfinite(v), np.isfinite(w)
+
+    def col(key: str) -> np.ndarray:
+        return np.array([np.nan if r["metrics"][key] is None else r["metrics"][key] for r in ok], float)
+
+    n = np.array([r["fixes"]["used"] for r in ok], float)
+    time = col("clearance_time_s")
+
+    def weighted(x: np.ndarray, w: np.ndarray) -> float | None:
+        keep = np.isfinite(x) & (w > 0)
+        return float(np.average(x[keep], weights=w[keep])) if keep.any() else None
+
+    mu, sd = col("cum_heading_avg"), col("heading_std")
+    mean_h = weighted(mu, n)
+    second = weighted(sd**2 + mu**2, n)
+    w_ms = weighted(col("w_std") ** 2, time)
     return {
-        "clearance_time_s": float(times.sum()),
-        "cum_heading_avg": mean(head),
-        "heading_std": std(head),
-        "v_avg": float(np.average(v[fin_v], weights=times[fin_v])) if fin_v.any() and times[fin_v].sum() > 0 else None,
-        "w_std": float(np.sqrt(np.average(w[fin_w] ** 2, weights=times[fin_w]))) if fin_w.any() and times[fin_w].sum() > 0 else None,
-        "mae": mae(err),
-        "mse": mse(err),
-        "max_abs_error": float(np.max(np.abs(err))) if err.size else None,
+        "clearance_time_s": float(np.nansum(time)),
+        "cum_heading_avg": mean_h,
+        "heading_std": float(np.sqrt(max(second - mean_h**2, 0.0))) if second is not None and mean_h is not None else None,
+        "v_avg": weighted(col("v_avg"), time),
+        "w_std": float(np.sqrt(w_ms)) if w_ms is not None else None,
+        "mae": weighted(col("mae"), n),
+        "mse": weighted(col("mse"), n),
+        "max_abs_error": float(np.nanmax(col("max_abs_error"))) if np.isfinite(col("max_abs_error")).any() else None,
     }
 
 
@@ -454,8 +476,7 @@ def row_record(row: RowLine, source: str) -> dict[str, Any]:
             "vertices": len(row.vertices), "source": source}
 
 
-def build_report(runs: list[dict[str, Any]], rows: list[RowLine] | RowLine, cfg: Config,
-                 total: dict[str, Any] | None = None, source: str = "row") -> dict[str, Any]:
+def build_report(runs: list[dict[str, Any]], rows: list[RowLine] | RowLine, cfg: Config, source: str = "given") -> dict[str, Any]:
     """The report.json document (schemas/report.schema.json): one run per bag and pass."""
     rows = [rows] if isinstance(rows, RowLine) else rows
     width = effective_row_width(cfg)
@@ -471,15 +492,10 @@ def build_report(runs: list[dict[str, Any]], rows: list[RowLine] | RowLine, cfg:
                     "offset_m": lane_offset(cfg.evaluate.lane, width, cfg.rows.safety_margin)},
         "runs": runs,
         "aggregate": aggregate(runs),
-        "total": total if total is not None else aggregate_total(runs),
+        "total": total_metrics(runs),
         "lag_min_correlation": cfg.evaluate.lag_min_correlation,
     }
     return json_safe(doc)
-
-
-def aggregate_total(runs: list[dict[str, Any]]) -> dict[str, float | None]:
-    """A total from the runs' own metrics when the per-fix series are not at hand."""
-    return {k: (aggregate(runs)[k]["mean"]) for k in METRICS}
 
 
 # Columns of the Markdown table, in the order of the thesis' tables 6.5-6.8.
@@ -552,7 +568,7 @@ def report_markdown(report: dict[str, Any]) -> str:
             f"{r['name']} {r['length_m']:.1f} m" for r in rows)
     caption += (f"; desired path: {lane.lower()} (offset {report['desired']['offset_m']:+.3f} m along the row's normal, "
                 f"row width {report['desired']['row_width_m']:.2f} m). Total: clearance times summed, v_avg / ω_std "
-                "weighted by clearance time, heading and error statistics over all fixes of the passes.")
+                "weighted by clearance time, heading and error statistics over all fixes in the passes' windows.")
     notes, done = [], set()
     for run in report["runs"]:
         if run["bag"] in done:
@@ -635,10 +651,9 @@ def evaluate_bags(
     per_track = evaluate_tracks(tracks, spec, cfg, (list(replay_dirs) + [None] * len(text_tracks or [])) if replay_dirs else None, vineyard)
     items = [x for per in per_track for x in per]
     runs = [r for r, _, _ in items]
-    all_series = [s for _, _, s in items]
     source = {"row": "given", "vines": f"vine survey {Path(spec.vines).name}" if spec.vines else "", "track": "fitted to the pass"}[spec.kind]
     rows = [g.centre for g in vineyard.gaps if any(p.gap == g.name for _, p, _ in items)] if vineyard else [p.row for _, p, _ in items]
-    report = build_report(runs, rows, cfg, pooled_metrics(all_series, runs), source)
+    report = build_report(runs, rows, cfg, source)
     outdir.mkdir(parents=True, exist_ok=True)
     write_json(outdir / "report.json", report)
     (outdir / "report.md").write_text(report_markdown(report))
@@ -646,7 +661,7 @@ def evaluate_bags(
     if plots:
         labelled = [(f"{r['bag']} #{r['pass']['index']}" if len(items) > 1 else r["bag"], s) for r, _, s in items]
         plot_track(outdir / "track_utm.png", labelled, offset=report["desired"]["offset_m"],
-                   half_width=effective_row_width(cfg) / 2.0, vineyard=vineyard)
+                   half_width=effective_row_width(cfg) / 2.0, vineyard=vineyard, lane_bounds=lane_bounds(cfg))
         plot_lateral_error(outdir / "lateral_error.png", labelled)
         per_bag = [(per[0][0]["bag"], per[0][2]) for per in per_track if per]
         if any(s.get("frames") or s.get("odom") is not None or s.get("recorded_cmd") is not None for _, s in per_bag):

@@ -21,11 +21,12 @@ def _save(fig: Any, path: Path) -> None:
 
 
 def plot_track(path: Path, runs: list[tuple[str, dict[str, Any]]], offset: float = 0.0, half_width: float = 0.0,
-               vineyard: Any = None) -> None:
+               vineyard: Any = None, lane_bounds: tuple[float, float] | None = None) -> None:
     """Top: the tracks in UTM (equal axes) with the rows they were scored against, the surveyed
     vines and vine rows. Bottom: each pass in its row's frame (station, lateral offset) with the
     cross-row axis exaggerated, so a weave of centimetres is visible, with the row centre, the
-    desired path and the row's borders (± half the row width)."""
+    desired path, the lane's bounds (shaded), the free space's borders (± half the row width) and
+    the surveyed vine rows."""
     rows = [s["row"] for _, s in runs if s.get("row") is not None]
     ref = rows[0] if rows else None
     e0, n0 = ref.start if ref is not None else (0.0, 0.0)
@@ -59,14 +60,27 @@ def plot_track(path: Path, runs: list[tuple[str, dict[str, Any]]], offset: float
     bx.axhline(0.0, color="k", lw=1.5, label="row centre")
     if offset:
         bx.axhline(offset, color="g", ls="--", lw=1, label="desired path")
+    if lane_bounds is not None:
+        bx.axhspan(*lane_bounds, color="g", alpha=0.08, lw=0, label="lane (borders moved in by the safety margin)")
     if half_width > 0:
-        for y in (-half_width, half_width):
-            bx.axhline(y, color="darkgreen", lw=2, alpha=0.5)
-        bx.set_ylim(-1.15 * half_width, 1.15 * half_width)
+        for k, y in enumerate((-half_width, half_width)):
+            bx.axhline(y, color="darkgreen", lw=2, alpha=0.5, label="free-space borders" if k == 0 else None)
+    extent = half_width
+    if vineyard is not None:
+        driven = {s["row"].name for _, s in runs if s.get("row") is not None}
+        widths = [g.width for g in vineyard.gaps if g.name in driven]
+        if widths:
+            w2 = float(np.median(widths)) / 2.0
+            for k, y in enumerate((-w2, w2)):
+                bx.axhline(y, color="darkgreen", ls=":", lw=1.5, label="vine rows (survey)" if k == 0 else None)
+            extent = max(extent, w2)
+    if extent > 0:
+        bx.set_ylim(-1.15 * extent, 1.15 * extent)
+    bx.legend(fontsize=6, loc="upper right")
     bx.set_xlabel("station along the row [m] (direction of travel)")
     bx.set_ylabel("lateral offset [m] (left +, axis exaggerated)")
     bx.grid(True, alpha=0.3)
-    bx.set_title("Passes in the row frame; green: row borders (± half the row width)")
+    bx.set_title("Passes in the row frame (cross-row axis exaggerated)")
     _save(fig, path)
 
 
