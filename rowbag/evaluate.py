@@ -285,10 +285,12 @@ def check_zone(lat: np.ndarray, lon: np.ndarray, zone: UtmZone, what: str) -> No
     mlat, mlon = float(np.median(lat)), float(np.median(lon))
     lo = -180.0 + 6.0 * (zone.number - 1)
     dlon = (mlon - lo + 180.0) % 360.0 - 180.0  # longitude east of the band's west edge, wrapped
-    natural = zone_for(mlat, mlon).label
+    natural = zone_for(mlat, mlon)
+    if natural == zone:  # also the Norway / Svalbard zones, wider than 6°
+        return
     if (mlat >= 0.0) != zone.north or not -1.0 <= dlon <= 7.0:
         raise InputError(f"{what}: UTM zone {zone.label} does not contain the track "
-                         f"(fixes around lat {mlat:.4f}, lon {mlon:.4f}: zone {natural})")
+                         f"(fixes around lat {mlat:.4f}, lon {mlon:.4f}: zone {natural.label})")
 
 
 def bag_track(path: Path, cfg: Config, zone: UtmZone | None) -> Track:

@@ -468,7 +468,9 @@ class FrameBoundaryInterrupts:
 
 
 class _NullWriter:
-    def write_frame(self, result: Any, log_time: float, events: list[Any] | None = None) -> None:
+    """ReplayMcapWriter's interface, writing nothing (``mcap=False``)."""
+
+    def write_frame(self, *args: Any, **kwargs: Any) -> None:
         pass
 
     def __enter__(self) -> _NullWriter:
