@@ -351,7 +351,7 @@ def check_replay_dir(replay_dir: Path, bag: Path) -> None:
 
     summary = replay_dir / "summary.json"
     if not summary.is_file():
-        raise InputError(f"--replay {replay_dir}: no summary.json (run 'rowbag replay {bag} -o {replay_dir}' first)")
+        raise InputError(f"replay output not found: {replay_dir} has no summary.json (run 'rowbag replay {bag} -o {replay_dir}' first)")
     try:
         recorded = json.loads(summary.read_text()).get("bag", {}).get("sha256")
     except (ValueError, AttributeError, UnicodeDecodeError):

@@ -224,7 +224,7 @@ def test_gps_without_any_valid_fix_is_a_clear_input_error(inputs, tmp_path):
     (["--utm-row", "665100,5904960,665100,5904960"], "equal"),
     (["--utm-zone", "99Q"], "invalid UTM zone"),
     (["--utm-zone", "garbage"], "invalid UTM zone"),
-    ([], "give the row exactly once"),
+    ([], "give the rows exactly once"),
     (["--lane", "middle"], "--lane must be one of center, right, left"),
     (["--row-width", "-1"], "--row-width must be > 0"),
 ])
@@ -335,7 +335,7 @@ def test_malformed_and_odd_layout_clouds_are_counted_and_replayed(tmp_path):
     (["info", "{no_fix}", "--require", "rgb"], "bag has no rgb topic"),
     (["evaluate", "{gps_run}", "-o", "{tmp}", "--row-file", "{tmp}/nope.geojson"], "row file not found"),
     (["evaluate", "{gps_run}", "-o", "{tmp}", "--utm-row", "0,0,0,16", "--replay", "{tmp}/a", "--replay", "{tmp}/b"],
-     "--replay given 2 times for 1 bags"),
+     "--replay given 2 directories for 1 bags"),
     (["evaluate", "{gps_run}", "-o", "{tmp}", "--utm-row", "0,0,0,16", "--replay", "{tmp}"], "replay output not found"),
     (["viz", "{good}"], "give -o FILE.rrd and/or --spawn"),
     (["bench", "-o", "{tmp}/b", "--worlds", "mars"], "--worlds: unknown 'mars'"),
