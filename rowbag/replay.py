@@ -36,6 +36,7 @@ import numpy as np
 
 from rowbag.config import Config
 from rowbag.errors import InputError
+from rowbag.role_messages import decode_role_message, malformed_warning, scaled
 from rowbag.types import CameraIntrinsics, Cloud, ColorImage, DepthImage, MissionEvent, Pose2D
 
 RGBD_SYNC_S = 0.02  # s; RGB and depth frames this close in stamp form a pair (< half a 30 Hz period)
@@ -94,42 +95,6 @@ class _ReplayRows:
     def reset(self) -> None:
         self._reduced = None
         self.inner.reset()
-
-
-def decode_role_message(roles: Any, topic: str, msgtype: str, msg: Any, log_time: float,
-                        finite_clouds: bool = False) -> Any:
-    """The rowbag value of one message of a role topic (ValueError when malformed).
-    ``finite_clouds``: full PointCloud2 decoding instead of the zero-copy x, y, z view."""
-    from rowbag.io import decode
-
-    compressed = "Compressed" in msgtype
-    if topic == roles.odom:
-        return decode.odometry_to_odom(msg)
-    if topic == roles.cmd_vel:
-        return decode.twist_to_twist(msg, log_time)
-    if topic == roles.tf:
-        return decode.tf_to_transforms(msg, static=False)
-    if topic == roles.camera_info:
-        return decode.camera_info_to_intrinsics(msg)
-    if topic == roles.rgb:
-        return (decode.compressed_to_color if compressed else decode.image_to_color)(msg)
-    if topic == roles.depth:
-        return (decode.compressed_to_depth if compressed else decode.image_to_depth)(msg)
-    if topic == roles.cloud:
-        return decode.pointcloud2_to_cloud(msg) if finite_clouds else decode.pointcloud2_to_xyz_cloud(msg)
-    return None  # start / cancel triggers carry no value
-
-
-def malformed_warning(topic: str, exc: ValueError) -> tuple[str, str]:
-    """(key, message) of the counted warning for a message ``decode_role_message`` rejected."""
-    return f"replay:{topic}", f"{topic}: {exc}; message skipped"
-
-
-def scaled(cloud: Cloud, scale: float) -> Cloud:
-    """The cloud in metres (thesis 5.2.1 step 1: ``frames.cloud_scale``)."""
-    if scale == 1.0:
-        return cloud
-    return Cloud(cloud.stamp, cloud.frame_id, cloud.xyz * np.float32(scale), cloud.rgb, cloud.intensity)
 
 
 def idle_cpus(interval: float = 0.1) -> float | None:
@@ -454,7 +419,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
                 events = sorted(fr.rgbd_events + list(fr.result.events), key=lambda e: e.stamp)
                 for ev in events:
                     ew.write(ev, t0)
-                mw.write_frame(fr.result, fr.log_time, events)
+                mw.write_frame(fr.result, fr.log_time, events, fr.pose, fr.sensor_to_base, fr.cloud.frame_id)
                 advance()
                 interrupts.check()
         replayed = _replayed_duration(bag, start, end)
@@ -467,6 +432,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
                  "duration_s": bag.duration, "replayed_s": replayed, "cloud_source": rep.cloud_source, "integrity": bag.integrity},
             roles=dict(sorted(rep.roles.as_dict().items())),
             config_hash=cfg.hash(), events=ew.kinds, warnings=warnings, max_lag_s=cfg.evaluate.max_lag,
+            min_lag_correlation=cfg.evaluate.lag_min_correlation,
             wall_s=time.perf_counter() - wall0, replayed_duration_s=replayed,
         )
     # execution facts, beside the wall-clock figures (outputs do not depend on them)
@@ -522,7 +488,9 @@ class FrameBoundaryInterrupts:
 
 
 class _NullWriter:
-    def write_frame(self, result: Any, log_time: float, events: list[Any] | None = None) -> None:
+    """ReplayMcapWriter's interface, writing nothing (``mcap=False``)."""
+
+    def write_frame(self, *args: Any, **kwargs: Any) -> None:
         pass
 
     def __enter__(self) -> _NullWriter:

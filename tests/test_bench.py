@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rowbag import bench
+from rowbag.config import Config
 from rowbag.types import Line
 
 from tests.conftest import SHARED
@@ -169,7 +170,7 @@ def test_nmpc_trailing_segmin_says_why() -> None:
 def test_one_segmin_run_in_closed_loop(tmp_path) -> None:
     """The SegMin driver really drives the simulator (the scripted driver would weave ±0.15 m)."""
     case = bench.Case("segmin", "straight", "d455", "center", 0, 3.0)
-    rec = bench.run_case(case, tmp_path, bench.Config(), None, keep_logs=False)
+    rec = bench.run_case(case, tmp_path, Config(), None, keep_logs=False)
     assert rec["error"] is None and rec["collisions"] == 0 and rec["min_clearance"] > 0.2
     assert rec["metrics"]["completed"] and rec["metrics"]["mae"] < 0.05
     assert rec["metrics"]["v_avg"] > 0.3 and rec["gps_evaluate"]["mae"] is not None
@@ -185,7 +186,7 @@ def reduced(tmp_path_factory) -> dict:
     worlds = [w for w in bench.WORLDS if w != "riseholme" or vines.is_file()]
     cases = bench.build_matrix(reduced=True, worlds=worlds)
     t0 = time.perf_counter()
-    report = bench.run_bench(cases, out, bench.Config(), jobs=2, vines_csv=vines if vines.is_file() else None)
+    report = bench.run_bench(cases, out, Config(), jobs=2, vines_csv=vines if vines.is_file() else None)
     print(f"reduced matrix: {len(cases)} runs in {time.perf_counter() - t0:.0f} s")
     doc = json.loads((out / "bench.json").read_text())
     assert (out / "bench.md").read_text() == report["markdown"]
@@ -250,3 +251,17 @@ def test_reduced_matrix_target_row_every_box_once(reduced: dict) -> None:
     # ok): the NMPC rejects the lines for a frame or two and keeps its decayed command; a longer run
     # of rejections goes to the fallback (never a standstill counted as a second stop).
     assert t["double_stops"] == 0, t
+
+
+@pytest.mark.parametrize("passed, code", [(True, 0), (False, 1)])
+def test_bench_command_exits_1_when_a_check_fails(tmp_path, monkeypatch, passed: bool, code: int) -> None:
+    """The command's exit code follows the checks of the report run_bench returns."""
+    from typer.testing import CliRunner
+
+    from rowbag.cli import app
+
+    check = {"check": "straight/vlp16/center MAE <= 0.05", "value": 0.2, "pass": passed}
+    monkeypatch.setattr(bench, "run_bench", lambda *a, **k: {"checks": [check], "markdown": "table\n"})
+    result = CliRunner().invoke(app, ["bench", "-o", str(tmp_path), "--worlds", "straight", "--no-targets"])
+    assert result.exit_code == code, result.output
+    assert ("1 of 1 checks failed" in result.output) == (not passed)
