@@ -10,6 +10,7 @@ Set ``ROWBAG_DEBUG=1`` for full tracebacks.
 
 from __future__ import annotations
 
+import copy
 import importlib
 import logging
 import os
@@ -22,7 +23,7 @@ from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageErro
 from typer.core import TyperGroup
 from typer.exceptions import TyperException
 
-from rowbag import __version__
+from rowbag import __version__, verbosity
 from rowbag.errors import RowbagError
 
 COMMANDS = ["info", "replay", "evaluate", "viz", "regress", "simulate", "bench", "config"]  # order shown in --help
@@ -40,14 +41,53 @@ def first_line(text: str) -> str:
 
 
 class _StderrHandler(logging.Handler):
-    """Log records as lines on the *current* stderr (CliRunner swaps it per invocation)."""
+    """Log records as lines on the *current* stderr (CliRunner swaps it per invocation), from
+    the level ``--quiet`` / ``--verbose`` chose."""
 
     def emit(self, record: logging.LogRecord) -> None:
-        typer.echo(self.format(record), err=True)
+        if record.levelno >= verbosity.log_threshold():
+            typer.echo(self.format(record), err=True)
+
+
+def _set_quiet(value: bool) -> bool:
+    if value:
+        verbosity.set_level(verbosity.QUIET)
+    return value
+
+
+def _set_verbose(value: bool) -> bool:
+    if value and verbosity.level() != verbosity.QUIET:
+        verbosity.set_level(verbosity.VERBOSE)
+    return value
+
+
+_template = typer.Typer(add_completion=False)
+
+
+@_template.command()
+def _verbosity_flags(
+    quiet: bool = typer.Option(False, "--quiet", "-q", callback=_set_quiet, help="Errors only on stderr (no progress, no warnings)."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", callback=_set_verbose, help="Also every bag's line and informational messages."),
+) -> None:
+    """Template of the flags every command gets (RowbagGroup)."""
+
+
+VERBOSITY_PARAMS = [p for p in typer.main.get_command(_template).params if p.name in ("quiet", "verbose")]
 
 
 class RowbagGroup(TyperGroup):
-    """The command group; running a command maps exceptions to one line and an exit code."""
+    """The command group; running a command maps exceptions to one line and an exit code.
+    Every command gets ``--quiet`` / ``--verbose`` (rowbag.verbosity) unless it declares its own."""
+
+    def __init__(self, **attrs: Any) -> None:
+        super().__init__(**attrs)
+        for command in self.commands.values():
+            taken = {opt for p in command.params for opt in getattr(p, "opts", [])}
+            for param in VERBOSITY_PARAMS:
+                if not taken & set(param.opts):
+                    flag = copy.copy(param)
+                    flag.expose_value = False  # the command function does not take it
+                    command.params.append(flag)
 
     def main(self, args: Sequence[str] | None = None, prog_name: str | None = None, complete_var: str | None = None,
              standalone_mode: bool = True, **extra: Any) -> Any:
@@ -70,8 +110,9 @@ class RowbagGroup(TyperGroup):
 
     def invoke(self, ctx: Any) -> Any:
         debug = bool(os.environ.get("ROWBAG_DEBUG"))
+        verbosity.set_level(verbosity.NORMAL)
         log = logging.getLogger("rowbag")
-        handler = _StderrHandler(logging.WARNING)
+        handler = _StderrHandler(logging.NOTSET)
         log.addHandler(handler)
         try:
             return super().invoke(ctx)

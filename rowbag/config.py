@@ -545,6 +545,21 @@ class ReplayConfig:
 
 
 @dataclass
+class ExecutorConfig:
+    """How replay / evaluate / regress spread their bags (one task per bag) over processes or a
+    Ray cluster; never what is computed (not part of the config hash)."""
+
+    kind: str = "local"  # local: a process pool on this machine (no Ray import); ray: Ray Core tasks
+    ray_address: str = ""  # Ray cluster to join ("HEAD_IP:6379"); empty: a local Ray instance for the run
+    max_retries: int = 2  # re-runs of a bag whose worker process died (killed, node lost); bag errors are not retried
+    cpus_per_bag: float = 1.0  # CPUs reserved per bag task (one replay is one process)
+    # Ray memory reserved per bag task, MB: base + per GB of bag (a replay's peak RSS is flat in
+    # the bag's length, ~250-300 MB; large chunks add buffers). Capped at the largest node's memory.
+    memory_base_mb: float = 512.0
+    memory_per_gb_mb: float = 128.0
+
+
+@dataclass
 class Config:
     topics: TopicsConfig = field(default_factory=TopicsConfig)
     frames: FramesConfig = field(default_factory=FramesConfig)
@@ -557,6 +572,7 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)  # rowbag simulate
     baseline: BaselineConfig = field(default_factory=BaselineConfig)  # rowbag bench peer baseline
     replay: ReplayConfig = field(default_factory=ReplayConfig)  # rowbag replay execution (outputs unaffected)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)  # where the bags run (outputs unaffected)
 
     # ------------------------------------------------------------------ (de)serialisation
     def to_dict(self) -> dict[str, Any]:
@@ -567,9 +583,10 @@ class Config:
 
     def hash(self) -> str:
         """Stable short hash of the configuration that shapes results (for reports and
-        regression): every section but ``replay``, which only says how replay runs."""
+        regression): every section but ``replay`` and ``executor``, which only say how it runs."""
         data = self.to_dict()
         data.pop("replay")
+        data.pop("executor")
         blob = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -674,6 +691,7 @@ _CHOICES = {
     ("baseline", "empty_action"): ["stop", "straight"],
     ("rows", "outlier_method"): ["lattice", "open3d"],
     ("replay", "pipeline"): ["auto", "on", "off"],
+    ("executor", "kind"): ["local", "ray"],
 }
 
 
@@ -691,6 +709,8 @@ def validate(cfg: Config) -> Config:
         raise ConfigError("config key 'nmpc.dt' must be > 0")
     if cfg.nmpc.v_max < cfg.nmpc.v_min:
         raise ConfigError("config key 'nmpc.v_max' must be >= nmpc.v_min")
+    if cfg.executor.cpus_per_bag <= 0:
+        raise ConfigError("config key 'executor.cpus_per_bag' must be > 0")
     return cfg
 
 

@@ -26,7 +26,6 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +38,6 @@ from rowbag.types import CameraIntrinsics, Cloud, ColorImage, DepthImage, Missio
 
 RGBD_SYNC_S = 0.02  # s; RGB and depth frames this close in stamp form a pair (< half a 30 Hz period)
 DEPTH_STRIDE = 2  # pixel stride when a depth image becomes the cloud (5 cm voxels need no more)
-BAG_SUFFIXES = (".mcap", ".bag", ".db3")
 
 _CMD_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
 
@@ -406,9 +404,36 @@ class Replayer:
 
 def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = None, end: float | None = None,
                timings: bool = True, mcap: bool = True, progress: bool = True,
-               pipeline: bool | str | None = None) -> dict[str, Any]:
-    """Replay one bag into ``outdir`` (frames.csv, events.jsonl, summary.json, replay.mcap).
-    ``pipeline``: see ``Replayer`` (default ``cfg.replay.pipeline``); the outputs are the same."""
+               pipeline: bool | str | None = None) -> Summary:
+    """Replay one bag into ``outdir`` (frames.csv, events.jsonl, summary.json, replay.mcap),
+    written beside it and moved into place only when complete (rowbag.fleet.atomic): a failed
+    or interrupted replay leaves no ``outdir``. ``pipeline``: see ``Replayer`` (default
+    ``cfg.replay.pipeline``); the outputs are the same."""
+    from rowbag.fleet.atomic import staged_output
+
+    with staged_output(Path(outdir)) as work:
+        return _replay_into(Path(path), work, cfg, start=start, end=end, timings=timings, mcap=mcap,
+                            progress=progress, pipeline=pipeline)
+
+
+class Summary(dict):  # type: ignore[type-arg]
+    """The summary.json document of one replay (a dict, schemas/summary.schema.json)."""
+
+    @property
+    def frames(self) -> int:
+        return int(self["frames"])
+
+    @property
+    def config_hash(self) -> str:
+        return str(self["config_hash"])
+
+    @property
+    def bag_sha256(self) -> str:
+        return str(self["bag"]["sha256"])
+
+
+def _replay_into(path: Path, outdir: Path, cfg: Config, *, start: float | None, end: float | None,
+                 timings: bool, mcap: bool, progress: bool, pipeline: bool | str | None) -> Summary:
     from rowbag.identity import bag_sha256, bag_size
     from rowbag.io.reader import open_bag
     from rowbag.outputs.events_jsonl import EventsJsonlWriter
@@ -416,7 +441,6 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
     from rowbag.outputs.replay_mcap import ReplayMcapWriter
     from rowbag.outputs.summary import SummaryAccumulator, build_summary, write_json
 
-    outdir.mkdir(parents=True, exist_ok=True)
     # Ctrl-C is deferred to frame boundaries from here on, setup included (a Ctrl-C 1 s into the
     # setup was lost before; raised inside an NMPC solve, casadi swallows it)
     with FrameBoundaryInterrupts() as interrupts, open_bag(path) as bag, \
@@ -447,7 +471,8 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
             acc,
             bag={"name": Path(path).name, "sha256": bag_sha256(path), "size_bytes": bag_size(path),
                  "format": bag.format, "start_time": bag.start_time,
-                 "duration_s": bag.duration, "replayed_s": replayed, "cloud_source": rep.cloud_source},
+                 "duration_s": bag.duration, "replayed_s": replayed, "cloud_source": rep.cloud_source,
+                 "window": {"start_s": start, "end_s": end}},
             roles=dict(sorted(rep.roles.as_dict().items())),
             config_hash=cfg.hash(), events=ew.kinds, warnings=warnings, max_lag_s=cfg.evaluate.max_lag,
             wall_s=time.perf_counter() - wall0, replayed_duration_s=replayed,
@@ -462,7 +487,7 @@ def replay_bag(path: Path, outdir: Path, cfg: Config, *, start: float | None = N
     if acc.frames == 0:
         raise InputError(f"{path}: no cloud frame could be replayed in the selected time range")
     write_json(outdir / "summary.json", summary)
-    return summary
+    return Summary(summary)
 
 
 def _replayed_duration(bag: Any, start: float | None, end: float | None) -> float:
@@ -534,67 +559,3 @@ class ProgressBar:
     def __exit__(self, *exc: object) -> None:
         if self._p is not None:
             self._p.stop()
-
-
-def collect_bags(inputs: list[Path]) -> list[Path]:
-    """Bags named on the command line; a directory contributes its bags (files with a bag
-    suffix, and rosbag2 directories holding metadata.yaml), sorted by name."""
-    out: list[Path] = []
-    for p in inputs:
-        if not p.exists():
-            raise InputError(f"bag not found: {p}")
-        if p.is_dir() and not (p / "metadata.yaml").is_file():
-            found = sorted(c for c in p.iterdir()
-                           if (c.is_file() and c.suffix in BAG_SUFFIXES and not c.name.startswith("replay"))
-                           or (c.is_dir() and (c / "metadata.yaml").is_file()))
-            if not found:
-                raise InputError(f"directory {p} holds no bags (*.mcap, *.bag, rosbag2 directories)")
-            out.extend(found)
-        else:
-            out.append(p)
-    return out
-
-
-def _replay_job(path: str, outdir: str, cfg: Config, start: float | None, end: float | None,
-                timings: bool, mcap: bool, pipeline: bool | None) -> tuple[str, dict[str, Any] | None, str | None]:
-    from rowbag.errors import RowbagError
-
-    try:
-        s = replay_bag(Path(path), Path(outdir), cfg, start=start, end=end,
-                       timings=timings, mcap=mcap, progress=False, pipeline=pipeline)
-        return path, s, None
-    except RowbagError as exc:
-        return path, None, str(exc).splitlines()[0]
-
-
-def replay_many(bags: list[Path], outdir: Path, cfg: Config, *, jobs: int = 0, start: float | None = None,
-                end: float | None = None, timings: bool = True, mcap: bool = True,
-                on_done: Callable[[str, dict[str, Any] | None, str | None], None] | None = None,
-                ) -> list[tuple[str, dict[str, Any] | None, str | None]]:
-    """Replay several bags in parallel processes, each into ``outdir/<bag name>/``.
-    Returns (bag, summary or None, error or None) in input order."""
-    jobs = jobs or min(len(bags), os.cpu_count() or 1)
-    names = _unique_names(bags)
-    pipeline = False if jobs > 1 else None  # the bags already keep the CPUs busy
-    args = [(str(b), str(outdir / n), cfg, start, end, timings, mcap, pipeline) for b, n in zip(bags, names)]
-    results: dict[str, tuple[str, dict[str, Any] | None, str | None]] = {}
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as ex:
-        futures = [ex.submit(_replay_job, *a) for a in args]
-        for fut in futures:
-            res = fut.result()
-            results[res[0]] = res
-            if on_done:
-                on_done(*res)
-    return [results[str(b)] for b in bags]
-
-
-def _unique_names(bags: list[Path]) -> list[str]:
-    names, seen = [], set()
-    for b in bags:
-        base = b.name[: -len(b.suffix)] if b.suffix in BAG_SUFFIXES else b.name
-        name, i = base, 2
-        while name in seen:
-            name, i = f"{base}_{i}", i + 1
-        seen.add(name)
-        names.append(name)
-    return names

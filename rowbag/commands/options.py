@@ -9,7 +9,7 @@ which wins over auto-detection), the time window through ``check_time_range``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 
@@ -50,3 +50,19 @@ def check_time_range(start: Optional[float], end: Optional[float]) -> None:
             raise InputError(f"{flag} must be >= 0 s from the bag start, got {value:g}")
     if start is not None and end is not None and end <= start:
         raise InputError(f"--end ({end:g} s) must be after --start ({start:g} s)")
+
+ExecutorOption = Annotated[Optional[str], typer.Option(
+    "--executor", metavar="local|ray",
+    help="Where the bags run: local processes, or one Ray task per bag (config executor.kind; default local).")]
+RayAddressOption = Annotated[Optional[str], typer.Option(
+    "--ray-address", metavar="ADDRESS",
+    help="With --executor ray: join this cluster (HOST:6379, see 'ray start --head'); default: a local Ray instance.")]
+ForceOption = Annotated[bool, typer.Option(
+    "--force", help="Redo bags whose outputs are complete and made from the same bag content and config hash.")]
+
+
+def executor_settings(cfg: Config, executor: Optional[str], ray_address: Optional[str], jobs: int) -> Any:
+    """The run's rowbag.fleet.executor.ExecutorSettings: config ``executor`` with the flags' overrides."""
+    from rowbag.fleet.executor import ExecutorSettings
+
+    return ExecutorSettings.from_config(cfg.executor, kind=executor, ray_address=ray_address, jobs=jobs)

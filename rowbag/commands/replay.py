@@ -15,26 +15,35 @@ from rowbag.commands.options import (
     DepthTopicOption,
     EndOption,
     GpsTopicOption,
+    ExecutorOption,
+    ForceOption,
     JobsOption,
     OdomTopicOption,
+    RayAddressOption,
     RgbTopicOption,
     StartOption,
     apply_topic_overrides,
     check_time_range,
+    executor_settings,
 )
+from rowbag import verbosity
 from rowbag.config import load_config
 from rowbag.errors import ProcessingError
+from rowbag.fleet.tasks import bag_error
 
 
 def register(app: typer.Typer) -> None:
     @app.command("replay")
     def replay_cmd(
-        bags: list[Path] = typer.Argument(..., metavar="BAG", help="MCAP files, ROS 1 .bag files, ROS 2 bag directories, or directories of bags."),
-        out: Path = typer.Option(..., "--out", "-o", help="Output directory (one sub-directory per bag when several)."),
+        bags: list[Path] = typer.Argument(..., metavar="BAG", help="MCAP files, ROS 1 .bag files, ROS 2 bag directories, or directories searched recursively for bags."),
+        out: Path = typer.Option(..., "--out", "-o", help="Output directory (one sub-directory per bag, by its path under the directory given, when several); runs.parquet / runs.csv."),
         config: ConfigOption = None,
         start: StartOption = None,
         end: EndOption = None,
         jobs: JobsOption = 0,
+        executor: ExecutorOption = None,
+        ray_address: RayAddressOption = None,
+        force: ForceOption = False,
         cloud_topic: CloudTopicOption = None,
         depth_topic: DepthTopicOption = None,
         rgb_topic: RgbTopicOption = None,
@@ -47,35 +56,36 @@ def register(app: typer.Typer) -> None:
         pipeline: Optional[str] = typer.Option(None, "--pipeline", metavar="auto|on|off",
                                                help="Read and reduce clouds ahead in worker processes (replay.pipeline; outputs identical)."),
     ) -> None:
-        """Replay bags in open loop (rows → NMPC → mission): frames.csv, events.jsonl, summary.json, replay.mcap."""
-        from rowbag.replay import collect_bags, replay_bag, replay_many
+        """Replay bags in open loop (rows → NMPC → mission): frames.csv, events.jsonl, summary.json, replay.mcap.
+
+        A bag whose outputs are complete and were made from the same bag content and config hash
+        is skipped (--force redoes it); outputs appear only when complete.
+        """
+        from rowbag.fleet.run import replay_fleet, summary_line
 
         check_time_range(start, end)
         cfg = apply_topic_overrides(load_config(config), cloud=cloud_topic, depth=depth_topic, rgb=rgb_topic,
                                     camera_info=camera_info_topic, odom=odom_topic, cmd_vel=cmd_vel_topic, gps=gps_topic)
         if pipeline is not None:
             cfg = cfg.replace(replay={"pipeline": pipeline})  # validated like the YAML key
-        paths = collect_bags(list(bags))
-        if len(paths) == 1 and not any(b.is_dir() and not (b / "metadata.yaml").is_file() for b in bags):
-            s = replay_bag(paths[0], out, cfg, start=start, end=end, timings=not no_timings, mcap=not no_mcap)
-            typer.echo(summary_line(paths[0].name, s) + f" → {out}", err=True)
+        settings = executor_settings(cfg, executor, ray_address, jobs)
+        result = replay_fleet(list(bags), out, cfg, settings, start=start, end=end, timings=not no_timings,
+                              mcap=not no_mcap, force=force)
+        if result.single:
+            row = result.rows[0]
+            if row["status"] == "failed":
+                raise bag_error(row)
+            if verbosity.level() > verbosity.QUIET:
+                what = ("skipped (complete, same bag content and config hash; --force redoes it)"
+                        if row["status"] == "skipped" else summary_line(row["summary"]))
+                typer.echo(f"{Path(row['path']).name}: {what} → {out}", err=True)
             return
-
-        def done(path: str, s: dict | None, err: str | None) -> None:
-            typer.echo(f"{Path(path).name}: error: {err}" if err else summary_line(Path(path).name, s or {}), err=True)
-
-        results = replay_many(paths, out, cfg, jobs=jobs, start=start, end=end, timings=not no_timings,
-                              mcap=not no_mcap, on_done=done)
-        failed = [p for p, _, e in results if e]
+        failed = result.failed
+        if verbosity.level() > verbosity.QUIET:
+            n = len(result.rows)
+            skipped = sum(r["status"] == "skipped" for r in result.rows)
+            typer.echo(f"{n - len(failed) - skipped} replayed, {skipped} skipped, {len(failed)} failed of {n} bags; "
+                       f"table {result.tables[0] if result.tables else '-'}", err=True)
         if failed:
-            raise ProcessingError(f"{len(failed)} of {len(results)} bags failed: {', '.join(Path(p).name for p in failed)}")
+            raise ProcessingError(f"{len(failed)} of {len(result.rows)} bags failed: {', '.join(r['name'] for r in failed)}")
 
-
-def summary_line(name: str, s: dict) -> str:
-    """'run.mcap: 120 frames (97 with both rows), 3.2x real time; warnings: truncated 1' for stderr."""
-    ok = s.get("row_status", {}).get("ok", 0)
-    rt = (s.get("timing") or {}).get("realtime_factor")
-    speed = f", {rt:.1f}x real time" if rt else ""
-    warnings = s.get("warnings") or {}
-    counted = "; warnings: " + ", ".join(f"{k} {n}" for k, n in sorted(warnings.items())) if warnings else ""
-    return f"{name}: {s.get('frames', 0)} frames ({ok} with both rows){speed}{counted}"

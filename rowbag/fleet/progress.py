@@ -1,0 +1,63 @@
+"""One overall progress display for a run over many bags, on stderr.
+
+On a terminal: a rich progress bar (bags done of all, frames replayed, elapsed, ETA weighted
+by bag size); failed bags, and with ``--verbose`` every bag, are printed above it. Not on a
+terminal (CI logs, ``2> file``): one plain line per finished bag. ``--quiet``: nothing (errors
+are reported by the command at the end).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from rowbag import verbosity
+from rowbag.fleet.tasks import BagJob
+
+
+class FleetProgress:
+    """``with FleetProgress(jobs, describe) as done: run_jobs(jobs, ..., on_done=done)``;
+    ``describe(row)`` is the text after the bag's name in its line."""
+
+    def __init__(self, jobs: list[BagJob], describe: Callable[[dict[str, Any]], str], verb: str = "replay") -> None:
+        self.jobs, self.describe, self.verb = jobs, describe, verb
+        self.total = len(jobs)
+        self.done = self.frames = self.failed = 0
+        self._p: Any = None
+        self._task: Any = None
+        self.level = verbosity.level()
+        self.terminal = sys.stderr.isatty()
+
+    def __enter__(self) -> Callable[[BagJob, dict[str, Any]], None]:
+        if self.level > verbosity.QUIET and self.terminal:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+            self._p = Progress(TextColumn("{task.description}"), BarColumn(),
+                               TextColumn("{task.fields[bags]} bags · {task.fields[frames]} frames · {task.fields[failed]} failed"),
+                               TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                               console=Console(stderr=True), transient=False)
+            self._p.start()
+            total = sum(max(j.size_bytes, 1) for j in self.jobs)
+            self._task = self._p.add_task(f"{self.verb} {self.total} bags", total=total,
+                                          bags=f"0/{self.total}", frames=0, failed=0)
+        return self.on_done
+
+    def on_done(self, job: BagJob, row: dict[str, Any]) -> None:
+        self.done += 1
+        self.frames += int((row.get("summary") or {}).get("frames") or 0)
+        failed = row.get("status") == "failed"
+        self.failed += failed
+        line = f"[{self.done}/{self.total}] {job.name}: " + (f"error: {row.get('error')}" if failed else self.describe(row))
+        if self._p is not None:
+            if failed or self.level >= verbosity.VERBOSE:
+                self._p.console.print(line, markup=False, highlight=False)
+            self._p.update(self._task, advance=max(job.size_bytes, 1), bags=f"{self.done}/{self.total}",
+                           frames=self.frames, failed=self.failed)
+        elif self.level > verbosity.QUIET:
+            print(line, file=sys.stderr, flush=True)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._p is not None:
+            self._p.stop()
