@@ -11,6 +11,7 @@ the bag has odometry (GPS speed and heading rate otherwise; the source is report
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -339,21 +340,43 @@ def report_markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n\n" + caption + "\n\n" + "\n".join(notes) + "\n"
 
 
+BagCall = tuple[Path, "Path | None"]  # (bag, its replay directory)
+Evaluated = tuple[dict[str, Any], RowLine, dict[str, Any]]  # what evaluate_bag returns
+
+
+def evaluate_serially(calls: list[BagCall], spec: RowSpec, cfg: Config, zone: UtmZone | None) -> list[Evaluated | None]:
+    """``evaluate_bag`` of each call in this process (the default of ``evaluate_bags``)."""
+    return [evaluate_bag(bag, spec, cfg, zone, replay_dir) for bag, replay_dir in calls]
+
+
 def evaluate_bags(
     bags: list[Path], spec: RowSpec, cfg: Config, outdir: Path, zone: UtmZone | None = None,
     replay_dirs: list[Path] | None = None, plots: bool = True,
+    map_bags: Callable[[list[BagCall], RowSpec, Config, UtmZone | None], list[Evaluated | None]] = evaluate_serially,
 ) -> dict[str, Any]:
-    """Evaluate every bag against the same row, write report.json, report.md and plots."""
+    """Evaluate every bag against the same row, write report.json, report.md and plots.
+    ``map_bags`` runs ``evaluate_bag`` over the bags (rowbag.fleet: processes or Ray tasks),
+    None for a bag that failed (left out of the report); the first bag runs alone first, its
+    UTM zone is the others' (as in one loop)."""
     from rowbag.outputs.plots import plot_commands, plot_lateral_error, plot_track
     from rowbag.outputs.summary import write_json
 
     if replay_dirs and len(replay_dirs) != len(bags):
         raise InputError(f"--replay given {len(replay_dirs)} times for {len(bags)} bags (give one per bag, same order)")
     spec.validate(zone)
+    calls: list[BagCall] = [(bag, replay_dirs[i] if replay_dirs else None) for i, bag in enumerate(bags)]
+    results = map_bags(calls[:1], spec, cfg, zone)
+    if results[0] is not None and zone is None:
+        zone = results[0][1].zone
+    results += map_bags(calls[1:], spec, cfg, zone) if len(calls) > 1 else []
+    if all(r is None for r in results):
+        raise InputError("no bag could be evaluated")
     outdir.mkdir(parents=True, exist_ok=True)
     runs, all_series, row = [], [], None
-    for i, bag in enumerate(bags):
-        run, r, series = evaluate_bag(bag, spec, cfg, zone, replay_dirs[i] if replay_dirs else None)
+    for (bag, _), result in zip(calls, results):
+        if result is None:
+            continue
+        run, r, series = result
         if row is not None and r.zone != row.zone:
             raise InputError(f"{bag}: its fixes are in UTM zone {r.zone.label}, the first bag's in {row.zone.label}; give --utm-zone")
         zone = r.zone

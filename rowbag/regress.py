@@ -3,7 +3,7 @@ compare key figures of its summary within stored tolerances.
 
 The expectation of ``DIR/run.mcap`` is ``DIR/run.expected.json`` (schemas/expected.schema.json):
 the rowbag version and exact config hash it was recorded with, an optional config file (relative
-to DIR) to replay with, and ``figures``: ``{"row_status.ok": {"value": 41, "tolerance": 1}, ...}``.
+to the expectation's directory) to replay with, and ``figures``: ``{"row_status.ok": {"value": 41, "tolerance": 1}, ...}``.
 The wall-clock ``timing`` object of the summary is never compared. A different config hash is a
 regression in itself (the expectation no longer describes this configuration).
 """
@@ -127,52 +127,75 @@ class BagOutcome:
     differences: list[Difference]
     error: str | None = None
     updated: bool = False
+    row: dict[str, Any] | None = None  # the executor's row (rowbag.fleet.tasks), for the runs table
 
     @property
     def failed(self) -> bool:
         return self.error is not None or any(d.failed for d in self.differences)
 
+    @property
+    def name(self) -> str:
+        return str((self.row or {}).get("name") or self.bag.name)
+
 
 def regress(directory: Path, *, update: bool = False, create: bool = False, jobs: int = 0,
-            out: Path | None = None) -> tuple[list[BagOutcome], list[Path]]:
-    """Replay and compare (or with ``update`` rewrite the expectations of) the bags of
-    ``directory``; returns the outcomes and the bags skipped for lack of an expectation."""
-    from rowbag.replay import collect_bags, replay_many
+            out: Path | None = None, settings: Any = None, progress: Any = None,
+            ) -> tuple[list[BagOutcome], list[Path]]:
+    """Replay and compare (or with ``update`` rewrite the expectations of) the bags found under
+    ``directory`` (recursively); returns the outcomes and the bags skipped for lack of an
+    expectation. ``settings``: rowbag.fleet.executor.ExecutorSettings (default: local);
+    ``progress``: a rowbag.fleet.progress.FleetProgress. Bags are always replayed (never skipped as done:
+    regress exists to see what the current code makes of them)."""
+    from rowbag.fleet.discovery import find_bags
+    from rowbag.fleet.executor import ExecutorSettings, run_jobs
+    from rowbag.fleet.tasks import BagJob
+    from rowbag.identity import bag_size
     from rowbag.outputs.summary import write_json
 
     if not directory.is_dir():
         raise InputError(f"not a directory: {directory}")
-    bags = collect_bags([directory])
+    found = find_bags([directory])
     chosen, skipped = [], []
-    for b in bags:
-        ep = expected_path(b)
+    for f in found:
+        ep = expected_path(f.path)
         if ep.is_file() or create:
-            chosen.append((b, ep, load_expected(ep) if ep.is_file() else None))
+            chosen.append((f, ep, load_expected(ep) if ep.is_file() else None))
         else:
-            skipped.append(b)
+            skipped.append(f.path)
     if not chosen:
         raise InputError(f"no bag in {directory} has a {EXPECTED_SUFFIX[1:]} expectation next to it "
-                         f"({len(bags)} bags; 'rowbag regress DIR --update --create' records them)")
+                         f"({len(found)} bags; 'rowbag regress DIR --update --create' records them)")
+    settings = settings or ExecutorSettings(jobs=jobs)
     outcomes = []
+    configs: dict[tuple[Path, str | None], Config] = {}
     with tempfile.TemporaryDirectory(prefix="rowbag-regress-") as tmp:
         base = out or Path(tmp)
-        # bags sharing a config are replayed together in parallel processes
-        by_config: dict[str | None, list[tuple[Path, Path, dict[str, Any] | None]]] = {}
-        for item in chosen:
-            by_config.setdefault((item[2] or {}).get("config"), []).append(item)
-        for cfg_name, items in sorted(by_config.items(), key=lambda kv: kv[0] or ""):
-            cfg = config_for(directory, items[0][2])
-            results = replay_many([b for b, _, _ in items], base, cfg, jobs=jobs, timings=False, mcap=False)
-            for (b, ep, exp), (_, summary, err) in zip(items, results):
-                if err is not None or summary is None:
-                    outcomes.append(BagOutcome(b, ep, [], err or "replay failed"))
-                elif update:
-                    write_json(ep, expectation(summary, cfg.hash(), cfg_name, exp))
-                    outcomes.append(BagOutcome(b, ep, [], None, True))
-                else:
-                    assert exp is not None
-                    outcomes.append(BagOutcome(b, ep, compare(b.name, exp, summary, cfg.hash())))
-    return sorted(outcomes, key=lambda o: o.bag.name), skipped
+        options = {"timings": False, "mcap": False, "force": True, "pipeline": False}
+        bag_jobs = []
+        for f, ep, exp in chosen:
+            key = (ep.parent, (exp or {}).get("config"))  # the config file is relative to the expectation
+            if key not in configs:
+                configs[key] = config_for(ep.parent, exp)
+            bag_jobs.append(BagJob("replay", str(f.path), f.name, str(base / f.name), configs[key],
+                                   bag_size(f.path), options))
+        if progress is not None:
+            progress.begin(bag_jobs)
+        rows = run_jobs(bag_jobs, settings, progress.on_done if progress is not None else None)
+        for (f, ep, exp), job, row in zip(chosen, bag_jobs, rows):
+            summary, err = row.get("summary"), row.get("error")
+            if err is not None or summary is None:
+                outcome = BagOutcome(f.path, ep, [], err or "replay failed", row=row)
+            elif update:
+                write_json(ep, expectation(summary, job.config.hash(), exp.get("config") if exp else None, exp))
+                outcome = BagOutcome(f.path, ep, [], None, True, row=row)
+            else:
+                assert exp is not None
+                outcome = BagOutcome(f.path, ep, compare(f.path.name, exp, summary, job.config.hash()), row=row)
+            row["regress_status"] = ("failed" if outcome.error else "updated" if update
+                                     else "regression" if outcome.failed else "match")
+            row["differences"] = len(outcome.differences)
+            outcomes.append(outcome)
+    return sorted(outcomes, key=lambda o: o.name), skipped
 
 
 def differences_table(outcomes: list[BagOutcome]) -> Any:

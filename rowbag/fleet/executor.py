@@ -14,7 +14,8 @@ from __future__ import annotations
 import logging
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -154,6 +155,22 @@ def _start_ray(ray: Any, s: ExecutorSettings) -> bool:
         where = f"the Ray cluster at {s.ray_address}" if s.ray_address else "a local Ray instance"
         raise InputError(f"cannot start or join {where}: {str(exc).strip().splitlines()[0] if str(exc).strip() else exc}") from None
     return True
+
+
+@contextmanager
+def executor_session(settings: ExecutorSettings) -> Iterator[None]:
+    """Keep one Ray connection (or local instance) over several ``run_jobs`` calls of a command;
+    a no-op for the local executor."""
+    if settings.kind != "ray":
+        yield
+        return
+    ray = import_ray()
+    started = _start_ray(ray, settings)
+    try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def _largest_node_memory(ray: Any) -> float:

@@ -17,19 +17,24 @@ from rowbag.fleet.tasks import BagJob
 
 
 class FleetProgress:
-    """``with FleetProgress(jobs, describe) as done: run_jobs(jobs, ..., on_done=done)``;
+    """``with FleetProgress(describe) as p: p.begin(jobs); run_jobs(jobs, ..., on_done=p.on_done)``;
     ``describe(row)`` is the text after the bag's name in its line."""
 
-    def __init__(self, jobs: list[BagJob], describe: Callable[[dict[str, Any]], str], verb: str = "replay") -> None:
-        self.jobs, self.describe, self.verb = jobs, describe, verb
-        self.total = len(jobs)
-        self.done = self.frames = self.failed = 0
+    def __init__(self, describe: Callable[[dict[str, Any]], str], verb: str = "replay") -> None:
+        self.describe, self.verb = describe, verb
+        self.jobs: list[BagJob] = []
+        self.total = self.done = self.frames = self.failed = 0
         self._p: Any = None
         self._task: Any = None
         self.level = verbosity.level()
         self.terminal = sys.stderr.isatty()
 
-    def __enter__(self) -> Callable[[BagJob, dict[str, Any]], None]:
+    def __enter__(self) -> FleetProgress:
+        return self
+
+    def begin(self, jobs: list[BagJob]) -> None:
+        """Show the bar for these jobs (on a terminal, unless quiet)."""
+        self.jobs, self.total = jobs, len(jobs)
         if self.level > verbosity.QUIET and self.terminal:
             from rich.console import Console
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -42,7 +47,6 @@ class FleetProgress:
             total = sum(max(j.size_bytes, 1) for j in self.jobs)
             self._task = self._p.add_task(f"{self.verb} {self.total} bags", total=total,
                                           bags=f"0/{self.total}", frames=0, failed=0)
-        return self.on_done
 
     def on_done(self, job: BagJob, row: dict[str, Any]) -> None:
         self.done += 1

@@ -74,8 +74,9 @@ def replay_fleet(inputs: list[Path], out: Path, cfg: Config, settings: ExecutorS
     if single and settings.kind == "local":
         rows = run_jobs(jobs, settings)
     else:
-        with FleetProgress(jobs, describe_replay, "replay") as on_done:
-            rows = run_jobs(jobs, settings, on_done)
+        with FleetProgress(describe_replay, "replay") as progress:
+            progress.begin(jobs)
+            rows = run_jobs(jobs, settings, progress.on_done)
     tables = None
     if not single or rows[0]["status"] != "failed":
         tables = write_runs_table(rows, out)
