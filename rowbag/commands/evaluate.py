@@ -48,7 +48,7 @@ def register(app: typer.Typer) -> None:
         from rowbag.fleet.discovery import find_bags
         from rowbag.fleet.evaluate_run import EvaluateMapper, describe_evaluation
         from rowbag.fleet.executor import executor_session
-        from rowbag.fleet.progress import FleetProgress
+        from rowbag.fleet.progress import FleetProgress, display_name
         from rowbag.fleet.runs_table import write_runs_table
         from rowbag.fleet.tasks import BagJob
         from rowbag.geo import LANES, UtmZone
@@ -84,7 +84,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"wrote {out / 'report.json'}, {out / 'report.md'}, {out / 'runs.parquet'}", err=True)
         if mapper.failed:
             raise ProcessingError(f"{len(mapper.failed)} of {len(found)} bags failed (left out of the report): "
-                                  + ", ".join(f"{r['name']} ({r['error']})" for r in mapper.failed))
+                                  + ", ".join(f"{display_name(r['name'], r['path'])} ({r['error']})" for r in mapper.failed))
 
 
 def damaged_data_warnings(report: dict) -> list[str]:

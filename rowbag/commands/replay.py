@@ -61,6 +61,7 @@ def register(app: typer.Typer) -> None:
         A bag whose outputs are complete and were made from the same bag content and config hash
         is skipped (--force redoes it); outputs appear only when complete.
         """
+        from rowbag.fleet.progress import display_name
         from rowbag.fleet.run import replay_fleet, summary_line
 
         check_time_range(start, end)
@@ -87,5 +88,5 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"{n - len(failed) - skipped} replayed, {skipped} skipped, {len(failed)} failed of {n} bags; "
                        f"table {result.tables[0] if result.tables else '-'}", err=True)
         if failed:
-            raise ProcessingError(f"{len(failed)} of {len(result.rows)} bags failed: {', '.join(r['name'] for r in failed)}")
+            raise ProcessingError(f"{len(failed)} of {len(result.rows)} bags failed: {', '.join(display_name(r['name'], r['path']) for r in failed)}")
 

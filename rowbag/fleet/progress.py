@@ -12,8 +12,17 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from pathlib import Path
+
 from rowbag import verbosity
+from rowbag.fleet.discovery import BAG_SUFFIXES
 from rowbag.fleet.tasks import BagJob
+
+
+def display_name(name: str, path: str) -> str:
+    """A bag's output name with its file suffix (``2024-06-03/robotA/x.mcap``)."""
+    suffix = Path(path).suffix
+    return name + suffix if suffix in BAG_SUFFIXES and not name.endswith(suffix) else name
 
 
 class FleetProgress:
@@ -53,7 +62,8 @@ class FleetProgress:
         self.frames += int((row.get("summary") or {}).get("frames") or 0)
         failed = row.get("status") == "failed"
         self.failed += failed
-        line = f"[{self.done}/{self.total}] {job.name}: " + (f"error: {row.get('error')}" if failed else self.describe(row))
+        line = (f"{display_name(job.name, job.path)}: " + (f"error: {row.get('error')}" if failed else self.describe(row))
+                + f" [{self.done}/{self.total}]")
         if self._p is not None:
             if failed or self.level >= verbosity.VERBOSE:
                 self._p.console.print(line, markup=False, highlight=False)
