@@ -131,6 +131,11 @@ def test_failed_replay_leaves_no_output_directory(fleet, tmp_path):
     with pytest.raises(InputError, match="no cloud frame"):
         replay_bag(fleet / "2024-06-03/robotA/x.mcap", out, Config(), start=50.0, progress=False)  # a 1 s bag
     assert not (tmp_path / "deep").exists()
+    from rowbag.cli import app
+
+    res = CliRunner().invoke(app, ["replay", str(fleet / "2024-06-03/robotA/x.mcap"), "-o", str(out), "--start", "50"])
+    assert res.exit_code == 2 and "no cloud frame" in res.output and not (tmp_path / "deep").exists()
+    assert not list(tmp_path.iterdir())
 
 
 def test_done_bags_are_skipped_unless_forced_or_changed(fleet, tmp_path):
