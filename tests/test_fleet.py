@@ -274,3 +274,36 @@ def test_ray_ctrl_c_cancels_the_outstanding_bags_and_leaves_no_partial_output(ra
     while busy_ray_workers() and time.monotonic() < deadline:  # cancelled tasks are gone
         time.sleep(0.1)
     assert not busy_ray_workers()
+
+
+def test_local_pool_retries_the_bags_of_a_killed_worker(fleet, local_run, tmp_path):
+    local_out, _ = local_run
+    out = tmp_path / "pool"
+    result: dict = {}
+    run = threading.Thread(target=lambda: result.update(
+        r=replay_fleet([fleet], out, Config(), ExecutorSettings(jobs=2, max_retries=2), timings=False)))
+    run.start()
+    me, killed = os.getpid(), None
+    cmdline = Path("/proc/self/cmdline").read_bytes()
+    deadline = time.monotonic() + 60
+    while killed is None and run.is_alive() and time.monotonic() < deadline:
+        for d in Path("/proc").iterdir():  # a pool worker: a forked child of this process (not a Ray daemon)
+            try:
+                if (d.name.isdigit() and int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == me
+                        and (d / "cmdline").read_bytes() == cmdline):
+                    time.sleep(0.5)  # inside its first bag (imports, NMPC build)
+                    os.kill(int(d.name), signal.SIGKILL)
+                    killed = int(d.name)
+                    break
+            except (OSError, ValueError, IndexError):
+                continue
+        time.sleep(0.01)
+    run.join(120)
+    assert killed is not None
+    rows = {r["name"]: r for r in result["r"].rows}
+    assert rows[CORRUPT]["status"] == "failed"
+    assert max(r["attempts"] for r in rows.values()) == 2  # the broken pool's bags ran again
+    for name in GOOD:
+        assert rows[name]["status"] == "ok", rows[name]
+        assert (out / name / "frames.csv").read_bytes() == (local_out / name / "frames.csv").read_bytes()
+    assert not staging_leftovers(out)

@@ -3,6 +3,7 @@ executor, the progress display and the runs table."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -57,7 +58,7 @@ def replay_jobs(inputs: list[Path], out: Path, cfg: Config, settings: ExecutorSe
                # one bag in this process keeps its per-frame bar and the auto pipeline; across
                # bags the CPUs are already busy
                "progress": in_process and verbosity.level() > verbosity.QUIET,
-               "pipeline": None if in_process else False}
+               "pipeline": None if in_process else False, "since": time.time()}
     jobs = [BagJob("replay", str(f.path), f.name, str(out if single else out / f.name), cfg, bag_size(f.path), options)
             for f in found]
     return jobs, single

@@ -28,7 +28,8 @@ class BagJob:
     out: str  # replay: the bag's output directory; evaluate: unused
     config: Config
     size_bytes: int = 0
-    options: dict[str, Any] = field(default_factory=dict)  # replay: start, end, timings, mcap, force
+    # replay: start, end, timings, mcap, force, since (epoch s the run began: a result newer is this run's)
+    options: dict[str, Any] = field(default_factory=dict)
 
 
 def _first_line(text: str) -> str:
@@ -97,8 +98,9 @@ def _replay(job: BagJob) -> dict[str, Any]:
         files = REPLAY_FILES + (("replay.mcap",) if o.get("mcap", True) else ())
         done = finished_summary(out, Path(job.path), job.config.hash(), files,
                                 {"start_s": o.get("start"), "end_s": o.get("end")})
-        if done is not None:
-            return {"status": "skipped", "summary": done}
+        if done is not None:  # made by an earlier run, or by this run's attempt whose worker then died
+            made_now = (out / "summary.json").stat().st_mtime >= o.get("since", float("inf"))
+            return {"status": "ok" if made_now else "skipped", "summary": done}
     summary = replay_bag(Path(job.path), out, job.config, start=o.get("start"), end=o.get("end"),
                          timings=o.get("timings", True), mcap=o.get("mcap", True),
                          progress=o.get("progress", False), pipeline=o.get("pipeline", False))
