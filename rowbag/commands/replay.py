@@ -88,5 +88,6 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"{n - len(failed) - skipped} replayed, {skipped} skipped, {len(failed)} failed of {n} bags; "
                        f"table {result.tables[0] if result.tables else '-'}", err=True)
         if failed:
-            raise ProcessingError(f"{len(failed)} of {len(result.rows)} bags failed: {', '.join(display_name(r['name'], r['path']) for r in failed)}")
+            names = ", ".join(display_name(r["name"], r["path"]) for r in failed)
+            raise ProcessingError(f"{len(failed)} of {len(result.rows)} bags failed: {names}")
 

@@ -105,21 +105,25 @@ def _run_local(jobs: list[BagJob], s: ExecutorSettings, on_done: OnDone | None,
     attempts = [0] * len(jobs)
     todo = list(range(len(jobs)))
     while todo:  # a pool whose worker died is broken: a new one takes the unfinished bags
+        queue = list(todo)
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures: dict[Future[Row], int] = {}
+            running: dict[Future[Row], int] = {}
             try:
-                for i in todo:
-                    attempts[i] += 1
-                    futures[pool.submit(fn, jobs[i])] = i
-                pending = set(futures)
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                while queue or running:
+                    while queue and len(running) < workers:  # only bags that start are charged an attempt
+                        i = queue.pop(0)
+                        attempts[i] += 1
+                        running[pool.submit(fn, jobs[i])] = i
+                    done, _ = wait(running, return_when=FIRST_COMPLETED)
+                    broken = False
                     for fut in done:
-                        i = futures[fut]
+                        i = running.pop(fut)
                         try:
                             _finish(rows, i, jobs[i], fut.result(), attempts[i], "local", on_done)
                         except BrokenProcessPool:
-                            pass
+                            broken = True
+                    if broken:
+                        break
             except BaseException:
                 pool.shutdown(wait=True, cancel_futures=True)  # workers stop at a frame boundary on Ctrl-C
                 raise

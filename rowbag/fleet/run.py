@@ -72,7 +72,7 @@ def replay_fleet(inputs: list[Path], out: Path, cfg: Config, settings: ExecutorS
     succeeded: a failed bag leaves no ``out``)."""
     settings = settings or ExecutorSettings.from_config(cfg.executor)
     jobs, single = replay_jobs(inputs, out, cfg, settings, start=start, end=end, timings=timings, mcap=mcap, force=force)
-    if single and settings.kind == "local":
+    if single:  # the command reports the bag itself
         rows = run_jobs(jobs, settings)
     else:
         with FleetProgress(describe_replay, "replay") as progress:
