@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -106,14 +108,14 @@ def _run_local(jobs: list[BagJob], s: ExecutorSettings, on_done: OnDone | None,
     todo = list(range(len(jobs)))
     while todo:  # a pool whose worker died is broken: a new one takes the unfinished bags
         queue = list(todo)
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_pool_worker_init) as pool:
             running: dict[Future[Row], int] = {}
             try:
                 while queue or running:
                     while queue and len(running) < workers:  # only bags that start are charged an attempt
                         i = queue.pop(0)
                         attempts[i] += 1
-                        running[pool.submit(fn, jobs[i])] = i
+                        running[pool.submit(_pool_call, fn, jobs[i])] = i
                     done, _ = wait(running, return_when=FIRST_COMPLETED)
                     broken = False
                     for fut in done:
@@ -132,6 +134,23 @@ def _run_local(jobs: list[BagJob], s: ExecutorSettings, on_done: OnDone | None,
             _finish(rows, i, jobs[i], _died(jobs[i], attempts[i], "process pool broken"), attempts[i], "local", on_done)
         todo = [i for i in todo if i not in rows]
     return rows
+
+
+def _pool_worker_init() -> None:
+    signal.signal(signal.SIGINT, _idle_sigint)
+
+
+def _idle_sigint(signum: int, frame: Any) -> None:
+    raise SystemExit(130)  # Ctrl-C reaching an idle pool worker: end quietly (no traceback)
+
+
+def _pool_call(fn: Callable[[BagJob], Row], job: BagJob) -> Row:
+    """``fn(job)`` with Python's Ctrl-C handling (the replay defers it to a frame boundary)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return fn(job)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 # --------------------------------------------------------------------------------------- ray
@@ -154,7 +173,8 @@ def _start_ray(ray: Any, s: ExecutorSettings) -> bool:
     elif s.jobs:
         kwargs["num_cpus"] = s.jobs
     try:
-        ray.init(**kwargs)
+        with _sigint_blocked():
+            ray.init(**kwargs)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = f"the Ray cluster at {s.ray_address}" if s.ray_address else "a local Ray instance"
         raise InputError(f"cannot start or join {where}: {str(exc).strip().splitlines()[0] if str(exc).strip() else exc}") from None
@@ -175,6 +195,21 @@ def executor_session(settings: ExecutorSettings) -> Iterator[None]:
     finally:
         if started:
             ray.shutdown()
+
+
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT blocked while the local instance starts: its daemons inherit the mask, so a
+    terminal's Ctrl-C (sent to the whole process group) reaches only rowbag, which receives a
+    Ctrl-C pressed meanwhile once it is unblocked."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def _largest_node_memory(ray: Any) -> float:
@@ -218,13 +253,24 @@ def _run_ray(jobs: list[BagJob], s: ExecutorSettings, on_done: OnDone | None,
 
 
 def _cancel(ray: Any, refs: list[Any]) -> None:
-    """Cancel outstanding tasks (running ones are killed) and wait briefly for them to end."""
+    """Cancel outstanding tasks: a running one gets a KeyboardInterrupt (its bag removes its
+    staging directory); one still running after ``CANCEL_GRACE_S`` is killed."""
+    left = _cancel_and_wait(ray, refs, force=False)
+    if left:
+        _cancel_and_wait(ray, left, force=True)
+
+
+CANCEL_GRACE_S = 5.0
+
+
+def _cancel_and_wait(ray: Any, refs: list[Any], force: bool) -> list[Any]:
     for ref in refs:
         try:
-            ray.cancel(ref, force=True)
+            ray.cancel(ref, force=force)
         except Exception:  # noqa: BLE001 - already finished or its node is gone
             pass
-    deadline = time.monotonic() + 10.0
+    deadline = time.monotonic() + CANCEL_GRACE_S
     left = refs
     while left and time.monotonic() < deadline:
-        _, left = ray.wait(left, num_returns=len(left), timeout=0.5)
+        _, left = ray.wait(left, num_returns=len(left), timeout=0.2)
+    return left
