@@ -307,3 +307,22 @@ def test_local_pool_retries_the_bags_of_a_killed_worker(fleet, local_run, tmp_pa
         assert rows[name]["status"] == "ok", rows[name]
         assert (out / name / "frames.csv").read_bytes() == (local_out / name / "frames.csv").read_bytes()
     assert not staging_leftovers(out)
+
+
+def test_ctrl_c_on_the_command_leaves_complete_bags_or_none(fleet, tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "cc"
+    proc = subprocess.Popen([sys.executable, "-m", "rowbag", "replay", str(fleet), "-o", str(out), "--jobs", "2"],
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 60
+    while not staging_leftovers(out) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)  # until a bag is being written
+    os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole process group
+    err = proc.communicate(timeout=60)[1]
+    assert proc.returncode == 130 and err.strip().splitlines()[-1] == "rowbag: error: interrupted", err
+    assert "Traceback" not in err and not staging_leftovers(out)
+    for name in GOOD:
+        assert not (out / name).exists() or (out / name / "summary.json").is_file(), name

@@ -93,7 +93,7 @@ def _finish(rows: dict[int, Row], i: int, job: BagJob, row: Row, attempts: int |
 def _died(job: BagJob, attempts: int, detail: str) -> Row:
     return {"name": job.name, "path": job.path, "output": job.out, "status": "failed",
             "error": f"worker died {attempts} times ({detail})", "exit_code": 1,
-            "summary": None, "evaluation": None, "duration_s": None, "worker_peak_rss_mb": None}
+            "summary": None, "evaluation": None, "duration_s": None, "worker_peak_rss_mb": None, "host": None}
 
 
 # ------------------------------------------------------------------------------------- local

@@ -1,6 +1,6 @@
 """``runs.parquet`` / ``runs.csv``: one row per bag of a run, for any Parquet reader.
 
-Columns: ``name, path, output, sha256, size_bytes, executor, status`` (ok | skipped | failed),
+Columns: ``name, path, output, sha256, size_bytes, executor, host, status`` (ok | skipped | failed),
 ``error, attempts, duration_s, worker_peak_rss_mb``; for a replay ``frames``, the summary's key
 figures (status counts ``row_status_ok``…, commanded-vs-actual statistics
 ``command_error_w_vs_odom_mae``…, command means) and throughput (``realtime_factor``,
@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-FIXED = ("name", "path", "output", "sha256", "size_bytes", "executor", "status", "error", "attempts",
+FIXED = ("name", "path", "output", "sha256", "size_bytes", "executor", "host", "status", "error", "attempts",
          "duration_s", "worker_peak_rss_mb", "frames")
 
 

@@ -8,6 +8,7 @@ Ctrl-C and the death of the worker process end it otherwise; the executor retrie
 from __future__ import annotations
 
 import resource
+import socket
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +44,7 @@ def _peak_rss_mb() -> float:
 
 def run_bag_job(job: BagJob) -> dict[str, Any]:
     """The job's result row: name, path, status (ok | skipped | failed), error, exit_code,
-    duration_s, worker_peak_rss_mb and the kind's result (``summary`` or ``evaluation``)."""
+    duration_s, worker_peak_rss_mb, host and the kind's result (``summary`` or ``evaluation``)."""
     from rowbag.errors import RowbagError
 
     t0 = time.perf_counter()
@@ -67,6 +68,7 @@ def run_bag_job(job: BagJob) -> dict[str, Any]:
         row.update(_identity(job.path))
     row["duration_s"] = time.perf_counter() - t0
     row["worker_peak_rss_mb"] = _peak_rss_mb()
+    row["host"] = socket.gethostname()  # which machine of a cluster ran it
     return row
 
 
