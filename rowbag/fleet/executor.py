@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -32,8 +33,6 @@ from rowbag.fleet.tasks import BagJob, run_bag_job
 Row = dict[str, Any]
 OnDone = Callable[[BagJob, Row], None]
 RAY_MISSING = "--executor ray needs Ray, which is not installed: pip install 'rowbag[ray]'"
-
-log = logging.getLogger("rowbag.fleet")
 
 
 @dataclass(frozen=True)
@@ -54,9 +53,9 @@ class ExecutorSettings:
         kind = kind or ex.kind
         if kind not in ("local", "ray"):
             raise InputError(f"--executor must be local or ray, got '{kind}'")
-        address = ex.ray_address if ray_address is None else ray_address
-        if address and kind != "ray":
+        if ray_address and kind != "ray":
             raise InputError("--ray-address needs --executor ray")
+        address = ex.ray_address if ray_address is None else ray_address
         return cls(kind, address, ex.max_retries, ex.cpus_per_bag, ex.memory_base_mb, ex.memory_per_gb_mb, jobs)
 
     def memory_bytes(self, size_bytes: int) -> int:
@@ -169,6 +168,7 @@ def _start_ray(ray: Any, s: ExecutorSettings) -> bool:
     kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                               "logging_level": logging.WARNING, "configure_logging": True}
     if s.ray_address:
+        _check_reachable(s.ray_address)
         kwargs["address"] = s.ray_address
     elif s.jobs:
         kwargs["num_cpus"] = s.jobs
@@ -177,8 +177,21 @@ def _start_ray(ray: Any, s: ExecutorSettings) -> bool:
             ray.init(**kwargs)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = f"the Ray cluster at {s.ray_address}" if s.ray_address else "a local Ray instance"
-        raise InputError(f"cannot start or join {where}: {str(exc).strip().splitlines()[0] if str(exc).strip() else exc}") from None
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise InputError(f"cannot start or join {where}: {reason}") from None
     return True
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """A clear error at once for a HOST:PORT nobody listens on (Ray itself retries for minutes)."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return  # "auto" and other forms Ray resolves itself
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise InputError(f"cannot reach the Ray cluster at {address}: {exc.strerror or exc} "
+                         "(is 'ray start --head' running there?)") from None
 
 
 @contextmanager
@@ -235,7 +248,8 @@ def _run_ray(jobs: list[BagJob], s: ExecutorSettings, on_done: OnDone | None,
             refs[ref] = i
         pending = list(refs)
         while pending:
-            done, pending = ray.wait(pending, num_returns=1)
+            # every finished one within a second (one wait per bag is quadratic in thousands of bags)
+            done, pending = ray.wait(pending, num_returns=min(len(pending), 256), timeout=1.0)
             for ref in done:
                 i = refs[ref]
                 try:
