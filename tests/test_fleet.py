@@ -195,6 +195,12 @@ def test_ray_missing_is_a_one_line_usage_error(fleet, tmp_path, monkeypatch):
                                                         "installed: pip install 'rowbag[ray]'")
     res = CliRunner().invoke(app, ["replay", str(fleet), "-o", str(tmp_path / "r"), "--executor", "dask"])
     assert res.exit_code == 2 and "local or ray" in res.output
+    res = CliRunner().invoke(app, ["replay", str(fleet), "-o", str(tmp_path / "r"), "--ray-address", "127.0.0.1:6379"])
+    assert res.exit_code == 2 and "--ray-address needs --executor ray" in res.output
+    from rowbag.fleet.executor import _check_reachable
+
+    with pytest.raises(InputError, match="cannot reach the Ray cluster at 127.0.0.1:1"):
+        _check_reachable("127.0.0.1:1")  # nobody listens on port 1
 
 
 # ----------------------------------------------------------------------------------------- Ray
