@@ -301,6 +301,12 @@ HELP: dict[str, tuple[str, str, str]] = {
     'sim.lidar_rpy_deg': ('LIDAR mount roll, pitch, yaw on base_link', 'deg', ROWBAG),
     'sim.start_lateral': ('Start this far left of the lane centre (real runs start off it)', 'm', ROWBAG),
     'sim.start_yaw_deg': ('Start heading this far left of the lane direction', 'deg', ROWBAG),
+    'executor.kind': ('Where bags run: "local" (a process pool) or "ray" (Ray tasks; pip install rowbag[ray])', '', ROWBAG),
+    'executor.ray_address': ('Ray cluster to join ("" = start a local Ray instance for the run)', '', ROWBAG),
+    'executor.max_retries': ('Retries of a bag whose worker died (not of a bag that failed on its own)', '', ROWBAG),
+    'executor.cpus_per_bag': ('CPUs reserved per bag task', 'CPUs', ROWBAG),
+    'executor.memory_base_mb': ('Memory reserved per bag task, fixed part', 'MB', ROWBAG),
+    'executor.memory_per_gb_mb': ('Memory reserved per bag task, per GB of bag', 'MB/GB', ROWBAG),
 }
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -621,13 +622,23 @@ def evaluate_tracks(tracks: list[Track], spec: RowSpec, cfg: Config, replay_dirs
     return out
 
 
+def read_tracks_serially(bags: list[Path], cfg: Config, zone: UtmZone | None) -> list[Track | None]:
+    """``bag_track`` of each bag in this process (the default of ``evaluate_bags``)."""
+    return [bag_track(bag, cfg, zone) for bag in bags]
+
+
 def evaluate_bags(
     bags: list[Path], spec: RowSpec, cfg: Config, outdir: Path, zone: UtmZone | None = None,
     replay_dirs: list[Path] | None = None, plots: bool = True, text_tracks: list[Path] | None = None,
     track_columns: tuple[int, int, int] = (1, 3, 4),
+    map_tracks: Callable[[list[Path], Config, UtmZone | None], list[Track | None]] | None = None,
+    on_runs: Callable[[Path, list[dict[str, Any]]], None] | None = None,
 ) -> dict[str, Any]:
     """Evaluate every bag (and GNSS text track) against the rows; write report.json, report.md,
-    the per-fix table (fixes.csv, fixes.parquet) and the plots."""
+    the per-fix table (fixes.csv, fixes.parquet) and the plots. ``map_tracks`` reads the bags'
+    tracks (``bag_track``; rowbag.fleet: processes or Ray tasks), None for a bag that failed (left
+    out of the report); the first bag is read alone first, its UTM zone is the others'.
+    ``on_runs(path, runs)``: each input's runs (one per pass), e.g. for a table per bag."""
     from rowbag.outputs.fix_table import fix_table, write_fix_table
     from rowbag.outputs.plots import plot_commands, plot_lateral_error, plot_track
     from rowbag.outputs.summary import write_json
@@ -635,14 +646,26 @@ def evaluate_bags(
     if replay_dirs and len(replay_dirs) != len(bags):
         raise InputError(f"--replay given {len(replay_dirs)} directories for {len(bags)} bags (give one per bag, same order)")
     spec.validate(zone)
+    read = map_tracks or read_tracks_serially
     tracks: list[Track] = []
-    for bag in bags:
-        tracks.append(bag_track(bag, cfg, zone))
-        zone = zone or tracks[0].zone
-        if tracks[-1].zone != zone:
-            raise InputError(f"{bag}: its fixes are in UTM zone {tracks[-1].zone.label}, the first bag's in {zone.label}; give --utm-zone")
+    kept_dirs: list[Path | None] = []
+    if bags:
+        first = read(bags[:1], cfg, zone)
+        zone = zone or (first[0].zone if first[0] is not None else None)
+        got = first + (read(bags[1:], cfg, zone) if len(bags) > 1 else [])
+        for i, (bag, track) in enumerate(zip(bags, got)):
+            if track is None:
+                continue
+            if zone is not None and track.zone != zone:
+                raise InputError(f"{bag}: its fixes are in UTM zone {track.zone.label}, the first bag's in {zone.label}; give --utm-zone")
+            zone = zone or track.zone
+            tracks.append(track)
+            kept_dirs.append(replay_dirs[i] if replay_dirs else None)
+        if not tracks and not text_tracks:
+            raise InputError("no bag could be evaluated")
     for path in text_tracks or []:
         tracks.append(text_track(path, zone, track_columns))
+        kept_dirs.append(None)
     if not tracks:
         raise InputError("no bag or --track given")
     vineyard = None
@@ -650,12 +673,15 @@ def evaluate_bags(
         from rowbag.vineyard import build_vineyard
 
         vineyard = build_vineyard(spec.vines, tracks[0].zone, cfg.evaluate.vine_smoothing, cfg.evaluate.vine_step)  # type: ignore[arg-type]
-    per_track = evaluate_tracks(tracks, spec, cfg, (list(replay_dirs) + [None] * len(text_tracks or [])) if replay_dirs else None, vineyard)
+    per_track = evaluate_tracks(tracks, spec, cfg, kept_dirs if replay_dirs else None, vineyard)
     items = [x for per in per_track for x in per]
     runs = [r for r, _, _ in items]
     source = {"row": "given", "vines": f"vine survey {Path(spec.vines).name}" if spec.vines else "", "track": "fitted to the pass"}[spec.kind]
     rows = [g.centre for g in vineyard.gaps if any(p.gap == g.name for _, p, _ in items)] if vineyard else [p.row for _, p, _ in items]
     report = build_report(runs, rows, cfg, source)
+    if on_runs is not None:
+        for track, per in zip(tracks, per_track):
+            on_runs(track.path, [r for r, _, _ in per])
     outdir.mkdir(parents=True, exist_ok=True)
     write_json(outdir / "report.json", report)
     (outdir / "report.md").write_text(report_markdown(report))

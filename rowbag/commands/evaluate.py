@@ -7,16 +7,26 @@ from typing import Optional
 
 import typer
 
-from rowbag.commands.options import ConfigOption, GpsTopicOption, OdomTopicOption, apply_topic_overrides
+from rowbag import verbosity
+from rowbag.commands.options import (
+    ConfigOption,
+    ExecutorOption,
+    GpsTopicOption,
+    JobsOption,
+    OdomTopicOption,
+    RayAddressOption,
+    apply_topic_overrides,
+    executor_settings,
+)
 from rowbag.config import load_config
-from rowbag.errors import InputError
+from rowbag.errors import InputError, ProcessingError
 
 
 def register(app: typer.Typer) -> None:
     @app.command("evaluate", epilog=EXAMPLES)
     def evaluate_cmd(
-        bags: Optional[list[Path]] = typer.Argument(None, metavar="BAG...", help="Bags (MCAP, ROS 1 .bag, ROS 2 directory) to score."),
-        out: Path = typer.Option(..., "--out", "-o", help="Output directory (report.json, report.md, fixes.csv, fixes.parquet, *.png)."),
+        bags: Optional[list[Path]] = typer.Argument(None, metavar="BAG...", help="Bags (MCAP, ROS 1 .bag, ROS 2 directory) to score, or directories searched recursively."),
+        out: Path = typer.Option(..., "--out", "-o", help="Output directory (report.json, report.md, fixes.csv, fixes.parquet, *.png, runs.parquet, runs.csv)."),
         utm_row: Optional[str] = typer.Option(None, "--utm-row", help="A straight row's centre line in UTM: E1,N1,E2,N2 (m)."),
         row_latlon: Optional[str] = typer.Option(None, "--row-latlon", help="A straight row's centre line in WGS84: lat1,lon1,lat2,lon2."),
         row_file: Optional[Path] = typer.Option(None, "--row-file", help="The row centre line with every vertex: GeoJSON LineString / MultiLineString (or two Points), or a CSV with lat,lon or easting,northing columns."),
@@ -32,10 +42,21 @@ def register(app: typer.Typer) -> None:
         gps_topic: GpsTopicOption = None,
         odom_topic: OdomTopicOption = None,
         no_plots: bool = typer.Option(False, "--no-plots", help="Skip the PNG plots."),
+        jobs: JobsOption = 0,
+        executor: ExecutorOption = None,
+        ray_address: RayAddressOption = None,
     ) -> None:
         """Thesis metrics (6.2) of each bag's GPS track against the rows, one table row per bag and pass: clearance time, v_avg, heading, ω std, MAE, MSE."""
         from rowbag.evaluate import RowSpec, evaluate_bags, report_markdown
+        from rowbag.fleet.atomic import staged_output
+        from rowbag.fleet.discovery import find_bags
+        from rowbag.fleet.evaluate_run import EvaluateMapper, describe_evaluation
+        from rowbag.fleet.executor import executor_session
+        from rowbag.fleet.progress import FleetProgress, display_name
+        from rowbag.fleet.runs_table import write_runs_table
+        from rowbag.fleet.tasks import BagJob
         from rowbag.geo import LANES, UtmZone
+        from rowbag.identity import bag_size
 
         cfg = load_config(config)
         ev = {}
@@ -54,15 +75,31 @@ def register(app: typer.Typer) -> None:
                 raise InputError(f"bag not found: {b}" if b in bag_list else f"track not found: {b}")
         if vines is not None and not vines.is_file():
             raise InputError(f"vine CSV not found: {vines}")
+        found = find_bags(bag_list) if bag_list else []
+        if replay_dirs and len(found) != len(bag_list):
+            raise InputError("--replay needs the bags themselves, one directory per bag, not directories of bags")
+        settings = executor_settings(cfg, executor, ray_address, jobs)
         spec = RowSpec(utm_row=utm_row, row_latlon=row_latlon, geojson=row_file, vines=vines, from_track=rows_from_track)
         zone = UtmZone.parse(utm_zone) if utm_zone else None
-        report = evaluate_bags(bag_list, spec, cfg, out, zone, replay_dirs, plots=not no_plots,
-                               text_tracks=list(track or []), track_columns=parse_columns(track_columns))
+        with executor_session(settings), FleetProgress(describe_evaluation, "evaluate") as progress:
+            if len(found) > 1 or (found and settings.kind == "ray"):
+                progress.begin([BagJob("evaluate", str(f.path), f.name, "", cfg, bag_size(f.path)) for f in found])
+            mapper = EvaluateMapper({f.path: f.name for f in found}, settings, progress if progress.total else None)
+            with staged_output(out) as work:  # the report appears complete or not at all
+                report = evaluate_bags([f.path for f in found], spec, cfg, work, zone, replay_dirs, plots=not no_plots,
+                                       text_tracks=list(track or []), track_columns=parse_columns(track_columns),
+                                       map_tracks=mapper, on_runs=mapper.add_runs)
+        if found:
+            write_runs_table(mapper.table_rows(), out)
         typer.echo(report_markdown(report), nl=False)
-        for line in damaged_data_warnings(report):
-            typer.echo(f"rowbag: warning: {line}", err=True)
-        typer.echo(f"wrote {out / 'report.json'}, {out / 'report.md'}, {out / 'fixes.csv'}, {out / 'fixes.parquet'}", err=True)
-
+        if verbosity.level() > verbosity.QUIET:
+            for line in damaged_data_warnings(report):
+                typer.echo(f"rowbag: warning: {line}", err=True)
+            typer.echo(f"wrote {out / 'report.json'}, {out / 'report.md'}, {out / 'fixes.csv'}, {out / 'fixes.parquet'}"
+                       + (f", {out / 'runs.parquet'}" if found else ""), err=True)
+        if mapper.failed:
+            raise ProcessingError(f"{len(mapper.failed)} of {len(found)} bags failed (left out of the report): "
+                                  + ", ".join(f"{display_name(r['name'], r['path'])} ({r['error']})" for r in mapper.failed))
 
 EXAMPLES = """Examples:
 
