@@ -90,9 +90,7 @@ def real_frames(limit: int) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-# the simulator's knobs set towards the real canopy (rougher, sparser, stray branches, a slope)
-REAL_LIKE = {"canopy_edge_roughness": 0.15, "stray_branches": 0.5, "foliage_density": 0.6,
-             "ground_cross_slope_deg": 3.0}
+from rowbag.sim.world import REAL_LIKE  # noqa: E402
 
 
 def sim_frames(sensor: str, limit: int, world_kind: str = "straight", **overrides) -> list[tuple[np.ndarray, np.ndarray]]:

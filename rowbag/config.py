@@ -88,6 +88,10 @@ class RowsConfig:
     # "open3d": PointCloud.remove_statistical_outlier (mean k-NN distance, k-d tree per frame)
     outlier_method: str = "lattice"
     empty_fraction: float = 0.05  # thesis step 7: row is empty below this fraction of step 4
+    # step 4's reference: "footprint" counts the voxels over the crop box's (x, y) extent at every
+    # height (what the detector looks at); "cloud" the whole cloud's, as the thesis (a camera's
+    # cloud; a 360-degree LIDAR's reaches 100 m of ground, and bare-tree rows fell below 5 % of it)
+    empty_reference: str = "footprint"
     min_points: int = 30  # also empty below this absolute count
     morph_close: int = 3  # closing kernel (cells) to fill gaps between foliage
     morph_open: int = 1  # opening kernel (cells) to remove isolated noise; 1 = off
@@ -671,6 +675,7 @@ _CHOICES = {
     ("rows", "outlier_method"): ["lattice", "open3d"],
     ("replay", "pipeline"): ["auto", "on", "off"],
     ("rows", "tracking"): ["on", "off"],
+    ("rows", "empty_reference"): ["footprint", "cloud"],
     ("mission", "low_confidence"): ["slow", "coast", "fallback"],
     ("executor", "kind"): ["local", "ray"],
 }

@@ -235,6 +235,7 @@ HELP: dict[str, tuple[str, str, str]] = {
     'replay.worker_nice': ('Niceness added to the prefetch workers', '', ROWBAG),
     # --- added with row tracking (docs/row-tracking.md), low obstacles, untrusted bags
     'frames.max_stamp_offset': ('A header stamp farther than this from its log time is not trusted (the log time is used)', 's', ROWBAG),
+    'rows.empty_reference': ('Reference of the empty-row test: voxels over the crop box\'s (x, y) extent ("footprint") or of the whole cloud ("cloud", the thesis)', '', 'thesis 5.2.1 step 4 (footprint: rowbag)'),
     'rows.tracking': ('"on": robust border fits, plausibility checks and gating against lines tracked over frames; "off": the thesis\' per-frame fits', '', ROWBAG),
     'rows.fit_scale_floor': ('Smallest residual scale of the robust (Tukey) border fit', 'm', ROWBAG),
     'rows.min_inlier_fraction': ('A border fit explaining less of its (weighted) points is not a row line', '', ROWBAG),

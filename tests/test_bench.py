@@ -75,7 +75,10 @@ def test_score_targets_counts_approached_missed_double_spurious() -> None:
 def test_matrix_shape() -> None:
     full = bench.build_matrix(seeds=5)
     nav = [c for c in full if not c.n_boxes]
-    assert len({c.group for c in nav}) == 4 * (3 * 2 + 2)  # nmpc everywhere, segmin camera+centre
+    assert len({c.group for c in nav}) == 6 * (3 * 2 + 2)  # nmpc everywhere, segmin camera+centre
+    assert {c.world for c in nav} == set(bench.WORLDS) | {"orchard", "real_like"}
+    starts = {c.seed: c.start for c in nav}  # seeds 3 and 4 start off the lane centre, turned
+    assert starts == {0: "centred", 1: "centred", 2: "centred", 3: "off_centre", 4: "off_centre"}
     assert all(c.sensor in bench.CAMERAS and c.lane == "center" for c in nav if c.controller == "segmin")
     assert all(len([c for c in nav if c.group == g]) == 5 for g in {c.group for c in nav})
     boxes = [c for c in full if c.n_boxes]

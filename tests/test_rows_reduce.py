@@ -20,7 +20,7 @@ def _cloud(n=20000, seed=0):
 
 
 def test_box_geometry():
-    assert BOX.shape == (100, 160, 32) and BOX.origin == (0.0, -4.0, 0.2)
+    assert BOX.shape == (120, 160, 32) and BOX.origin == (-1.0, -4.0, 0.2)
 
 
 def test_voxel_centroids_match_open3d_on_the_box():
@@ -178,3 +178,14 @@ def test_lattice_statistic_is_the_26_neighbour_count(seed):
     want = spacing <= spacing.mean() + 1.0 * spacing.std()
     assert 0 < want.sum() < want.size
     np.testing.assert_array_equal(reduce.lattice_inliers(index, BOX, 1.0), want)
+
+
+def test_footprint_reference_counts_only_the_box_columns():
+    inside = np.array([[1.0, 0.0, 1.0], [2.0, 1.0, 1.0]], np.float32)
+    below = np.array([[1.0, 0.0, 0.05], [3.0, -1.0, 0.1]], np.float32)  # ground under the box: counted
+    far = np.array([[40.0, 0.0, 0.0], [0.0, 30.0, 0.0], [60.0, 5.0, 0.0]], np.float32)  # beyond its (x, y)
+    xyz = np.vstack([inside, below, far])
+    cloud = reduce.voxelise(xyz, np.eye(4), 1.0, BOX)
+    footprint = reduce.voxelise(xyz, np.eye(4), 1.0, BOX, footprint=True)
+    assert cloud.index.size == footprint.index.size == 2
+    assert cloud.n_reference == 7 and footprint.n_reference == 4

@@ -6,7 +6,14 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, Iterable
 
-WORLDS = ("straight", "curved", "pergola", "riseholme")
+WORLDS = ("straight", "curved", "pergola", "riseholme")  # the thesis' kinds of row (and the reduced matrix)
+# worlds that look like real scans: a bare-tree orchard, and the straight vineyard with the
+# simulator's knobs set towards real canopy (rowbag.sim.world.REAL_LIKE)
+REAL_LIKE_WORLDS = ("orchard", "real_like")
+ALL_WORLDS = WORLDS + REAL_LIKE_WORLDS
+STARTS = ("centred", "off_centre")
+OFF_CENTRE = (0.4, 15.0)  # m left of the lane centre, deg left of its direction (sign alternates by seed)
+OFF_CENTRE_FROM_SEED = 3  # seeds 3, 4 of 5 start the way real runs start
 SENSORS = ("vlp16", "d435", "d455")
 CAMERAS = ("d435", "d455")
 LANES = ("center", "right")
@@ -25,11 +32,18 @@ class Case:
     row_length: float  # m
     n_boxes: int = 0  # fruit boxes in the row (target-approach runs)
     odom_drift: bool = False
+    start: str = "centred"  # "off_centre": OFF_CENTRE from the lane centre and turned
+
+    @property
+    def sim_world(self) -> str:
+        """The simulator's world kind of this case's world."""
+        return "straight" if self.world == "real_like" else self.world
 
     @property
     def name(self) -> str:
         kind = f"-boxes{self.n_boxes}" if self.n_boxes else ""
-        return f"{self.controller}-{self.world}-{self.sensor}-{self.lane}{kind}-s{self.seed}"
+        start = "-off" if self.start == "off_centre" else ""
+        return f"{self.controller}-{self.world}-{self.sensor}-{self.lane}{kind}{start}-s{self.seed}"
 
     @property
     def group(self) -> tuple[str, str, str, str]:
@@ -43,14 +57,15 @@ REDUCED_TARGET_ROW_LENGTH = 12.0  # m; 3 boxes 2.5 m apart
 
 
 def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool = False,
-                 worlds: Iterable[str] = WORLDS, controllers: Iterable[str] = CONTROLLERS,
+                 worlds: Iterable[str] = ALL_WORLDS, controllers: Iterable[str] = CONTROLLERS,
                  target_runs: bool = True, lanes: Iterable[str] = LANES) -> list[Case]:
     """The navigation matrix plus the target-approach runs, in a fixed order.
 
     SegMin runs only with camera sensors (it needs a depth image) and in the centre lane (it has
     no lane selection). ``reduced``: one seed per cell (the test-suite matrix). Target runs: NMPC,
     D435, straight rows with 3, 4, 5, 3 boxes (15 in all) and odometry drift; one row when reduced.
-    ``worlds`` / ``controllers`` / ``lanes`` select cells (matrix order is kept).
+    ``worlds`` / ``controllers`` / ``lanes`` select cells (matrix order is kept). Seeds from
+    OFF_CENTRE_FROM_SEED on start off the lane centre and turned, as real runs start.
     """
     if reduced:
         seeds = 1
@@ -58,14 +73,15 @@ def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool 
         row_length = REDUCED_ROW_LENGTH if reduced else FULL_ROW_LENGTH
     controllers = [c for c in CONTROLLERS if c in set(controllers)]
     cases: list[Case] = []
-    for world in [w for w in WORLDS if w in set(worlds)]:
+    for world in [w for w in ALL_WORLDS if w in set(worlds)]:
         for lane in [ln for ln in LANES if ln in set(lanes)]:
             for sensor in SENSORS:
                 for controller in controllers:
                     if controller == "segmin" and (sensor not in CAMERAS or lane != "center"):
                         continue
                     for seed in range(seeds):
-                        cases.append(Case(controller, world, sensor, lane, seed, row_length))
+                        start = "off_centre" if seed >= OFF_CENTRE_FROM_SEED else "centred"
+                        cases.append(Case(controller, world, sensor, lane, seed, row_length, start=start))
     if target_runs and "nmpc" in controllers:
         boxes = (3,) if reduced else (3, 4, 5, 3)
         length = max(row_length, REDUCED_TARGET_ROW_LENGTH if reduced else TARGET_ROW_LENGTH)

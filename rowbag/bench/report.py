@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, Iterable
 
 from rowbag import metrics
-from rowbag.bench.matrix import CONTROLLERS, LANES, SENSORS, WORLDS
+from rowbag.bench.matrix import ALL_WORLDS, CONTROLLERS, LANES, SENSORS
 
 # ------------------------------------------------------------------------- thesis' own figures
 # Tables 6.5-6.8 of the seed, in the order (clearance time, Cum. γ_avg, v_avg, ω_std, MAE, MSE),
@@ -85,7 +85,7 @@ def aggregate(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def _group_order(key: tuple) -> tuple:
     controller, world, sensor, lane = key
-    return (WORLDS.index(world) if world in WORLDS else 99, LANES.index(lane) if lane in LANES else 9,
+    return (ALL_WORLDS.index(world) if world in ALL_WORLDS else 99, LANES.index(lane) if lane in LANES else 9,
             SENSORS.index(sensor) if sensor in SENSORS else 9, CONTROLLERS.index(controller))
 
 

@@ -94,7 +94,15 @@ def _run_case_safe(case: Case, runs_dir: str, cfg_dict: dict, vines_csv: str | N
 def scenario_config(case: Case, cfg: Config) -> Config:
     """The configuration of one case: lane choice for the NMPC and the evaluation, row length,
     stronger odometry drift for target runs (gyro bias and wheel-scale error x2.5)."""
-    sim = {"row_length": case.row_length}
+    from rowbag.bench.matrix import OFF_CENTRE
+    from rowbag.sim.world import REAL_LIKE
+
+    sim: dict[str, Any] = {"row_length": case.row_length}
+    if case.world == "real_like":
+        sim.update(REAL_LIKE)
+    if case.start == "off_centre":
+        sign = 1.0 if case.seed % 2 == 0 else -1.0
+        sim.update(start_lateral=sign * OFF_CENTRE[0], start_yaw_deg=-sign * OFF_CENTRE[1])
     if case.odom_drift:
         sim.update(odom_gyro_bias=2.5 * cfg.sim.odom_gyro_bias, odom_scale_error=2.5 * cfg.sim.odom_scale_error)
     return cfg.replace(rows={"lane": "middle" if case.lane == "center" else case.lane},
@@ -134,7 +142,7 @@ def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, ke
     length = lane_length(case, cfg, vines_csv)
     needs_images = case.controller == "segmin" or case.n_boxes > 0
     opts = sim_mod.SimOptions(
-        world=case.world, vines=vines_csv if case.world == "riseholme" else None, sensor=case.sensor,
+        world=case.sim_world, vines=vines_csv if case.world == "riseholme" else None, sensor=case.sensor,
         driver="rowbag" if case.controller == "nmpc" else "scripted", duration=run_duration(length, case, cfg),
         seed=case.seed, targets=case.n_boxes, image_mode="both" if needs_images else "cloud",
     )

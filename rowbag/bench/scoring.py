@@ -251,7 +251,7 @@ def min_clearance(case: Case, truth: dict[str, Any], cfg: Config, vines_csv: Pat
     from rowbag.sim.rover import ROVERS, footprint_points
     from rowbag.sim.world import build_world
 
-    world = build_world(case.world, cfg.sim, case.seed, vines_csv=vines_csv if case.world == "riseholme" else None,
+    world = build_world(case.sim_world, cfg.sim, case.seed, vines_csv=vines_csv if case.world == "riseholme" else None,
                         targets=case.n_boxes)
     scene = world.solid_scene
     if scene is None:

@@ -20,7 +20,7 @@ def register(app: typer.Typer) -> None:
         seeds: int = typer.Option(5, "--seeds", min=1, help="Seeds per cell of the full matrix."),
         jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel simulation processes."),
         row_length: Optional[float] = typer.Option(None, "--row-length", help="Row length in metres (default 20, reduced 6)."),
-        worlds: str = typer.Option("straight,curved,pergola,riseholme", "--worlds", help="Comma-separated worlds."),
+        worlds: str = typer.Option("straight,curved,pergola,riseholme,orchard,real_like", "--worlds", help="Comma-separated worlds (orchard: bare trees; real_like: the straight vineyard set towards real canopy scans)."),
         controllers: str = typer.Option("nmpc,segmin", "--controllers", help="Comma-separated: nmpc, segmin."),
         lanes: str = typer.Option("center,right", "--lanes", help="Comma-separated lanes: center, right."),
         vines: Optional[Path] = typer.Option(None, "--vines", help="Vine-position CSV for the riseholme world (skipped without it)."),
@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
         from rowbag import bench
 
         cfg = load_config(config)
-        world_list = _choices(worlds, bench.WORLDS, "--worlds")
+        world_list = _choices(worlds, bench.ALL_WORLDS, "--worlds")
         ctrl_list = _choices(controllers, bench.CONTROLLERS, "--controllers")
         lane_list = _choices(lanes, bench.LANES, "--lanes")
         if "riseholme" in world_list and vines is None:

@@ -104,8 +104,12 @@ class _Split:
     far_q: np.ndarray  # (F, 3) float32 voxel units of the other points (non-finite ones included)
 
 
-def _split(q: np.ndarray, box: VoxelBox, axes: int) -> _Split:
-    """``q``: (n, 1, 3) voxel units (``voxel_units``)."""
+_INT_MIN, _INT_MAX = -(2**31) + 1, 2**31 - 1
+
+
+def _split(q: np.ndarray, box: VoxelBox, axes: int, footprint: bool = False) -> _Split:
+    """``q``: (n, 1, 3) voxel units (``voxel_units``). ``footprint``: the other points count only
+    inside the box's (x, y) extent, at any height."""
     with np.errstate(invalid="ignore"):  # NaN/inf -> INT_MIN: outside every range below
         qi = q.astype(np.int32)  # truncation == floor: q >= 1 wherever it is used
     nx, ny, nz = box.shape
@@ -114,6 +118,10 @@ def _split(q: np.ndarray, box: VoxelBox, axes: int) -> _Split:
     q = q.reshape(-1, 3)
     inside_q = [q[:, k][inside] for k in range(axes)]
     near = _near(qi)
+    if footprint:
+        in_xy = cv2.inRange(qi, (_OFFSET, _OFFSET, _INT_MIN), (_OFFSET + nx - 1, _OFFSET + ny - 1, _INT_MAX)).ravel() != 0
+        other = in_xy & ~inside if near is None else in_xy & near & ~inside
+        return _Split(key[inside], inside_q, key[other], q[:0])
     if near is None:  # every point is finite and near
         return _Split(key[inside], inside_q, key[~inside], q[:0])
     return _Split(key[inside], inside_q, key[near & ~inside], np.compress(~near, q, axis=0))
@@ -121,16 +129,18 @@ def _split(q: np.ndarray, box: VoxelBox, axes: int) -> _Split:
 
 def voxelise(
     xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, scale: float, box: VoxelBox, with_z: bool = False,
-    units: np.ndarray | None = None,
+    units: np.ndarray | None = None, footprint: bool = False,
 ) -> Voxels:
     """Steps 1-5: scale to metres, map into the rover frame, voxel-down-sample, crop to ``box``.
 
     Centroids are the mean of the points in each voxel, as open3d's ``voxel_down_sample``.
     Non-finite points are ignored. ``units``: ``voxel_units`` of the same input, if already computed.
+    ``footprint``: the reference count (step 4) takes only voxels above or below the box's (x, y)
+    extent besides the box's own, not the whole cloud (a 360-degree LIDAR sees ground to 100 m).
     """
     q = voxel_units(xyz_sensor, sensor_to_base, scale, box) if units is None else units
     axes = 3 if with_z else 2
-    parts = [_split(q[i : i + _CHUNK], box, axes) for i in range(0, q.shape[0], _CHUNK)]
+    parts = [_split(q[i : i + _CHUNK], box, axes, footprint) for i in range(0, q.shape[0], _CHUNK)]
     if not parts:
         return _no_voxels(0, with_z)
     n_outside = _distinct(np.concatenate([c.outside_key for c in parts]))

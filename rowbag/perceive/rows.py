@@ -253,14 +253,16 @@ class RowDetector:
         if crop is not None:
             whole = self._reduce_cloud(xyz, t, clock, debug)
             step_ms = dict(clock.ms)
-            rows = reduce.voxelise(xyz[crop], t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d",
+            rows = reduce.voxelise(xyz[crop], t, self.cloud_scale, box, footprint=cfg.empty_reference == "footprint",
+                                   with_z=debug or cfg.outlier_method == "open3d",
                                    units=q[crop])
             keep = self._inliers(rows)
             clock.lap("input_seg")
             clock.ms = {**step_ms, "input_seg": clock.ms["input_seg"]}
             return ReducedCloud(rows.index[keep], rows.xy[keep], rows.n_reference, xyz.shape[0], whole.kept_points,
                                 dict(clock.ms), whole.low_band, whole.index, whole.xy)
-        vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d", units=q)
+        vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d", units=q,
+                              footprint=cfg.empty_reference == "footprint")
         clock.lap("voxel_crop")
         band = low_obstacles.band_points(q, self.band, cfg.obstacle_low_max_points) if cfg.obstacle_low else None
         clock.lap("low_band")

@@ -33,6 +33,10 @@ from rowbag.types import Pose2D
 WORLDS = ("straight", "curved", "pergola", "riseholme", "orchard")
 TARGET_RGB = (255, 110, 0)  # orange: OpenCV HSV (13, 255, 255), inside the detector's default range
 DECOY_RGB = (30, 70, 210)  # blue fruit boxes for negative tests
+# The simulator's knobs set towards real canopy scans (benchmarks/sim_vs_real.py: edge scatter
+# 0.11-0.13 m like the real LFuji rows' 0.13 m): rougher, sparser, stray branches, a side slope.
+REAL_LIKE = {"canopy_edge_roughness": 0.15, "stray_branches": 0.5, "foliage_density": 0.6,
+             "ground_cross_slope_deg": 3.0}
 FRUIT_BOX_SIZE = (0.50, 0.35, 0.30)  # m (along the lane, across, height): a standard grape crate
 
 
