@@ -248,8 +248,10 @@ class NmpcConfig:
     obstacle_memory_min_views: int = 2
     # m; points are remembered up to this range (the NMPC uses those within its reach, ~2.1 m).
     # A VLP-16 on a 0.75 m mast sees a 0.20 m box only from ~2.1 m on: remembered only within
-    # reach, it was never remembered and the rover drove into it (issue 15, closed loop).
-    obstacle_memory_range: float = 4.5
+    # reach, it was never remembered and the rover drove into it (issue 15, closed loop). 3.0
+    # rather than 4.5: at 4.5 grass-patch points seen as faces 3-4.5 m ahead were remembered and
+    # the rover stopped for good (rowbag bench reduced, riseholme VLP-16 centre: v_avg 0.13).
+    obstacle_memory_range: float = 3.0
     # Radius (m) of the straight-ahead guard (NmpcController.free_distance: how far the rover may
     # drive straight on before a remembered point comes this close to base_link; the mission's
     # coast stops on it, mission.coast_stop_distance). Not in the thesis. Smaller than R: R is the

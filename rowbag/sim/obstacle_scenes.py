@@ -37,7 +37,7 @@ BODIES: dict[str, tuple[str, float, float, float, float]] = {
     "post": ("cylinder", 0.15, 0.15, 0.60, 0.0),
     "stone": ("box", 0.30, 0.25, 0.18, 0.6),
 }
-VEGETATION = ("none", "short_grass", "tall_grass", "grass_patches", "weeds")
+VEGETATION = ("none", "short_grass", "tall_grass", "grass_patches", "weeds", "sim_patches")
 GRASS_RGB = np.array([120, 150, 60], np.float64)
 
 
@@ -64,6 +64,18 @@ def _vegetation(parts: MeshParts, kind: str, world_y: float, terrain, rng: np.ra
         n = int(25 * area)
         xy = np.column_stack([rng.uniform(x0, x1, n), world_y + rng.uniform(-half_width, half_width, n)])
         h = rng.uniform(0.3, 0.7, n)
+    elif kind == "sim_patches":  # the simulator's own patches (world.add_grass): 3 x 1 cm blades, N(0.35, 0.1) m
+        k = max(1, int(0.6 * area))
+        centres = np.column_stack([rng.uniform(x0, x1, k), world_y + rng.uniform(-half_width, half_width, k)])
+        n = k * 60
+        r = rng.uniform(0.25, 0.5, k).repeat(60) * np.sqrt(rng.random(n))
+        a = rng.uniform(0.0, 2 * np.pi, n)
+        xy = centres.repeat(60, axis=0) + np.column_stack([r * np.cos(a), r * np.sin(a)])
+        h = np.clip(rng.normal(0.35, 0.105, n), 0.05, None)
+        zc = terrain.height(xy[:, 0], xy[:, 1]) + h / 2
+        parts.add_boxes(np.column_stack([xy, zc]), np.column_stack([np.full(n, 0.03), np.full(n, 0.01), h]),
+                        rng.uniform(0, np.pi, n), GRASS_RGB * rng.uniform(0.7, 1.2, (n, 1)), Kind.GRASS)
+        return
     elif kind in ("grass_patches", "weeds"):
         # patches: 0.25-0.5 m radius, 60 blades 0.2-0.7 m; weeds: 0.08-0.15 m clumps of 12
         # leaves 0.15-0.45 m, splayed
