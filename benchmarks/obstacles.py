@@ -45,7 +45,7 @@ from rowbag.config import Config, RowsConfig  # noqa: E402
 from rowbag.perceive import RowDetector  # noqa: E402
 from rowbag.sim.obstacle_scenes import BODIES, SENSORS, approach_frames, build_scene, score  # noqa: E402
 
-VEG_ONLY = ("short_grass", "tall_grass", "grass_patches", "weeds")
+VEG_ONLY = ("short_grass", "tall_grass", "grass_patches", "sim_patches", "weeds")
 MIXED = (("box_0.20", "tall_grass"), ("box_0.15", "grass_patches"))
 
 
