@@ -251,8 +251,8 @@ class NmpcConfig:
     # frames; a remembered obstacle point is used once seen in this many frames (docs/defaults.md)
     obstacle_memory_min_views: int = 2
     # m; obstacle points are remembered up to this range (NMPC reach ~2.1 m; a VLP-16 sees a 0.20 m
-    # box only from ~2.1 m on) (docs/defaults.md)
-    obstacle_memory_range: float = 4.5
+    # box only from ~2.1 m on; 4.5 remembered grass faces far ahead) (docs/defaults.md)
+    obstacle_memory_range: float = 3.0
     guard_radius: float = 0.30  # m; radius of the straight-ahead guard against remembered points (docs/defaults.md)
     slack_weight: float = 1000.0  # cost per m² of obstacle-constraint violation (docs/defaults.md)
     max_obstacles: int = 50  # candidate obstacle points per solve, most relevant first
