@@ -62,36 +62,15 @@ class RowsConfig:
     voxel_size: float = 0.05  # m; thesis: "a specified resolution (e.g., 5 cm)"; also grid cell
     max_range: float = 5.0  # m; crop points farther than this (x) — camera depth loses precision
     max_lateral: float = 4.0  # m; crop |y| beyond this (neighbouring rows)
-    # m above base_link ground plane; tolerates a tilted rover. 0.45 rather than the 0.2 that only
-    # removes the ground: tall grass (~0.35 m, traversable) above 0.2 m became obstacles in the
-    # lane and the NMPC stopped or swerved in front of it (closed loop, rowbag bench). The thesis'
-    # own remedy ("a minimum height threshold"); obstacles lower than this are not seen.
-    min_height: float = 0.45
-    # m; only voxels at least this high are crop (grid, contours, borders, width); the lower ones
-    # (from min_height) are obstacles only. Tall grass (~0.35 m) and fruit boxes (0.30 m) in the
-    # lane are not rows: with a single band they became border points (lane "too narrow", lines
-    # pulled in) and the rover swerved. 0.55 rather than min_height: the simulator's grass blade
-    # tips (N(0.35, 0.105) m, ~17 % above 0.45 m) still reached the borders at 0.45 (closed loop,
-    # 20 m straight rows, seed 0: D435 omega_std 0.068 rad/s at 0.45, 0.036 at 0.55; VLP-16 /
-    # D455 0.012 / 0.034, MAE 0.013 / 0.023 / 0.014 m; curved and pergola rows no worse). Trunks
-    # and canopies (from ~0.5 m) still reach the band. Set = min_height for the thesis' single
-    # band (low crops).
-    crop_min_height: float = 0.55
+    min_height: float = 0.45  # Points lower than this above the ground are dropped (ground, traversable grass) (docs/defaults.md)
+    crop_min_height: float = 0.55  # Only voxels at least this high are crop (grid, borders, width); lower ones are obstacles only (docs/defaults.md)
     max_height: float = 1.80  # m; "sky" crop — keeps the pergola canopy out of the grid
-    # m; points behind this x are ignored. Behind the sensor too: a 360-degree or side-mounted
-    # LIDAR sees the row beside and behind the rover (real VLP-16 orchard scans: a slice of about
-    # +-0.65 m of row, half of it behind); a camera simply has no points there.
-    min_x: float = -1.0
+    min_x: float = -1.0  # Points behind this x are ignored (negative: behind the sensor too, as 360-degree LIDARs see the row) (docs/defaults.md)
     outlier_neighbors: int = 16  # statistical outlier removal: neighbours considered (open3d)
     outlier_std_ratio: float = 2.0  # ... and the std multiplier
-    # "lattice": neighbour-count statistic on the voxel lattice (fast, see perceive/reduce.py);
-    # "open3d": PointCloud.remove_statistical_outlier (mean k-NN distance, k-d tree per frame)
-    outlier_method: str = "lattice"
+    outlier_method: str = "lattice"  # Outlier filter: "lattice" (neighbour count on the voxel lattice) or "open3d" (docs/defaults.md)
     empty_fraction: float = 0.05  # thesis step 7: row is empty below this fraction of step 4
-    # step 4's reference: "footprint" counts the voxels over the crop box's (x, y) extent at every
-    # height (what the detector looks at); "cloud" the whole cloud's, as the thesis (a camera's
-    # cloud; a 360-degree LIDAR's reaches 100 m of ground, and bare-tree rows fell below 5 % of it)
-    empty_reference: str = "footprint"
+    empty_reference: str = "footprint"  # Reference of the empty-row test: voxels over the crop box's (x, y) extent ("footprint") or of the whole cloud ("cloud", the thesis) (docs/defaults.md)
     min_points: int = 30  # also empty below this absolute count
     morph_close: int = 3  # closing kernel (cells) to fill gaps between foliage
     morph_open: int = 1  # opening kernel (cells) to remove isolated noise; 1 = off
@@ -101,29 +80,12 @@ class RowsConfig:
     min_width: float = 0.8  # m; "row too narrow" below this median width
     width_init: float = 2.5  # m; initial row-width estimate (Riseholme ≈ 2.5 m)
     width_gain: float = 0.1  # K in eq. 5.1
-    # fit weight 1 / (1 + weight_range * r + weight_width * (w_i - ŵ)^2), r = range from the
-    # rover, w_i = distance from the other border: the seed's two penalty terms summed
-    weight_range: float = 0.3  # 1/m
+    weight_range: float = 0.3  # Weight of a border point by its range in the line fit (docs/defaults.md)
     weight_width: float = 200.0  # 1/m^2; 5 cm off the width costs as much as 1.7 m of range
     fit_iterations: int = 2  # re-weighting passes of the width term
-    # Short-border refit (lines.fit_pair; our addition): borders fitted more than
-    # parallel_spread_deg apart in direction, the shorter of which spreads less than
-    # short_border_x_std along x (weighted std; an evenly seen border of length L: L / sqrt(12)),
-    # are refitted as a parallel pair whose one slope the longer border sets. Target run seed 100
-    # (20 m row, D435, odometry drift), 2.9 m before the row end: the left border was the last
-    # vine's canopy edge (0.45 m, a = 0.30) plus five tall-grass points 1 m ahead (x std 0.2 m);
-    # the left line tilted to a = 0.26-0.57 against the right row's 0.10-0.16, the rover swerved
-    # and later hit a trunk. Borders > 5 deg apart: 3.2 % of that run's two-sided frames (median
-    # shorter-border std 0.21 m), 8 % on curved/vlp16/center seed 0 (median 0.74 m: the two
-    # sides of a curve, left alone). Refitting every frame > 5 deg apart raised omega_std of
-    # that curved run in open loop from 0.033 to 0.042 rad/s; a hard width gate in the refit
-    # (weight 0 beyond 0.35 m of the side's median) to 0.072, so there is none.
-    parallel_spread_deg: float = 5.0  # deg; 5 = mission.row_heading_max_spread_deg
+    parallel_spread_deg: float = 5.0  # Borders differing more in direction than this are refitted as parallel (docs/defaults.md)
     short_border_x_std: float = 0.35  # m; 0 = never refit (the thesis' independent fits)
-    # Row tracking (not in the thesis; perceive/tracking.py, docs/row-tracking.md): "on" fits each
-    # border robustly, checks it is physically possible, gates it against the previous frame's
-    # lines carried forward by the motion, and tracks the lines (EKF); "off" is the thesis' pipeline.
-    tracking: str = "on"
+    tracking: str = "on"  # "on": robust border fits, plausibility checks and gating against lines tracked over frames; "off": the thesis' per-frame fits (docs/defaults.md)
     fit_scale_floor: float = 0.04  # m; smallest residual scale of the robust border fit
     min_inlier_fraction: float = 0.5  # a border fit explaining less (weighted) is not a row line
     min_border_length: float = 0.3  # m; nor is one whose inliers span less along x,
@@ -133,9 +95,7 @@ class RowsConfig:
     footprint_half_length: float = 0.30  # m; the rover's footprint (|x|, |y|), which no border
     footprint_half_width: float = 0.25  # m; may cross; points inside it are the rover's own
     obstacle_min_x: float = 0.0  # m; obstacle points only ahead of this (rows use points from min_x)
-    # row tracking: points within this many robust sigmas of a tracked border are its canopy's
-    # rough edge, not obstacles (the margin is at least obstacle_margin)
-    obstacle_border_sigmas: float = 2.0
+    obstacle_border_sigmas: float = 2.0  # Row tracking: points within this many robust sigmas of a border are its canopy edge, not obstacles (docs/defaults.md)
     track_gate: float = 13.8  # squared Mahalanobis distance of a border fit (chi2, 2 dof, 99.9 %)
     track_max_coast_s: float = 1.0  # s; lines predicted this long without an accepted border
     track_reinit_frames: int = 8  # frames in a row with every border gated out: start a new track
@@ -151,9 +111,7 @@ class RowsConfig:
     track_min_offset_sigma: float = 0.02  # m; floor of a border fit's offset sigma
     track_delta_sigma_deg: float = 1.0  # deg; prior: the two borders of a row are near parallel
     track_width_sigma: float = 0.5  # m; prior sigma of the width at the start of a track
-    # confidence = exp(-(s_dir / confidence_angle_deg)^2 / 2 - (s_offset / confidence_offset)^2 / 2)
-    # from the tracked lines' sigmas; below min_confidence the mission applies mission.low_confidence
-    confidence_angle_deg: float = 3.0
+    confidence_angle_deg: float = 3.0  # Row-direction sigma at which the confidence falls to exp(-1/2) (docs/defaults.md)
     confidence_offset: float = 0.10  # m
     min_confidence: float = 0.5
     safety_margin: float = 0.30  # R_m in eq. 5.4 (m)
@@ -161,67 +119,29 @@ class RowsConfig:
     max_line_angle_deg: float = 55.0  # misaligned when a border is steeper than this from x
     max_obstacles: int = 50  # bound on obstacle points handed to the NMPC
     obstacle_margin: float = 0.05  # m; occupied points this far inside the lane lines are obstacles
-    # Obstacle solidity (perceive/obstacles.py, issue 8): only voxels of a solid body are
-    # obstacles. A body (8-connected zone of the occupancy grid) is solid when it is wide: the
-    # larger side of its bounding box >= obstacle_min_extent, or tall: its voxels span
-    # >= obstacle_min_rise in z (top layer - bottom layer + 1). Measured on simulated straight rows
-    # with tall grass (blades N(0.35, 0.105) m; 40 frames over 20 m, seeds 0 / 1, labelled by
-    # mesh kind; a frame counts when a grass voxel lies on the rover path |y| < 0.6 m, x < 5 m):
-    # no test 45 / 60 % (D435), 45 / 45 % (VLP-16), 43 / 50 % (D455) of frames; 0.30 m / 0.30 m:
-    # 2.5 / 5 %, 0 / 0 %, 0 / 0 %. A 0.25 m rise left 12.5 / 12.5 % on the D435 (single blades up
-    # to ~0.7 m, smeared by depth noise), 0.25 m extent as well 12.5 / 17.5 %. With the in-lane
-    # 0.5 m box and 1.75 m person of sim.place_obstacles, their nearest voxel was kept (within
-    # 1 mm) in every frame that saw them nearer than 3.6 m (the 0.5 m box shows only 1-2 layers
-    # above min_height). Closed loop (rowbag bench, straight 20 m, seed 0) obstacle points on the lane
-    # path went from 19-23 % of NMPC frames to 0. Bodies both narrower and lower than these
-    # (top below min_height + 0.30 m) are taken for vegetation. Either 0: every body is solid.
-    obstacle_min_extent: float = 0.30  # m; wide bodies (boxes, people) are obstacles
+    obstacle_min_extent: float = 0.30  # Wide bodies (boxes, people) are obstacles (docs/defaults.md)
     obstacle_min_rise: float = 0.30  # m; tall bodies (posts, trunks edge-on) are obstacles
-    # Also require obstacle cells to survive a morphological opening of the occupancy grid with a
-    # square of this many cells (1 = off). The solidity test above replaces it: an opening drops
-    # blades, but also the one-cell-thin rings a VLP-16 leaves on a box face and thin posts.
-    obstacle_open: int = 1
-    # Low obstacles (perceive/low_obstacles.py, issue 15): bodies below min_height (boxes, stones,
-    # a lying person), found in the band under the row crop by surface continuity, not by height
-    # alone. false: the thesis' single threshold (nothing below min_height is seen).
-    obstacle_low: bool = True
+    obstacle_open: int = 1  # Obstacle cells must survive an opening with a square of this size (1 = off) (docs/defaults.md)
+    obstacle_low: bool = True  # Look for obstacles below min_height too, by surface continuity (false: the thesis' single threshold) (docs/defaults.md)
     obstacle_low_reach: float = 4.5  # m; x extent of the low band in front of the rover
     obstacle_low_lateral: float = 1.2  # m; |y| extent of the low band
     obstacle_low_floor: float = -0.6  # m; bottom of the band in base_link (slopes, a pitched rover)
-    # clouds with more points are scanned for the band with a regular stride (a 640x480 camera
-    # cloud: every 4th column, ~0.44 deg, like the 4x-decimated stream; 0 = every point)
-    obstacle_low_max_points: int = 80000
+    obstacle_low_max_points: int = 80000  # Clouds with more points are scanned for the low band with a stride (0 = every point) (docs/defaults.md)
     obstacle_ground_tile: float = 0.30  # m; tile of the local ground estimate
     obstacle_ground_step: float = 0.08  # m; a tile this much above a neighbour is a body's top
     obstacle_ground_clearance: float = 0.06  # m above the local ground: candidate points
-    # deg; azimuth / elevation bins of the sensor's view. Finer than the sensors' spacing (VLP-16
-    # 0.2 deg, decimated D435 0.43 deg): at 0.5 deg a bin's front is the nearest of several
-    # blades, which smooths a dense patch into a wall (simulated patches, VLP-16: 8 / 86 frames
-    # false at 0.5 deg, 0 / 86 at 0.25 deg; benchmarks/obstacles.py).
-    obstacle_face_bin_deg: float = 0.25
+    obstacle_face_bin_deg: float = 0.25  # Azimuth / elevation bin of the sensor view for face continuity (docs/defaults.md)
     obstacle_face_max_gap: int = 2  # empty bins a run may bridge (cameras sparser than the bins)
     obstacle_face_step: float = 0.04  # m; neighbouring fronts of one face differ by less than this
     obstacle_face_step_per_m: float = 0.01  # m per m of range added to it (depth noise)
-    # m per m^2 of range added to the step, half of it to the roughness: stereo depth noise grows
-    # with range squared (simulated D435: 6-8 cm at 3.5-4 m, where low faces were missed). 0.003
-    # for RGB-D cameras: D435 recall on a 0.15 m box 33 -> 36 of 36 frames, stone 30 -> 35; on a
-    # VLP-16 it let grass patches / weeds through (false 1 -> 6, 2 -> 9 of 86 frames), so 0 here.
-    obstacle_face_step_per_m2: float = 0.0
+    obstacle_face_step_per_m2: float = 0.0  # ... plus this per square metre of range (stereo depth noise) (docs/defaults.md)
     obstacle_min_face_width: float = 0.12  # m; a face at least this wide across the view is solid
     obstacle_min_body_height: float = 0.10  # m above the ground the face must reach
     obstacle_face_min_bins: int = 4  # ... and hold at least this many bins with a return
     obstacle_face_roughness: float = 0.015  # m; mean |step| between its fronts at most this
     obstacle_face_roughness_per_m: float = 0.006  # m per m of range added to it
-    # Above the grass: only voxels at least this high take the solidity test above
-    # (obstacle_min_extent / obstacle_min_rise); everything lower takes the low-band test, whose
-    # band reaches up to here. Blades to 0.7 m in the lane formed 0.3 m wide zones above
-    # min_height (issue 15).
-    obstacle_solid_min_height: float = 0.75
-    # The thesis' "Input Seg" variant (5.2.1, last paragraph; perceive/vegetation.py): for RGB-D
-    # input, row borders from the crop points only, obstacles from the whole cloud. "off" (the
-    # thesis found no benefit in simulation, tables 6.5 / 6.6), "exg" (excess-green index, no
-    # model) or "onnx" (seg_model, onnxruntime: pip install 'rowbag[seg]').
-    input_seg: str = "off"
+    obstacle_solid_min_height: float = 0.75  # Voxels at least this high take the solidity test; lower ones the low-band test (docs/defaults.md)
+    input_seg: str = "off"  # Input Seg: rows from crop points only ("exg" excess-green, "onnx" a model), obstacles from the whole cloud (docs/defaults.md)
     exg_threshold: float = 0.08  # (2G - R - B) / (R + G + B) above this is crop
     exg_min_brightness: float = 60.0  # R + G + B below this (shadow, sensor black) is not crop
     seg_model: str = ""  # path of the ONNX model (input_seg "onnx")

@@ -139,6 +139,17 @@ class RowTrack:
     def active(self) -> bool:
         return self.s is not None
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, RowTrack):
+            return NotImplemented
+        same_s = (self.s is None and other.s is None) or (
+            self.s is not None and other.s is not None and np.array_equal(self.s, other.s))
+        return (same_s and np.array_equal(self.P, other.P) and self.noise == other.noise
+                and (self.width_init, self.gate, self.coast_s, self.rejected_frames, self.last_stamp, self.edge_sigma)
+                == (other.width_init, other.gate, other.coast_s, other.rejected_frames, other.last_stamp, other.edge_sigma))
+
+    __hash__ = None  # type: ignore[assignment]  # mutable state
+
     def reset(self) -> None:
         self.s, self.coast_s, self.rejected_frames = None, 0.0, 0
         self.edge_sigma = {}
