@@ -67,12 +67,27 @@ def run_bench(cases: list[Case], outdir: Path, cfg: Config, jobs: int = 1, vines
 
 
 def _progress(items: Iterable, enabled: bool, total: int) -> Iterable:
-    if not enabled:
+    """A progress bar over the runs on a terminal (runs done, elapsed, ETA), a plain line per
+    finished run otherwise; nothing with --quiet."""
+    import sys
+
+    from rowbag import verbosity
+
+    if not enabled or verbosity.level() <= verbosity.QUIET:
         yield from items
         return
-    from rich.progress import Progress
+    if not sys.stderr.isatty():
+        t0 = time.perf_counter()
+        for k, item in enumerate(items, 1):
+            yield item
+            print(f"rowbag bench: {k}/{total} runs done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    with Progress(transient=True) as bar:
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               TextColumn("ETA"), TimeRemainingColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
         task = bar.add_task("closed-loop runs", total=total)
         for item in items:
             yield item
