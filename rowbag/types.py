@@ -181,11 +181,7 @@ class RowResult:
     debug: RowDebug | None = None
     confidence: float = float("nan")  # row tracking: 0..1 from the tracked lines' uncertainty (NaN: tracking off)
     reason: str = ""  # why borders were rejected or the confidence is low ("" when all is well)
-
-    @property
-    def low_confidence(self) -> bool:
-        """Tracked lines whose confidence fell below ``rows.min_confidence`` (set by the detector)."""
-        return self.reason.endswith("low confidence")
+    low_confidence: bool = False  # tracked lines below rows.min_confidence (mission.low_confidence applies)
 
     @property
     def has_lanes(self) -> bool:

@@ -189,7 +189,7 @@ def test_low_confidence_slows_or_hands_over_as_configured():
         for k in range(4):
             low = k >= 2
             row = RowResult(0.1 * k, RowStatus.OK, Line(0.0, 1.25), Line(0.0, -1.25), Line(0.0, 0.95), Line(0.0, -0.95),
-                            2.5, confidence=0.2 if low else 0.9, reason="low confidence" if low else "")
+                            2.5, confidence=0.2 if low else 0.9, reason="low confidence" if low else "", low_confidence=low)
             out.append(mission.tick(MissionInput(0.1 * k, row, Pose2D(0.04 * k, 0.0, 0.0))).control)
         return out
 

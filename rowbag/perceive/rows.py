@@ -436,7 +436,8 @@ class RowDetector:
                                 + (s_off / cfg.confidence_offset) ** 2))
         if conf < cfg.min_confidence:
             reasons.append("low confidence")
-        common = dict(width=st.width, n_points=n_kept, debug=dbg, confidence=conf, reason="; ".join(reasons))
+        common = dict(width=st.width, n_points=n_kept, debug=dbg, confidence=conf, reason="; ".join(reasons),
+                      low_confidence=conf < cfg.min_confidence)
         if st.width < cfg.min_width:
             return RowResult(stamp, RowStatus.TOO_NARROW, left=left, right=right, **common)
         if lines.is_misaligned(left, cfg.max_line_angle_deg) or lines.is_misaligned(right, cfg.max_line_angle_deg):
