@@ -364,27 +364,28 @@ class RowDetector:
         return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right,
                          width=st.width, n_points=n_kept, debug=dbg)
 
-    def _border_fit(self, side: str, pts: np.ndarray, start: Line | None) -> tuple[lines.BorderFit | None, str]:
-        """The robust fit of one border's points and "" , or None and why it is no row line."""
+    def _border_fit(self, side: str, pts: np.ndarray, start: Line | None) -> tuple[lines.BorderFit | None, str, bool]:
+        """The robust fit of one border's points, or None and why it is no row line; the flag:
+        it is a row line that ends behind the rover."""
         cfg = self.cfg
         if pts.shape[0] <= cfg.min_border_points:
-            return None, ""
+            return None, "", False
         x, y = pts[:, 0], pts[:, 1]
         fit = lines.robust_fit(x, y, self.weights.of(x, y), cfg.fit_scale_floor, start=start)
         if fit.inliers < cfg.min_inlier_fraction:
-            return None, f"{side}: not a line ({fit.inliers:.0%} inliers)"
+            return None, f"{side}: not a line ({fit.inliers:.0%} inliers)", False
         span = fit.x_hi - fit.x_lo
         if fit.sigma > cfg.max_border_sigma:
-            return None, f"{side}: not a line ({fit.sigma:.2f} m scatter)"
+            return None, f"{side}: not a line ({fit.sigma:.2f} m scatter)", False
         if fit.x_hi < cfg.min_border_ahead:
-            return None, f"{side}: behind the rover"
+            return None, f"{side}: behind the rover", True
         if span < cfg.min_border_length:
-            return None, f"{side}: too short ({span:.2f} m)"
+            return None, f"{side}: too short ({span:.2f} m)", False
         if fit.n_inliers * cfg.voxel_size / (span + cfg.voxel_size) < cfg.min_border_coverage:
-            return None, f"{side}: too sparse ({fit.n_inliers} points over {span:.1f} m)"
+            return None, f"{side}: too sparse ({fit.n_inliers} points over {span:.1f} m)", False
         if through_footprint(fit.line, side, cfg.footprint_half_length, cfg.footprint_half_width):
-            return None, f"{side}: through the rover's footprint"
-        return fit, ""
+            return None, f"{side}: through the rover's footprint", False
+        return fit, "", False
 
     def _tracked_lines(
         self, stamp: float, left_pts: np.ndarray, right_pts: np.ndarray, n_kept: int, dbg: RowDebug | None
@@ -399,12 +400,12 @@ class RowDetector:
         reasons: list[str] = []
         behind = 0
         for side, pts, start in ((LEFT, left_pts, starts[0]), (RIGHT, right_pts, starts[1])):
-            fit, why = self._border_fit(side, pts, start)
+            fit, why, ends_behind = self._border_fit(side, pts, start)
             if fit is not None:
                 fits[side] = fit
             elif why:
                 reasons.append(why)
-                behind += why.endswith("behind the rover")
+                behind += ends_behind
         if not fits and behind and behind == len(reasons):  # the rows end behind the rover: nothing ahead
             track.reset()
             return RowResult(stamp, RowStatus.EMPTY, width=track.width, n_points=n_kept, debug=dbg,
@@ -434,10 +435,11 @@ class RowDetector:
         s_dir, s_off = track.sigmas()
         conf = math.exp(-0.5 * ((s_dir / math.radians(cfg.confidence_angle_deg)) ** 2
                                 + (s_off / cfg.confidence_offset) ** 2))
-        if conf < cfg.min_confidence:
+        low = conf < cfg.min_confidence
+        if low:
             reasons.append("low confidence")
         common = dict(width=st.width, n_points=n_kept, debug=dbg, confidence=conf, reason="; ".join(reasons),
-                      low_confidence=conf < cfg.min_confidence)
+                      low_confidence=low)
         if st.width < cfg.min_width:
             return RowResult(stamp, RowStatus.TOO_NARROW, left=left, right=right, **common)
         if lines.is_misaligned(left, cfg.max_line_angle_deg) or lines.is_misaligned(right, cfg.max_line_angle_deg):
