@@ -92,6 +92,7 @@ class RowsConfig:
     min_border_coverage: float = 0.1  # cover less of that span (inlier grid rows x voxel / span; bare trees ~0.15),
     max_border_sigma: float = 0.25  # m; or scatter more about it (robust residual scale);
     min_border_ahead: float = 0.3  # m; points behind support a border, but it must reach this far ahead
+    lane_chord: float = 1.6  # m; tracked curved rows reach the NMPC as their chord over [0, this] (its reach)
     footprint_half_length: float = 0.30  # m; the rover's footprint (|x|, |y|), which no border
     footprint_half_width: float = 0.25  # m; may cross; points inside it are the rover's own
     obstacle_min_x: float = 0.0  # m; obstacle points only ahead of this (rows use points from min_x)
@@ -104,13 +105,14 @@ class RowsConfig:
     track_offset_per_m: float = 0.03  # m/sqrt(m); lateral offset random walk
     track_width_per_m: float = 0.01  # m/sqrt(m); the row width changes slowly
     track_delta_per_m: float = 0.005  # rad/sqrt(m); non-parallel borders build up over metres
-    track_curvature_per_m: float = 0.01  # 1/m per sqrt(m)
+    track_curvature_per_m: float = 0.003  # 1/m per sqrt(m); row curvature changes over tens of metres
     track_command_factor: float = 3.0  # motion noise x this when only the command is known
     track_fit_inflation: float = 8.0  # border-fit variance x this: canopy roughness correlates over ~0.4 m = 8 cells
     track_min_angle_sigma_deg: float = 0.5  # deg; floor of a border fit's angle sigma
     track_min_offset_sigma: float = 0.02  # m; floor of a border fit's offset sigma
     track_delta_sigma_deg: float = 1.0  # deg; prior: the two borders of a row are near parallel
     track_width_sigma: float = 0.5  # m; prior sigma of the width at the start of a track
+    track_curvature_sigma: float = 0.005  # 1/m; prior sigma of the curvature at the start of a track
     confidence_angle_deg: float = 3.0  # Row-direction sigma at which the confidence falls to exp(-1/2) (docs/defaults.md)
     confidence_offset: float = 0.10  # m
     min_confidence: float = 0.5

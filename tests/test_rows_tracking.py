@@ -215,3 +215,39 @@ def test_real_lfuji_orchard_frames_give_stable_straight_rows(tmp_path):
             assert abs(math.degrees(math.atan(float(fr[key])))) <= 7.0, fr
         assert abs(float(fr["w_cmd"])) <= 0.15, fr
         assert abs(float(fr["b_l"]) - 1.03) < 0.2 and abs(float(fr["b_r"]) + 0.98) < 0.2, fr
+
+
+def arc_border_points(radius: float, lateral: float, rng, x_lo: float = 1.3, x_hi: float = 6.0) -> np.ndarray:
+    """Border points of a row curving left with centre radius ``radius`` (centre at (0, radius)
+    in the rover frame, rover on the lane centre and tangent to it), ``lateral`` m to the left
+    of the lane, seen from x_lo to x_hi (a camera's view), with canopy-edge noise."""
+    r = radius - lateral
+    x = np.arange(x_lo, x_hi, 0.05)
+    y = radius - np.sqrt(r * r - x * x) + rng.normal(0.0, 0.03, x.size)
+    return np.column_stack([x, y])
+
+
+def test_a_curved_row_is_tracked_at_the_rover_not_as_its_chord():
+    det = RowDetector()
+    track = det.state.track
+    radius, half, ds = 30.0, 1.0, 0.04
+    rng = np.random.default_rng(7)
+    chord_b = []
+    for k in range(200):  # 8 m along the arc, following it exactly
+        fits = {}
+        for side, lat in (("left", half), ("right", -half)):
+            p = arc_border_points(radius, lat, rng)
+            fits[side] = robust_fit(p[:, 0], p[:, 1], det.weights.of(p[:, 0], p[:, 1]), 0.02)
+        chord_b.append(0.5 * (fits["left"].line.b + fits["right"].line.b))
+        if not track.active:
+            track.start(fits)
+        else:
+            track.predict(Motion(ds, 0.0, ds / radius, 0.1, True))
+            track.update(fits)
+    left, right = track.lines()
+    centre_b, centre_a = 0.5 * (left.b + right.b), 0.5 * (left.a + right.a)
+    assert abs(np.mean(chord_b)) > 0.1  # each frame's straight fits miss the lane at the rover by > 10 cm
+    assert abs(centre_b) < 0.03 and abs(math.degrees(math.atan(centre_a))) < 1.0
+    assert track.curvature == pytest.approx(1.0 / radius, rel=0.25)
+    ahead_l, ahead_r = track.lines(1.6)  # the chord the NMPC gets bends towards the curve
+    assert 0.5 * (ahead_l.a + ahead_r.a) == pytest.approx(0.8 / radius, abs=0.01)

@@ -169,6 +169,24 @@ class BorderFit:
     x_hi: float
     n: int  # points fitted
     n_inliers: int  # points within 2.5 sigma
+    curve_gain: tuple[float, float] = (0.0, 0.0)  # (d a, d b) / d kappa: see ``curve_gains``
+
+
+def curve_gains(x: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """How the weighted least-squares line y = a x + b through points at ``x`` (weights ``w``)
+    moves per unit curvature of the border they lie on: a border y = kappa x^2 / 2 (tangent at
+    the rover along x) gives a = kappa * ga, b = kappa * gb. Over x uniform on [0, L] this is
+    (L / 2, -L^2 / 12): a straight fit of a curved row is its chord, not its tangent here."""
+    x, w = x.astype(np.float64), w.astype(np.float64)
+    sw = float(w.sum())
+    if sw <= 1e-12:
+        return 0.0, 0.0
+    m1, m2, m3 = float(w @ x) / sw, float(w @ (x * x)) / sw, float(w @ (x * x * x)) / sw
+    var = m2 - m1 * m1
+    if var <= 1e-9:  # all at one x: the tangent there
+        return m1, -0.5 * m1 * m1
+    ga = 0.5 * (m3 - m1 * m2) / var
+    return ga, 0.5 * m2 - ga * m1
 
 
 def _theil_sen_start(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> Line:
@@ -235,4 +253,4 @@ def robust_fit(x: np.ndarray, y: np.ndarray, w: np.ndarray, scale_floor: float, 
     cov = (sigma * sigma / det) * np.array([[s0, -sx], [-sx, sxx]]) if det > 1e-9 else np.diag([1e6, 1e6])
     xi = x[inl] if inl.any() else x
     return BorderFit(line, cov, sigma, float(w[inl].sum() / max(w.sum(), 1e-12)),
-                     float(xi.min()), float(xi.max()), int(x.size), int(inl.sum()))
+                     float(xi.min()), float(xi.max()), int(x.size), int(inl.sum()), curve_gains(x, rw))

@@ -111,6 +111,7 @@ class RowDetector:
             command_factor=c.track_command_factor, fit_inflation=c.track_fit_inflation,
             min_angle_sigma=math.radians(c.track_min_angle_sigma_deg), min_offset_sigma=c.track_min_offset_sigma,
             delta_sigma=math.radians(c.track_delta_sigma_deg), width_sigma=c.track_width_sigma,
+            curvature_sigma=c.track_curvature_sigma,
         )
         return RowState(width=c.width_init, track=RowTrack(noise, c.width_init, c.track_gate))
 
@@ -230,15 +231,14 @@ class RowDetector:
             solid = obstacles.obstacle_voxels(o_index, box.shape, box.resolution, cfg.obstacle_min_extent,
                                               cfg.obstacle_min_rise, cfg.obstacle_open)
             points = o_xy[solid]
+            in_lane = self._lane_mask(o_left, o_right)
             if reduced.low_band is not None and reduced.low_band.shape[0]:
-                left, right = o_left, o_right
-                low = low_obstacles.low_obstacles(
-                    reduced.low_band, t[:3, 3], cfg,
-                    lambda p: obstacles.inside_lane_mask(p, left, right, cfg.obstacle_margin))
+                low = low_obstacles.low_obstacles(reduced.low_band, t[:3, 3], cfg, in_lane)
                 points = np.concatenate([points, low]) if low.shape[0] else points
             # ahead of the rover only (it does not reverse in a row), and not its own body
             points = points[(points[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(points)]
-            result.obstacles = obstacles.lane_obstacles(points, o_left, o_right, cfg.obstacle_margin, cfg.max_obstacles)
+            points = points[in_lane(points)]
+            result.obstacles = obstacles.thin_nearest(points, cfg.max_obstacles).astype(np.float32)
         clock.lap("obstacles")
         return result
 
@@ -282,6 +282,24 @@ class RowDetector:
             return left, right
         extra = {k: max(cfg.obstacle_border_sigmas * s - cfg.obstacle_margin, 0.0) for k, s in track.edge_sigma.items()}
         return lines.shifted(left, -extra.get(LEFT, 0.0)), lines.shifted(right, extra.get(RIGHT, 0.0))
+
+    def _lane_mask(self, left: Line, right: Line):
+        """Mask function: points ``obstacle_margin`` inside both borders. With a tracked curved
+        row the points are first moved by how far the curved border lies off its straight
+        ``lane_chord`` chord at their x, so that a curve's inner wall far ahead is not "in the lane"."""
+        margin = self.cfg.obstacle_margin
+        track = self.state.track
+        kappa = track.curvature if track is not None and track.active else 0.0
+        h = self.cfg.lane_chord
+
+        def mask(xy: np.ndarray) -> np.ndarray:
+            if kappa == 0.0 or xy.shape[0] == 0:
+                return obstacles.inside_lane_mask(xy, left, right, margin)
+            x = xy[:, 0].astype(np.float64)
+            off = kappa * (0.5 * x * x - 0.5 * h * x + h * h / 12.0)
+            return obstacles.inside_lane_mask(np.column_stack([x, xy[:, 1] - off]), left, right, margin)
+
+        return mask
 
     def _in_footprint(self, xy: np.ndarray) -> np.ndarray:
         """Voxels inside the rover's footprint: the rover's own body (a mast LIDAR sees it)."""
@@ -364,14 +382,17 @@ class RowDetector:
         return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right,
                          width=st.width, n_points=n_kept, debug=dbg)
 
-    def _border_fit(self, side: str, pts: np.ndarray, start: Line | None) -> tuple[lines.BorderFit | None, str, bool]:
-        """The robust fit of one border's points, or None and why it is no row line; the flag:
-        it is a row line that ends behind the rover."""
+    def _border_fit(self, side: str, pts: np.ndarray, track: RowTrack | None) -> tuple[lines.BorderFit | None, str, bool]:
+        """The robust fit of one border's points (started from the line the track predicts for
+        them), or None and why it is no row line; the flag: it is a row line that ends behind
+        the rover."""
         cfg = self.cfg
         if pts.shape[0] <= cfg.min_border_points:
             return None, "", False
         x, y = pts[:, 0], pts[:, 1]
-        fit = lines.robust_fit(x, y, self.weights.of(x, y), cfg.fit_scale_floor, start=start)
+        w = self.weights.of(x, y)
+        start = track.predicted_fit(side, lines.curve_gains(x, w)) if track is not None else None
+        fit = lines.robust_fit(x, y, w, cfg.fit_scale_floor, start=start)
         if fit.inliers < cfg.min_inlier_fraction:
             return None, f"{side}: not a line ({fit.inliers:.0%} inliers)", False
         span = fit.x_hi - fit.x_lo
@@ -395,12 +416,11 @@ class RowDetector:
         cfg, st = self.cfg, self.state
         track = st.track
         assert track is not None
-        starts = track.lines() if track.active else (None, None)
         fits: dict[str, lines.BorderFit] = {}
         reasons: list[str] = []
         behind = 0
-        for side, pts, start in ((LEFT, left_pts, starts[0]), (RIGHT, right_pts, starts[1])):
-            fit, why, ends_behind = self._border_fit(side, pts, start)
+        for side, pts in ((LEFT, left_pts), (RIGHT, right_pts)):
+            fit, why, ends_behind = self._border_fit(side, pts, track if track.active else None)
             if fit is not None:
                 fits[side] = fit
             elif why:
@@ -430,7 +450,7 @@ class RowDetector:
         status = RowStatus.OK if n_acc == 2 else RowStatus.ONE_SIDE if n_acc == 1 else RowStatus.PREDICTED
         if status == RowStatus.PREDICTED:
             reasons.append(f"predicted for {track.coast_s:.1f} s")
-        left, right = track.lines()
+        left, right = track.lines(cfg.lane_chord)
         st.width = track.width
         s_dir, s_off = track.sigmas()
         conf = math.exp(-0.5 * ((s_dir / math.radians(cfg.confidence_angle_deg)) ** 2

@@ -3,7 +3,9 @@
 The state is the row seen from the rover, ``[theta, delta, c, w, kappa]``: the two borders point
 at ``theta ± delta`` from the rover's x axis, lie ``c ± w / 2`` from the rover (perpendicular
 offsets, left +), and the row's direction turns by ``kappa`` rad per metre driven along it. A
-border is measured as (angle, offset) by a robust fit of its points (``lines.robust_fit``); each
+border is measured as (angle, offset) by a robust fit of its points (``lines.robust_fit``); on a
+curve that straight fit is the border's chord over the points' reach, which the measurement
+model says (``lines.curve_gains``), so the state stays the tangent at the rover. Each
 frame the track is carried into the new rover frame with the motion since the last frame
 (odometry, or the commanded motion), every border fit is gated against that prediction, and the
 accepted ones update it. ``delta`` has a small prior and drifts slowly, so the two borders stay
@@ -63,16 +65,13 @@ class TrackNoise:
     min_offset_sigma: float  # m, floor of a border fit's offset sigma
     delta_sigma: float  # rad, prior sigma of delta (borders near parallel)
     width_sigma: float  # m, prior sigma of the width at the start of a track
+    curvature_sigma: float  # 1/m, prior sigma of the curvature at the start of a track (rows are mostly straight)
 
 
 def line_to_polar(line: Line) -> tuple[float, float]:
     """(angle from x, signed perpendicular offset from the origin, + to the left)."""
     phi = math.atan(line.a)
     return phi, line.b * math.cos(phi)
-
-
-def polar_to_line(phi: float, rho: float) -> Line:
-    return Line(math.tan(phi), rho / math.cos(phi))
 
 
 def _polar_cov(fit: BorderFit, noise: TrackNoise) -> np.ndarray:
@@ -86,8 +85,30 @@ def _polar_cov(fit: BorderFit, noise: TrackNoise) -> np.ndarray:
     return cov
 
 
-_H = {LEFT: np.array([[1.0, 1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.5, 0.0]]),
-      RIGHT: np.array([[1.0, -1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, -0.5, 0.0]])}
+_SIGN = {LEFT: 1.0, RIGHT: -1.0}
+
+
+def border_line(s: np.ndarray, side: str, gain: tuple[float, float] = (0.0, 0.0)) -> Line:
+    """The straight line a fit with curve gains ``gain`` (``lines.curve_gains``) sees of one
+    border of state ``s``: the tangent at the rover plus kappa times the gains. Both borders
+    take the row's curvature (a wall w/2 nearer the centre of a 30 m curve bends 3 % more)."""
+    theta, delta, c, w, kappa = (float(v) for v in s)
+    k = _SIGN[side]
+    phi, rho = theta + k * delta, c + k * w / 2.0
+    return Line(math.tan(phi) + kappa * gain[0], rho / math.cos(phi) + kappa * gain[1])
+
+
+def _measure(s: np.ndarray, side: str, gain: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted (angle, offset) of a border fit and its Jacobian in the state (central
+    differences: the map is smooth and five states make it cheap)."""
+    z = np.array(line_to_polar(border_line(s, side, gain)))
+    jac = np.zeros((2, 5))
+    for i, eps in enumerate((1e-6, 1e-6, 1e-6, 1e-6, 1e-7)):
+        d = np.zeros(5)
+        d[i] = eps
+        jac[:, i] = (np.array(line_to_polar(border_line(s + d, side, gain)))
+                     - np.array(line_to_polar(border_line(s - d, side, gain)))) / (2.0 * eps)
+    return z, jac
 
 
 def _moved(s: np.ndarray, m: Motion) -> tuple[np.ndarray, np.ndarray]:
@@ -154,10 +175,21 @@ class RowTrack:
         self.s, self.coast_s, self.rejected_frames = None, 0.0, 0
         self.edge_sigma = {}
 
-    def lines(self) -> tuple[Line, Line]:
+    def lines(self, chord: float = 0.0) -> tuple[Line, Line]:
+        """The tracked borders as straight lines: tangent at the rover (``chord`` 0) or the
+        least-squares chord of each curved border over x in [0, ``chord``] m."""
         assert self.s is not None
-        theta, delta, c, w, _ = self.s
-        return polar_to_line(theta + delta, c + w / 2.0), polar_to_line(theta - delta, c - w / 2.0)
+        gain = (chord / 2.0, -chord * chord / 12.0)
+        return border_line(self.s, LEFT, gain), border_line(self.s, RIGHT, gain)
+
+    def predicted_fit(self, side: str, gain: tuple[float, float]) -> Line:
+        """The line a border fit with these curve gains should give (the robust fit's start)."""
+        assert self.s is not None
+        return border_line(self.s, side, gain)
+
+    @property
+    def curvature(self) -> float:
+        return float(self.s[4]) if self.s is not None else 0.0
 
     @property
     def width(self) -> float:
@@ -193,18 +225,18 @@ class RowTrack:
         n = self.noise
         meas = {side: self._measurement(f) for side, f in fits.items()}
         self.edge_sigma = {side: f.sigma for side, f in fits.items()}
-        self.s = np.array([float(np.mean([z[0] for z, _ in meas.values()])), 0.0, 0.0, self.width_init, 0.0])
-        self.P = np.diag([math.radians(60.0) ** 2, n.delta_sigma**2, 4.0, n.width_sigma**2, 0.02**2])
+        self.s = np.array([float(np.mean([z[0] for z, _, _ in meas.values()])), 0.0, 0.0, self.width_init, 0.0])
+        self.P = np.diag([math.radians(60.0) ** 2, n.delta_sigma**2, 4.0, n.width_sigma**2, n.curvature_sigma**2])
         if LEFT in meas and RIGHT in meas:
             self.s[2] = 0.5 * (meas[LEFT][0][1] + meas[RIGHT][0][1])
         else:
-            (side, (z, _)), = meas.items()
+            (side, (z, _, _)), = meas.items()
             self.s[2] = z[1] - (0.5 if side == LEFT else -0.5) * self.width_init
         self._correct(meas)
         self.coast_s, self.rejected_frames = 0.0, 0
 
-    def _measurement(self, fit: BorderFit) -> tuple[np.ndarray, np.ndarray]:
-        return np.array(line_to_polar(fit.line)), _polar_cov(fit, self.noise)
+    def _measurement(self, fit: BorderFit) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+        return np.array(line_to_polar(fit.line)), _polar_cov(fit, self.noise), fit.curve_gain
 
     def update(self, fits: dict[str, BorderFit]) -> Update:
         """Gate each border fit against the prediction (squared Mahalanobis distance of its
@@ -214,15 +246,16 @@ class RowTrack:
         d2: dict[str, float] = {}
         keep = {}
         for side, fit in fits.items():
-            z, r = self._measurement(fit)
-            h = _H[side]
-            nu = z - h @ self.s
+            z, r, gain = self._measurement(fit)
+            zhat, h = _measure(self.s, side, gain)
+            nu = z - zhat
+            nu[0] = math.remainder(nu[0], math.pi)
             sm = h @ self.P @ h.T + r
             det = sm[0, 0] * sm[1, 1] - sm[0, 1] * sm[1, 0]
             d2[side] = float((sm[1, 1] * nu[0] ** 2 - 2.0 * sm[0, 1] * nu[0] * nu[1] + sm[0, 0] * nu[1] ** 2) / det)
             accepted[side] = d2[side] <= self.gate
             if accepted[side]:
-                keep[side] = (z, r)
+                keep[side] = (z, r, gain)
                 self.edge_sigma[side] = fit.sigma
         if keep:
             self._correct(keep)
@@ -231,17 +264,20 @@ class RowTrack:
             self.rejected_frames += 1
         return Update(accepted, d2)
 
-    def _correct(self, meas: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+    def _correct(self, meas: dict[str, tuple[np.ndarray, np.ndarray, tuple[float, float]]]) -> None:
+        """One EKF correction with the given border fits (linearised at the prediction)."""
         assert self.s is not None
         sides = list(meas)
-        h = np.vstack([_H[k] for k in sides])
-        z = np.concatenate([meas[k][0] for k in sides])
+        pred = [_measure(self.s, k, meas[k][2]) for k in sides]
+        h = np.vstack([jac for _, jac in pred])
+        nu = np.concatenate([meas[k][0] - zhat for k, (zhat, _) in zip(sides, pred)])
+        nu[0::2] = [math.remainder(v, math.pi) for v in nu[0::2]]
         r = np.zeros((h.shape[0], h.shape[0]))
         for i, k in enumerate(sides):
             r[2 * i:2 * i + 2, 2 * i:2 * i + 2] = meas[k][1]
         ph = self.P @ h.T
         gain = np.linalg.solve(h @ ph + r, ph.T).T
-        self.s = self.s + gain @ (z - h @ self.s)
+        self.s = self.s + gain @ nu
         ikh = np.eye(5) - gain @ h
         self.P = ikh @ self.P @ ikh.T + gain @ r @ gain.T  # Joseph form: stays symmetric positive
         self.s[0] = math.remainder(self.s[0], 2 * math.pi)
