@@ -251,3 +251,19 @@ def test_a_curved_row_is_tracked_at_the_rover_not_as_its_chord():
     assert track.curvature == pytest.approx(1.0 / radius, rel=0.25)
     ahead_l, ahead_r = track.lines(1.6)  # the chord the NMPC gets bends towards the curve
     assert 0.5 * (ahead_l.a + ahead_r.a) == pytest.approx(0.8 / radius, abs=0.01)
+
+
+def test_the_border_measurement_jacobian_matches_finite_differences():
+    from rowbag.perceive.tracking import _measure, border_line, line_to_polar
+
+    s = np.array([0.05, 0.01, 0.1, 2.0, 0.03])
+    for side in ("left", "right"):
+        z, jac = _measure(s, side, (2.0, -3.0))
+        num = np.zeros((2, 5))
+        for i in range(5):
+            d = np.zeros(5)
+            d[i] = 1e-6
+            num[:, i] = (np.array(line_to_polar(border_line(s + d, side, (2.0, -3.0))))
+                         - np.array(line_to_polar(border_line(s - d, side, (2.0, -3.0))))) / 2e-6
+        assert np.allclose(jac, num, atol=1e-7)
+        assert np.allclose(z, line_to_polar(border_line(s, side, (2.0, -3.0))))

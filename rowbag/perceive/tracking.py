@@ -99,16 +99,25 @@ def border_line(s: np.ndarray, side: str, gain: tuple[float, float] = (0.0, 0.0)
 
 
 def _measure(s: np.ndarray, side: str, gain: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted (angle, offset) of a border fit and its Jacobian in the state (central
-    differences: the map is smooth and five states make it cheap)."""
-    z = np.array(line_to_polar(border_line(s, side, gain)))
-    jac = np.zeros((2, 5))
-    for i, eps in enumerate((1e-6, 1e-6, 1e-6, 1e-6, 1e-7)):
-        d = np.zeros(5)
-        d[i] = eps
-        jac[:, i] = (np.array(line_to_polar(border_line(s + d, side, gain)))
-                     - np.array(line_to_polar(border_line(s - d, side, gain)))) / (2.0 * eps)
-    return z, jac
+    """Predicted (angle, offset) of a border fit (``border_line`` in polar form) and its
+    Jacobian in the state."""
+    theta, delta, c, w, kappa = (float(v) for v in s)
+    k = _SIGN[side]
+    phi, rho = theta + k * delta, c + k * w / 2.0
+    t, cphi = math.tan(phi), math.cos(phi)
+    a, b = t + kappa * gain[0], rho / cphi + kappa * gain[1]
+    n2 = 1.0 + a * a
+    n = math.sqrt(n2)
+    da_dphi, db_dphi, db_drho = 1.0 + t * t, rho * t / cphi, 1.0 / cphi
+    z1_a = 1.0 / n2  # d z / d (a, b)
+    z2_a, z2_b = -a * b / (n2 * n), 1.0 / n
+    z1_phi = z1_a * da_dphi
+    z2_phi = z2_a * da_dphi + z2_b * db_dphi
+    jac = np.array([
+        [z1_phi, k * z1_phi, 0.0, 0.0, z1_a * gain[0]],
+        [z2_phi, k * z2_phi, z2_b * db_drho, 0.5 * k * z2_b * db_drho, z2_a * gain[0] + z2_b * gain[1]],
+    ])
+    return np.array([math.atan(a), b / n]), jac
 
 
 def _moved(s: np.ndarray, m: Motion) -> tuple[np.ndarray, np.ndarray]:
