@@ -5,7 +5,21 @@ and peak RSS of replaying a 1-minute and a 10-minute bag (memory must not grow w
 length). Each replay runs in its own process; prints one JSON document on stdout.
 
     /work/venv/bin/python benchmarks/replay.py [--seconds 20] [--memory-seconds 60]
-        [--long-seconds 600] [--repeat 3] [--no-memory] [--keep DIR]
+        [--long-seconds 600] [--repeat 3] [--no-memory] [--uncompressed] [--keep DIR]
+        [--compare SRC]
+
+Read limit (issue 19), measured in the same run: per bag, what reading it costs and nothing
+else: every chunk the replay reads is read, CRC-checked and decompressed, and every cloud
+message deserialised (CDR) and viewed as x, y, z (``read_limit``). On one core (one process over
+all chunks) and on two (two processes over alternate chunks, started together after their
+imports); ``limit_realtime_factor`` is bag seconds per wall second. Every replay's throughput is
+also given as a fraction of it: ``serial_fraction_of_1core_limit``,
+``pipelined_fraction_of_2core_limit``. Start-up (``startup``): wall time of
+``python -m rowbag replay`` on a 0.3 s VLP-16 bag (3 frames: the rest is imports and building
+the NMPC), of ``python -c "import rowbag.cli"`` and of an empty interpreter, medians over
+``--repeat``. ``--compare SRC``: every replay and the start-up are also run with the rowbag
+package found in SRC (e.g. ``git archive`` of an older commit), interleaved with the current
+one, and reported under ``compare`` with the ratios current / SRC.
 
 Every bag is replayed with the default configuration (``replay.pipeline: auto``: pipelined, with
 prefetch worker processes, for bags of >= 150 MB of chunk data while >= 1.5 CPUs are idle;
@@ -107,6 +121,78 @@ def read_pass(bag_path: Path, topics: list[str], cloud_topic: str | None) -> dic
             "decode_full_ms": med(full_ms)}
 
 
+def read_limit_child(bag: str, part: int, parts: int) -> None:
+    """Read chunks ``part, part + parts, ...`` of the replay's plan: CRC, decompression, and CDR
+    deserialisation + x, y, z view of every cloud; wait for a line on stdin before starting
+    (so that several processes start together after their imports); print times and counts."""
+    from rowbag.io import decode
+    from rowbag.io.reader import open_bag
+    from rowbag.io.roles import detect_roles
+
+    with open_bag(bag) as b:
+        roles = detect_roles(b.topics)
+        topics = sorted({v for k, v in roles.as_dict().items() if v and k in ("cloud", "odom", "cmd_vel", "tf", "start", "cancel")})
+        plan = b.chunk_plan(topics)
+        mine = plan.chunks[part::parts]
+        cloud, msgtype = roles.cloud, b.topics[roles.cloud].msgtype
+        print("ready", flush=True)
+        sys.stdin.readline()
+        t0, c0 = time.perf_counter(), time.process_time()
+        clouds = nbytes = 0
+        for ci in mine:
+            for _t, (topic, _lt, data) in b.chunk_messages(ci, plan, lambda k, m: None):
+                if topic == cloud:
+                    msg = b.decode(topic, msgtype, data)
+                    decode.pointcloud2_to_xyz_cloud(msg)
+                    clouds += 1
+                    nbytes += len(data)
+        t1, c1 = time.perf_counter(), time.process_time()
+    print(json.dumps({"t0": t0, "t1": t1, "cpu_s": c1 - c0, "clouds": clouds, "chunks": len(mine), "cloud_mb": nbytes / 1e6}))
+
+
+def read_limit(bag: Path, parts: int, repeat: int) -> dict:
+    """The read limit with ``parts`` processes (medians over ``repeat``): wall from the first
+    start to the last end, bag seconds per wall second."""
+    from rowbag.io.reader import open_bag
+
+    with open_bag(bag) as b:
+        duration = b.duration
+    walls, cpus = [], []
+    for _ in range(repeat):
+        procs = [subprocess.Popen([sys.executable, __file__, "--read-limit", str(bag), str(k), str(parts)],
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True) for k in range(parts)]
+        for p in procs:
+            assert p.stdout.readline().strip() == "ready"
+        for p in procs:
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        outs = [json.loads(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
+        walls.append(max(o["t1"] for o in outs) - min(o["t0"] for o in outs))
+        cpus.append(sum(o["cpu_s"] for o in outs))
+    wall = float(np.median(walls))
+    return {"processes": parts, "wall_s": round(wall, 3), "cpu_s": round(float(np.median(cpus)), 3),
+            "clouds": sum(o["clouds"] for o in outs), "chunks": sum(o["chunks"] for o in outs),
+            "cloud_mb": round(sum(o["cloud_mb"] for o in outs), 1),
+            "limit_realtime_factor": round(duration / wall, 3), "repeats": repeat}
+
+
+def startup(tiny: Path, out: Path, env: dict, repeat: int) -> dict:
+    """Medians over ``repeat`` of: ``python -m rowbag replay TINY`` (start-up + 3 frames),
+    ``python -c "import rowbag.cli"``, an empty interpreter."""
+    def wall(cmd: list[str]) -> float:
+        t = time.perf_counter()
+        subprocess.run(cmd, env=env, check=True, capture_output=True)
+        return time.perf_counter() - t
+
+    cli, imp, bare = [], [], []
+    for _ in range(repeat):
+        cli.append(wall([sys.executable, "-m", "rowbag", "replay", str(tiny), "-o", str(out), "--force", "-q"]))
+        imp.append(wall([sys.executable, "-c", "import rowbag.cli"]))
+        bare.append(wall([sys.executable, "-c", "pass"]))
+    med = lambda v: round(float(np.median(v)), 3)  # noqa: E731
+    return {"replay_tiny_bag_s": med(cli), "import_cli_s": med(imp), "python_s": med(bare), "repeats": repeat}
+
+
 def child(bag: str, out: str, breakdown: bool, pipeline: str) -> None:
     """Replay one bag; print wall / CPU time, frames, real-time factor, stage medians, peak RSS."""
     from rowbag.config import Config
@@ -145,9 +231,9 @@ def child(bag: str, out: str, breakdown: bool, pipeline: str) -> None:
     print(json.dumps(res))
 
 
-def run_child(bag: Path, out: Path, breakdown: bool = True, pipeline: str = "auto") -> dict:
+def run_child(bag: Path, out: Path, breakdown: bool = True, pipeline: str = "auto", env: dict | None = None) -> dict:
     cmd = [sys.executable, __file__, "--child", str(bag), str(out), "--pipeline", pipeline] + ([] if breakdown else ["--no-breakdown"])
-    r = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    r = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
@@ -173,12 +259,19 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="replays per throughput bag (medians reported)")
     ap.add_argument("--no-memory", action="store_true", help="skip the 1-minute / 10-minute RSS bags")
     ap.add_argument("--keep", type=Path, default=None, help="keep / reuse the simulated bags here")
+    ap.add_argument("--uncompressed", action="store_true", help="also the D435 bag without chunk compression")
+    ap.add_argument("--compare", type=Path, default=None, help="also run every replay with the rowbag package in this directory")
+    ap.add_argument("--modes", default="auto,on,off", help="replay.pipeline modes to run (comma-separated)")
     ap.add_argument("--child", nargs=2, metavar=("BAG", "OUT"))
+    ap.add_argument("--read-limit", nargs=3, metavar=("BAG", "PART", "PARTS"))
     ap.add_argument("--no-breakdown", action="store_true")
     ap.add_argument("--pipeline", default="auto", choices=("auto", "on", "off"), help="(child) replay.pipeline")
     a = ap.parse_args()
     if a.child:
         child(*a.child, breakdown=not a.no_breakdown, pipeline=a.pipeline)
+        return
+    if a.read_limit:
+        read_limit_child(a.read_limit[0], int(a.read_limit[1]), int(a.read_limit[2]))
         return
     from rowbag.replay import idle_cpus
 
@@ -187,40 +280,64 @@ def main() -> None:
         d = a.keep or Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
         d435 = simulate_bag(d / f"d435_640x480_{a.seconds:g}s.mcap", "d435", a.seconds, 15.0, full_res=True)
-        bags = {
-            "d435_640x480_15hz": d435,
-            "d435_640x480_15hz_uncompressed": uncompressed_copy(d435, d / f"d435_640x480_{a.seconds:g}s_raw.mcap"),
-            "vlp16_10hz": simulate_bag(d / f"vlp16_{a.seconds:g}s.mcap", "vlp16", a.seconds, 10.0),
-        }
-        results = {}
+        bags = {"d435_640x480_15hz": d435}
+        if a.uncompressed:
+            bags["d435_640x480_15hz_uncompressed"] = uncompressed_copy(d435, d / f"d435_640x480_{a.seconds:g}s_raw.mcap")
+        bags["vlp16_10hz"] = simulate_bag(d / f"vlp16_{a.seconds:g}s.mcap", "vlp16", a.seconds, 10.0)
+        tiny = simulate_bag(d / "vlp16_0.3s.mcap", "vlp16", 0.3, 10.0)
+        modes = [m for m in a.modes.split(",") if m]
+        here = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+        codes = {"current": here} | ({"compare": dict(os.environ, PYTHONPATH=str(a.compare.resolve()))} if a.compare else {})
+        limits = {name: {"1core": read_limit(bag, 1, a.repeat), "2core": read_limit(bag, 2, a.repeat)} for name, bag in bags.items()}
+        results, compare = {}, {}
         for name, bag in bags.items():
-            runs: dict[str, list[dict]] = {"auto": [], "on": [], "off": []}
-            for _ in range(a.repeat):  # alternate, so that every mode sees the same load
-                for mode in runs:
-                    runs[mode].append(run_child(bag, d / f"out_{name}_{mode}", pipeline=mode))
-            results[name] = median_of(runs["auto"]) | {"repeats": a.repeat}
-            results[f"{name}_pipelined"] = median_of(runs["on"]) | {"repeats": a.repeat}
-            results[f"{name}_serial"] = median_of(runs["off"]) | {"repeats": a.repeat}
+            runs = {(code, mode): [] for code in codes for mode in modes}
+            for _ in range(a.repeat):  # alternate, so that every mode and code sees the same load
+                for code, mode in runs:
+                    runs[(code, mode)].append(run_child(bag, d / f"out_{name}_{code}_{mode}", pipeline=mode, env=codes[code]))
+            suffix = {"auto": "", "on": "_pipelined", "off": "_serial"}
+            for (code, mode), rs in runs.items():
+                (results if code == "current" else compare)[f"{name}{suffix[mode]}"] = median_of(rs) | {"repeats": a.repeat}
+        starts = {code: startup(tiny, d / f"out_tiny_{code}", env, a.repeat) for code, env in codes.items()}
         if not a.no_memory:  # both paths: the pipelined one adds worker processes (their peak RSS too)
             for name, secs in (("memory_short", a.memory_seconds), ("memory_long", a.long_seconds)):
                 bag = simulate_bag(d / f"mem_{secs:g}s.mcap", "d435", secs, a.memory_rate)
                 results[name] = run_child(bag, d / f"out_{name}", breakdown=False, pipeline="on")
                 results[f"{name}_serial"] = run_child(bag, d / f"out_{name}_serial", breakdown=False, pipeline="off")
+    def rtf(res: dict, key: str) -> float | None:
+        return res[key]["realtime_factor"] if key in res else None
+
+    def fractions(res: dict) -> dict:
+        out = {}
+        for name in bags:
+            lim1, lim2 = limits[name]["1core"]["limit_realtime_factor"], limits[name]["2core"]["limit_realtime_factor"]
+            ser, pip = rtf(res, f"{name}_serial"), rtf(res, f"{name}_pipelined")
+            out[name] = {"serial_fraction_of_1core_limit": None if ser is None else round(ser / lim1, 3),
+                         "pipelined_fraction_of_2core_limit": None if pip is None else round(pip / lim2, 3),
+                         "pipelined_fraction_of_1core_limit": None if pip is None else round(pip / lim1, 3)}
+        return out
+
     report = {
         "results": results,
-        "d435_realtime_factor": results["d435_640x480_15hz"]["realtime_factor"],
-        "d435_uncompressed_realtime_factor": results["d435_640x480_15hz_uncompressed"]["realtime_factor"],
-        "vlp16_realtime_factor": results["vlp16_10hz"]["realtime_factor"],
-        "pipelined_realtime_factor": {name: results[f"{name}_pipelined"]["realtime_factor"] for name in bags},
-        "serial_realtime_factor": {name: results[f"{name}_serial"]["realtime_factor"] for name in bags},
-        "pipelined_over_serial": {name: round(results[f"{name}_pipelined"]["realtime_factor"]
-                                              / results[f"{name}_serial"]["realtime_factor"], 3) for name in bags},
-        "auto_chose_pipeline": {name: results[name]["pipeline_workers"] > 0 for name in bags},
-        "target_realtime_factor": 5.0,
+        "read_limit": limits,
+        "startup": starts["current"],
+        "fraction_of_read_limit": fractions(results),
+        "realtime_factor": {name: {m: rtf(results, name + sfx) for m, sfx in (("auto", ""), ("pipelined", "_pipelined"), ("serial", "_serial"))}
+                            for name in bags},
+        "stage_median_ms": {name + sfx: results[name + sfx]["stage_median_ms"] for name in bags
+                            for sfx in ("", "_pipelined", "_serial") if name + sfx in results},
+        "auto_chose_pipeline": {name: results[name]["pipeline_workers"] > 0 for name in bags if name in results},
         "load_average": {"before": [round(x, 2) for x in load_before], "after": [round(x, 2) for x in os.getloadavg()]},
         "idle_cpus_before": None if idle_before is None else round(idle_before, 2),  # over 1 s, before the first replay
         "cpu_count": os.cpu_count(),
     }
+    if compare:
+        report["compare"] = {
+            "src": str(a.compare), "results": compare, "startup": starts["compare"],
+            "fraction_of_read_limit": fractions(compare),
+            "current_over_compare_realtime_factor": {k: round(results[k]["realtime_factor"] / compare[k]["realtime_factor"], 3)
+                                                      for k in compare},
+        }
     if not a.no_memory:
         for suffix in ("", "_serial"):
             short, long_ = results[f"memory_short{suffix}"]["peak_rss_mb"], results[f"memory_long{suffix}"]["peak_rss_mb"]
