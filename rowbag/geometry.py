@@ -45,6 +45,28 @@ def rpy_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float,
             float(cr * cp * sy - sr * sp * cy), float(cr * cp * cy + sr * sp * sy))
 
 
+def matrix_quaternion(rot: np.ndarray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a 3x3 rotation matrix: Shepperd's method (the largest of the trace and the
+    diagonal chooses the well-conditioned formula), as scipy's Rotation.from_matrix computes it."""
+    m = np.asarray(rot, float)
+    decision = (m[0, 0], m[1, 1], m[2, 2], m[0, 0] + m[1, 1] + m[2, 2])
+    choice = int(np.argmax(decision))
+    q = np.empty(4)
+    if choice != 3:
+        i, j, k = choice, (choice + 1) % 3, (choice + 2) % 3
+        q[i] = 1 - decision[3] + 2 * m[i, i]
+        q[j] = m[j, i] + m[i, j]
+        q[k] = m[k, i] + m[i, k]
+        q[3] = m[k, j] - m[j, k]
+    else:
+        q[0] = m[2, 1] - m[1, 2]
+        q[1] = m[0, 2] - m[2, 0]
+        q[2] = m[1, 0] - m[0, 1]
+        q[3] = 1 + decision[3]
+    q /= np.linalg.norm(q)
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation by ``yaw`` about z."""
     return (0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2)))

@@ -178,7 +178,7 @@ class Replayer:
         from rowbag.pipeline import Navigator
 
         nmpc = NmpcController(self.cfg.nmpc)
-        nmpc.warm_up()  # every NLP a solve may need, built before the first frame (~0.5 s), not in it
+        nmpc.warm_up(full=False)  # the NLPs of a first start; re-solve and backup NLPs when first needed
         return Navigator(self.cfg, wait_for_start=bool(self.roles.start) or self.cfg.mission.start_on_topic,
                          row_detector=rows, nmpc=nmpc)
 

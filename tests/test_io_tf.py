@@ -60,3 +60,17 @@ def test_rpy_matrix_is_zyx():
     roll, pitch, yaw = np.arctan2(r[2, 1], r[2, 2]), -np.arcsin(r[2, 0]), np.arctan2(r[1, 0], r[0, 0])
     np.testing.assert_allclose(rpy_matrix(roll, pitch, yaw), r, atol=1e-12)
     assert pytest.approx(np.linalg.det(r)) == 1.0
+
+
+def test_matrix_quaternion_equals_scipy():
+    """The replay's static TF quaternion (rowbag.geometry, no scipy import) is scipy's, bit for bit."""
+    from scipy.spatial.transform import Rotation
+
+    from rowbag.geometry import matrix_quaternion, rpy_matrix
+
+    rng = np.random.default_rng(0)
+    mats = [Rotation.random(random_state=i).as_matrix() for i in range(200)]
+    mats += [rpy_matrix(*rng.uniform(-3.2, 3.2, 3))[:3, :3] for _ in range(200)]
+    mats += [np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])]
+    for m in mats:
+        assert matrix_quaternion(m) == tuple(map(float, Rotation.from_matrix(m).as_quat()))

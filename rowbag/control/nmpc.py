@@ -314,11 +314,14 @@ class NmpcController:
             self._problems[key] = build(dataclasses.replace(self.cfg, solver=solver), per_step)
         return self._problems[key]
 
-    def warm_up(self) -> None:
-        """Build every NLP a solve may use now (all re-solve sizes, primary and backup solver):
-        the first solve then costs no build time (~0.1-0.5 s per NLP) in timing loops."""
-        sizes = [0] + [self.cfg.obstacles_per_step * 2**i for i in range(self.cfg.max_resolves + 1)]
-        for solver in dict.fromkeys(s for s in (self.cfg.solver, self.cfg.backup_solver) if s):
+    def warm_up(self, full: bool = True) -> None:
+        """Build the NLPs a solve may use now, ~0.1 s each: ``full``, every one (all re-solve
+        sizes, primary and backup solver: timing loops then see no build time); else those of a
+        first start (primary solver, 0 and ``obstacles_per_step`` slots), the others being built
+        when first needed (re-solves and backup starts are rare)."""
+        sizes = [0] + [self.cfg.obstacles_per_step * 2**i for i in range(self.cfg.max_resolves + 1 if full else 1)]
+        solvers = (self.cfg.solver, self.cfg.backup_solver) if full else (self.cfg.solver,)
+        for solver in dict.fromkeys(s for s in solvers if s):
             for k in sizes:
                 self.problem(k, solver)
 

@@ -99,14 +99,13 @@ class ReplayMcapWriter:
                         scale=(0.15, 0.15, 0.15), rgba=(0.2, 0.9, 0.2, 1.0) if ok else (1.0, 0.6, 0.0, 1.0), text=text)
     def _write_transforms(self, stamp: float, log_time: float, pose: Any, sensor_to_base: np.ndarray | None,
                           sensor_frame: str) -> None:
-        from scipy.spatial.transform import Rotation
-
+        from rowbag.geometry import matrix_quaternion
         from rowbag.types import Transform
 
         if sensor_to_base is not None and sensor_frame and sensor_frame != self.base_frame and sensor_frame not in self._static_frames:
             self._static_frames.add(sensor_frame)
             m4 = np.asarray(sensor_to_base, float)
-            q = Rotation.from_matrix(m4[:3, :3]).as_quat()
+            q = matrix_quaternion(m4[:3, :3])
             tf = Transform(self.base_frame, sensor_frame, tuple(map(float, m4[:3, 3])), tuple(map(float, q)), stamp, static=True)
             self._w.write(TOPIC_TF_STATIC, m.TF_MESSAGE, m.tf_message([tf]), log_time)
         if pose is not None:
