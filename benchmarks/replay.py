@@ -181,7 +181,7 @@ def startup(tiny: Path, out: Path, env: dict, repeat: int) -> dict:
     ``python -c "import rowbag.cli"``, an empty interpreter."""
     def wall(cmd: list[str]) -> float:
         t = time.perf_counter()
-        subprocess.run(cmd, env=env, check=True, capture_output=True)
+        subprocess.run(cmd, env=env, check=True, capture_output=True, cwd=out.parent)  # not the checkout: -m finds PYTHONPATH's rowbag
         return time.perf_counter() - t
 
     cli, imp, bare = [], [], []
