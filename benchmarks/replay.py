@@ -17,7 +17,9 @@ also given as a fraction of it: ``serial_fraction_of_1core_limit``,
 ``pipelined_fraction_of_2core_limit``. Start-up (``startup``): wall time of
 ``python -m rowbag replay`` on a 0.3 s VLP-16 bag (3 frames: the rest is imports and building
 the NMPC), of ``python -c "import rowbag.cli"`` and of an empty interpreter, medians over
-``--repeat``. ``--compare SRC``: every replay and the start-up are also run with the rowbag
+``--repeat``. Before the replays the default configuration's compiled NMPC NLPs are put into
+the cache (``nmpc_compiled``: compiled now or found there), so the replays
+(``replay.nmpc_compile: auto``) use them. ``--compare SRC``: every replay and the start-up are also run with the rowbag
 package found in SRC (e.g. ``git archive`` of an older commit), interleaved with the current
 one, and reported under ``compare`` with the ratios current / SRC.
 
@@ -193,6 +195,23 @@ def startup(tiny: Path, out: Path, env: dict, repeat: int) -> dict:
     return {"replay_tiny_bag_s": med(cli), "import_cli_s": med(imp), "python_s": med(bare), "repeats": repeat}
 
 
+def compile_nmpc() -> dict:
+    """Make sure the default configuration's compiled NLPs (those of a first start) are in the
+    cache (rowbag.control.compiled), as a replay with ``replay.nmpc_compile: auto`` then uses
+    them; the wall time of compiling them if they were not."""
+    from rowbag.config import Config
+    from rowbag.control import compiled
+    from rowbag.control.nmpc import NmpcController
+
+    t = time.perf_counter()
+    c = NmpcController(Config().nmpc, compiled="on")
+    c.warm_up(full=False)
+    cached = not c._compiled._queued and not c._compiled._pending
+    ok = c.wait_compiled(900.0)
+    return {"cache_dir": str(compiled.cache_dir()), "were_cached": cached, "ready": ok,
+            "compile_wall_s": 0.0 if cached else round(time.perf_counter() - t, 1)}
+
+
 def child(bag: str, out: str, breakdown: bool, pipeline: str) -> None:
     """Replay one bag; print wall / CPU time, frames, real-time factor, stage medians, peak RSS."""
     from rowbag.config import Config
@@ -288,6 +307,7 @@ def main() -> None:
         modes = [m for m in a.modes.split(",") if m]
         here = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
         codes = {"current": here} | ({"compare": dict(os.environ, PYTHONPATH=str(a.compare.resolve()))} if a.compare else {})
+        nmpc_compiled = compile_nmpc()
         limits = {name: {"1core": read_limit(bag, 1, a.repeat), "2core": read_limit(bag, 2, a.repeat)} for name, bag in bags.items()}
         results, compare = {}, {}
         for name, bag in bags.items():
@@ -321,6 +341,7 @@ def main() -> None:
         "results": results,
         "read_limit": limits,
         "startup": starts["current"],
+        "nmpc_compiled": nmpc_compiled,
         "fraction_of_read_limit": fractions(results),
         "realtime_factor": {name: {m: rtf(results, name + sfx) for m, sfx in (("auto", ""), ("pipelined", "_pipelined"), ("serial", "_serial"))}
                             for name in bags},

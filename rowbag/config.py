@@ -431,6 +431,9 @@ class ReplayConfig:
     workers: int = 2  # prefetch worker processes, each reading whole chunks (0: the serial replay)
     prefetch_chunks: int = 3  # chunks in flight per worker (bounds memory: window x chunk results)
     worker_nice: int = 5  # niceness added to the prefetch workers (docs/defaults.md)
+    # NMPC NLPs compiled to C, cached per machine: "auto" | "on" | "off" (docs/defaults.md)
+    nmpc_compile: str = "auto"
+    nmpc_compile_min_frames: int = 600  # frames of a bag for "auto" to start compiling missing NLPs
 
 
 @dataclass
@@ -594,6 +597,7 @@ _CHOICES = {
     ("baseline", "empty_action"): ["stop", "straight"],
     ("rows", "outlier_method"): ["lattice", "open3d"],
     ("replay", "pipeline"): ["auto", "on", "off"],
+    ("replay", "nmpc_compile"): ["auto", "on", "off"],
     ("rows", "tracking"): ["on", "off"],
     ("rows", "empty_reference"): ["footprint", "cloud"],
     ("mission", "low_confidence"): ["slow", "coast", "fallback"],

@@ -233,6 +233,8 @@ HELP: dict[str, tuple[str, str, str]] = {
     'replay.workers': ('Prefetch worker processes (0: the serial replay)', '', ROWBAG),
     'replay.prefetch_chunks': ('Chunks in flight per worker', '', ROWBAG),
     'replay.worker_nice': ('Niceness added to the prefetch workers', '', ROWBAG),
+    'replay.nmpc_compile': ('NMPC NLPs compiled to C once per machine, same results: "auto" (compile in the background for long bags) | "on" | "off"', '', ROWBAG),
+    'replay.nmpc_compile_min_frames': ('Frames of a bag for "auto" to start compiling', 'frames', ROWBAG),
     # --- added with row tracking (docs/row-tracking.md), low obstacles, untrusted bags
     'frames.max_stamp_offset': ('A header stamp farther than this from its log time is not trusted (the log time is used)', 's', ROWBAG),
     'rows.empty_reference': ('Reference of the empty-row test: voxels over the crop box\'s (x, y) extent ("footprint") or of the whole cloud ("cloud", the thesis)', '', 'thesis 5.2.1 step 4 (footprint: rowbag)'),

@@ -188,6 +188,7 @@ RANGES: dict[str, str] = {
     "replay.workers": "[0, 64]",
     "replay.prefetch_chunks": "[1, 64]",
     "replay.worker_nice": "[0, 19]",
+    "replay.nmpc_compile_min_frames": "[0, 1e12]",
 }
 
 # (smaller, larger, strict): the first key's value must be below (strict) or at most the second's

@@ -177,7 +177,7 @@ class Replayer:
         from rowbag.control.nmpc import NmpcController
         from rowbag.pipeline import Navigator
 
-        nmpc = NmpcController(self.cfg.nmpc)
+        nmpc = NmpcController(self.cfg.nmpc, compiled=self._nmpc_compiled())
         nmpc.warm_up(full=False)  # the NLPs of a first start; re-solve and backup NLPs when first needed
         return Navigator(self.cfg, wait_for_start=bool(self.roles.start) or self.cfg.mission.start_on_topic,
                          row_detector=rows, nmpc=nmpc)
@@ -187,6 +187,14 @@ class Replayer:
         r = self.roles
         names = [r.cloud, r.depth, r.camera_info, r.rgb, r.odom, r.cmd_vel, r.tf, r.start, r.cancel]
         return sorted({n for n in names if n})
+
+    def _nmpc_compiled(self) -> str:
+        """``replay.nmpc_compile`` for NmpcController: auto compiles (in the background) only for
+        bags of at least ``nmpc_compile_min_frames`` frames, and otherwise uses what is cached."""
+        mode = self.cfg.replay.nmpc_compile
+        if mode == "auto":
+            return "on" if self.expected_frames >= self.cfg.replay.nmpc_compile_min_frames else "cached"
+        return mode
 
     @property
     def expected_frames(self) -> int:

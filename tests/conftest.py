@@ -3,9 +3,14 @@ when it is absent, as it is on a user's machine."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+# no compiled NMPC (rowbag.control.compiled) in tests, nor in the commands they start: no
+# background compiles, nothing written to the user's cache (test_nmpc_compiled sets its own)
+os.environ["ROWBAG_CACHE_DIR"] = "none"
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"

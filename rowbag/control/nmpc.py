@@ -23,6 +23,7 @@ import numpy as np
 from rowbag.config import NmpcConfig
 from rowbag.errors import ConfigError
 from rowbag.control import objective as obj
+from rowbag.control.compiled import CompiledNlps
 from rowbag.control.ocp import Problem, build, rollout_cost_function, weights_of
 from rowbag.control.unicycle import NX, rk4_function, states_to_poses, to_frame_of
 from rowbag.types import ControlResult, Line, Pose2D, SolveStatus
@@ -265,7 +266,10 @@ class NmpcController:
     never raises. With ``pose`` (odometry, base_link), obstacle points are remembered
     (ObstacleMemory) and the NMPC avoids the ones the sensor no longer sees too."""
 
-    def __init__(self, cfg: NmpcConfig | None = None):
+    def __init__(self, cfg: NmpcConfig | None = None, compiled: str = "off"):
+        """``compiled``: use NLPs compiled to C (rowbag.control.compiled; same results, ~2x faster
+        solves): "off", "cached" (those already in the cache) or "on" (and compile the missing
+        ones in the background)."""
         self.cfg = cfg or NmpcConfig()
         if self.cfg.solver not in ("fatrop", "ipopt"):
             raise ConfigError(f"config key 'nmpc.solver' must be 'fatrop' or 'ipopt', got {self.cfg.solver!r}")
@@ -283,6 +287,7 @@ class NmpcController:
         if self.cfg.obstacle_memory_min_views < 1:
             raise ConfigError(f"config key 'nmpc.obstacle_memory_min_views' must be >= 1, got {self.cfg.obstacle_memory_min_views}")
         self._problems: dict[tuple[str, int], Problem] = {}
+        self._compiled = CompiledNlps(self.cfg, compiled)
         self._step = rk4_function(self.cfg.dt)
         # (U, lane params) -> (states, eq. 5.13), without / with obstacle points in reach
         self._rollouts = (rollout_cost_function(self.cfg, False), rollout_cost_function(self.cfg, True))
@@ -312,7 +317,13 @@ class NmpcController:
         key = (solver, per_step)
         if key not in self._problems:
             self._problems[key] = build(dataclasses.replace(self.cfg, solver=solver), per_step)
+            self._compiled.attach(self._problems[key], per_step, solver)
+        self._compiled.poll()
         return self._problems[key]
+
+    def wait_compiled(self, timeout: float = 300.0) -> bool:
+        """Block until the NLPs being compiled are in use (benchmarks); False on timeout."""
+        return self._compiled.wait(timeout)
 
     def warm_up(self, full: bool = True) -> None:
         """Build the NLPs a solve may use now, ~0.1 s each: ``full``, every one (all re-solve

@@ -53,6 +53,9 @@ class Problem:
     pack: Callable[[np.ndarray, np.ndarray, np.ndarray, tuple], np.ndarray]
     unpack: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
     dual_warm_start: bool  # solver accepts lam_g0 (its first 4N rows are the dynamics)
+    plugin: str = ""  # casadi nlpsol plugin and its options (to load the compiled NLP: rowbag.control.compiled)
+    options: dict | None = None
+    per_step: int = 0  # obstacle slots per step
 
 
 def _params(cfg: NmpcConfig, K: int):
@@ -90,7 +93,8 @@ def _build_generic(cfg: NmpcConfig, K: int) -> Problem:
         dy = ca.repmat(Xf[1, :], K, 1) - oy
         g.append(ca.vec(cfg.obstacle_radius**2 - dx * dx - dy * dy - ca.repmat(S.T, K, 1)))
     f = obj.objective(X, U, u_last, lanes, weights_of(cfg, K > 0)) + cfg.slack_weight * ca.sum1(S)
-    solver = ca.nlpsol("nmpc", "ipopt", {"x": z, "p": p, "f": f, "g": ca.vertcat(*g)}, _ipopt_options(cfg))
+    options = _ipopt_options(cfg)
+    solver = ca.nlpsol("nmpc", "ipopt", {"x": z, "p": p, "f": f, "g": ca.vertcat(*g)}, options)
 
     def pack(U, X, S, _u_last=None):
         return np.concatenate([np.asarray(U).T.ravel(), np.asarray(X).T.ravel(), np.asarray(S)])
@@ -102,7 +106,7 @@ def _build_generic(cfg: NmpcConfig, K: int) -> Problem:
     lbx = pack(np.tile([[cfg.v_min], [-cfg.w_max]], (1, n)), np.full((NX, n), -INF), np.zeros(n))
     ubx = pack(np.tile([[cfg.v_max], [cfg.w_max]], (1, n)), np.full((NX, n), INF), np.full(n, INF))
     lbg = np.concatenate([np.zeros(nx), np.full(K * n, -INF)])
-    return Problem(solver, lbx, ubx, lbg, np.zeros(nx + K * n), pack, unpack, True)
+    return Problem(solver, lbx, ubx, lbg, np.zeros(nx + K * n), pack, unpack, True, "ipopt", options, K)
 
 
 def _ipopt_options(cfg: NmpcConfig) -> dict:
@@ -205,7 +209,7 @@ def _build_fatrop(cfg: NmpcConfig, K: int) -> Problem:
         U = np.array([zv[k * stride + _NXA : k * stride + _NXA + 2] for k in range(n)]).T
         return U, st[:, :4].T.copy(), st[:, 4].copy()
 
-    return Problem(solver, np.array(lbx), np.array(ubx), np.array(lbg), np.array(ubg), pack, unpack, False)
+    return Problem(solver, np.array(lbx), np.array(ubx), np.array(lbg), np.array(ubg), pack, unpack, False, "fatrop", opts, K)
 
 
 # ------------------------------------------------------------------------------ evaluation
