@@ -17,7 +17,11 @@ controller given the pose (NmpcController obstacle memory; its own warm start). 
 (0 obstacles) are the time inside the solver call, the rest of ``*_ms`` is Python around it.
 Load averages at start and end are printed: the machine is shared, timings vary with load.
 
-    /work/venv/bin/python benchmarks/nmpc.py [--episodes 10] [--steps 10] [--solver fatrop|ipopt] [--no-reference]
+    /work/venv/bin/python benchmarks/nmpc.py [--episodes 10] [--steps 10] [--solver fatrop|ipopt] [--no-reference] [--compiled]
+
+``--compiled``: ours uses the NLPs compiled to C (rowbag.control.compiled; compiled first if not
+cached), and a twin controller with the interpreted NLPs solves the same problems:
+``interpreted_ms``, ``compiled_over_interpreted_median``, ``commands_identical_fraction``.
 
 problems = 3 obstacle counts x episodes x steps (default 300). Prints JSON.
 """
@@ -104,11 +108,16 @@ def stats(ms: list[float]) -> dict:
     return {"median": round(float(np.median(a)), 3), "p95": round(float(np.percentile(a, 95)), 3), "max": round(float(a.max()), 3)}
 
 
-def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "") -> dict:
+def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "", compiled: bool = False) -> dict:
     cfg = NmpcConfig(solver=solver) if solver else NmpcConfig()
     rng = np.random.default_rng(seed)
-    ours = NmpcController(cfg)
+    ours = NmpcController(cfg, compiled="on" if compiled else "off")
     ours.warm_up()
+    if compiled and not ours.wait_compiled(1800.0):
+        raise SystemExit("benchmarks/nmpc.py: the compiled NLPs did not become ready")
+    interpreted = NmpcController(cfg) if compiled else None  # same problems, interpreted NLPs: same commands?
+    if interpreted is not None:
+        interpreted.warm_up()
     probe = NmpcController(cfg)  # solve_from() cross-checks, separate from ours' warm start
     with_memory = NmpcController(cfg)  # same problems with the odometry pose: obstacle memory cost
     with_memory.warm_up()
@@ -122,10 +131,10 @@ def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "")
     ours.problem(0).solver = TimedCall(ours.problem(0).solver)
     out: dict = {"loadavg_start": [round(v, 2) for v in os.getloadavg()], "config": {"solver": cfg.solver, "backup_solver": cfg.backup_solver, "horizon": cfg.horizon, "dt": cfg.dt, "obstacles_per_step": cfg.obstacles_per_step,
                             "episodes_per_count": episodes, "steps": steps}, "by_obstacles": {}}
-    all_ours, all_ref = [], []
+    all_ours, all_ref, all_interp = [], [], []
     for m in COUNTS:
         rec = {"worse": [], "ours_side": [], "ref_side": [], "ours_call_ms": [], "ref_ipopt_ms": [], "ours_multistart": 0, "ours_it": [], "ref_it": [], "ours_ms": [], "ref_ms": [], "ours_f": [], "ref_f": [], "ours_viol": [], "ref_viol": [], "memory_ms": [],
-               "ours_status": {}, "ref_fail": 0}
+               "ours_status": {}, "ref_fail": 0, "interpreted_ms": [], "same_command": []}
         for _ in range(episodes):
             width = rng.uniform(1.6, 2.2)
             phi = rng.uniform(-0.15, 0.15)
@@ -136,6 +145,8 @@ def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "")
             last = (float(rng.uniform(0.0, cfg.v_max)), 0.0)
             ours.reset()
             with_memory.reset()
+            if interpreted is not None:
+                interpreted.reset()
             for _ in range(steps):
                 pose = np.array([state[0], state[1], float(yaw_of(state[2], state[3]))])
                 left, right = lines[0].in_rover_frame(pose), lines[1].in_rover_frame(pose)
@@ -143,6 +154,10 @@ def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "")
                 obst = to_rover(box, pose) if m else np.zeros((0, 2))
                 r = ours.solve(left, right, obst, last)
                 rec["memory_ms"].append(with_memory.solve(left, right, obst, last, pose=Pose2D(*pose)).solve_ms)
+                if interpreted is not None:
+                    ri = interpreted.solve(left, right, obst, last)
+                    rec["interpreted_ms"].append(ri.solve_ms)
+                    rec["same_command"].append((ri.v, ri.w) == (r.v, r.w))
                 rec["ours_ms"].append(r.solve_ms)
                 rec["ours_it"].append(r.iterations)
                 rec["ours_multistart"] += int(ours.last_attempts > 1)
@@ -177,6 +192,11 @@ def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "")
                "ours_multistart_problems": rec["ours_multistart"],
                "ours_max_violation_m": round(float(np.nanmax(rec["ours_viol"])), 6), "ours_objective_mean": round(float(np.nanmean(rec["ours_f"])), 5)}
         all_ours += rec["ours_ms"]
+        if interpreted is not None:
+            res["interpreted_ms"] = stats(rec["interpreted_ms"])
+            res["compiled_over_interpreted_median"] = round(float(np.median(rec["ours_ms"]) / np.median(rec["interpreted_ms"])), 3)
+            res["commands_identical_fraction"] = round(float(np.mean(rec["same_command"])), 4)
+            all_interp += rec["interpreted_ms"]
         if m == 0:
             res["ours_solver_call_ms_median"] = round(float(np.median(rec["ours_call_ms"])), 3)
             if reference:
@@ -198,6 +218,9 @@ def run(episodes: int, steps: int, reference: bool, seed: int, solver: str = "")
         out["by_obstacles"][str(m)] = res
     out["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]
     out["all"] = {"problems": len(all_ours), "ours_ms": stats(all_ours)}
+    if interpreted is not None:
+        out["all"].update({"interpreted_ms": stats(all_interp),
+                           "compiled_over_interpreted_median": round(float(np.median(all_ours) / np.median(all_interp)), 3)})
     if reference:
         out["all"].update({"ref_ms": stats(all_ref), "speedup_median": round(float(np.median(all_ref) / np.median(all_ours)), 2)})
     return out
@@ -210,9 +233,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--solver", default="", help="override nmpc.solver (fatrop | ipopt)")
     ap.add_argument("--no-reference", action="store_true", help="skip do-mpc (not installed / quick run)")
+    ap.add_argument("--compiled", action="store_true", help="ours with compiled NLPs (rowbag.control.compiled), "
+                    "and the same problems solved interpreted beside it")
     a = ap.parse_args()
     warnings.filterwarnings("ignore")
-    print(json.dumps(run(a.episodes, a.steps, not a.no_reference, a.seed, a.solver), indent=2))
+    print(json.dumps(run(a.episodes, a.steps, not a.no_reference, a.seed, a.solver, a.compiled), indent=2))
 
 
 if __name__ == "__main__":
