@@ -77,7 +77,8 @@ def _default_stages(
 
     return (
         rows if rows is not None else RowDetector(cfg.rows),
-        nmpc if nmpc is not None else NmpcController(cfg.nmpc),
+        # compiled NLPs where cached (same commands bit for bit): the closed-loop simulator and bench
+        nmpc if nmpc is not None else NmpcController(cfg.nmpc, compiled="off" if cfg.replay.nmpc_compile == "off" else "cached"),
         fallback if fallback is not None else FallbackController(cfg.fallback),
     )
 
