@@ -68,3 +68,29 @@ def test_the_key_depends_on_every_nmpc_value_and_the_problem():
     assert base != compiled.nlp_key(dataclasses.replace(CFG, k_lane=1.5), 8, "fatrop")
     assert base != compiled.nlp_key(CFG, 16, "fatrop")
     assert base != compiled.nlp_key(CFG, 8, "ipopt")
+
+
+@pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler")
+def test_sample_bag_replays_byte_identical_with_compiled_nlps(cache, tmp_path, monkeypatch):
+    """A sample bag replayed with compiled NLPs (horizon 4: they compile in seconds) gives the
+    interpreted replay's frames.csv and replay.mcap byte for byte."""
+    from rowbag.config import Config
+    from rowbag.replay import replay_bag
+    from tests.conftest import SAMPLE_DATA
+
+    cfg = Config()
+    cfg.nmpc = dataclasses.replace(cfg.nmpc, horizon=4)
+    warm = NmpcController(cfg.nmpc, compiled="on")
+    warm.warm_up(full=False)
+    assert warm.wait_compiled(120)
+    bag = SAMPLE_DATA / "straight_vlp16.mcap"
+    loaded = []
+    load = compiled.CompiledNlps._load
+    monkeypatch.setattr(compiled.CompiledNlps, "_load", lambda self, p, k: loaded.append(load(self, p, k)) or loaded[-1])
+    out = {}
+    for mode in ("off", "on"):
+        cfg.replay = dataclasses.replace(cfg.replay, nmpc_compile=mode)
+        replay_bag(bag, tmp_path / mode, cfg, timings=False, progress=False, pipeline="off")
+        out[mode] = [(tmp_path / mode / f).read_bytes() for f in ("frames.csv", "replay.mcap", "events.jsonl")]
+    assert loaded and all(loaded)  # the "on" replay solved with the compiled NLPs
+    assert out["on"] == out["off"]
