@@ -140,6 +140,11 @@ class RowsConfig:
     obstacle_face_min_bins: int = 4  # ... and hold at least this many bins with a return
     obstacle_face_roughness: float = 0.015  # m; mean |step| between its fronts at most this
     obstacle_face_roughness_per_m: float = 0.006  # m per m of range added to it
+    obstacle_face_jump: float = 0.03  # m; a link of a face stepping more than this is a jump (+ stereo noise)
+    obstacle_face_max_jumps: float = 1.0  # Largest fraction of a face's links that may jump (grass: blade to blade) (docs/defaults.md)
+    obstacle_view_cell: float = 0.10  # m; cell of the grid of places the low-obstacle test saw (negative evidence)
+    obstacle_free_with_standing: bool = True  # A place whose ground is seen is free even with points above it (grass) unless they are obstacles
+    obstacle_free_max_z: float = 0.08  # m above base_link; ground seen higher gives no negative evidence (a body's top)
     obstacle_solid_min_height: float = 0.75  # Voxels at least this high take the solidity test; lower ones the low-band test (docs/defaults.md)
     input_seg: str = "off"  # Input Seg: rows from crop points only ("exg" excess-green, "onnx" a model), obstacles from the whole cloud (docs/defaults.md)
     exg_threshold: float = 0.08  # (2G - R - B) / (R + G + B) above this is crop
@@ -168,8 +173,10 @@ class NmpcConfig:
     heading_cap: float = 0.45  # rad
     obstacle_radius: float = 0.35  # R in eq. 5.12 (m): rover half-width plus clearance
     obstacle_memory_cell: float = 0.05  # m; cell size of the obstacle memory in the odometry frame (docs/defaults.md)
-    # frames; a remembered obstacle point is used once seen in this many frames (docs/defaults.md)
+    # frames; an obstacle point is used once seen in this many consecutive frames in view (docs/defaults.md)
     obstacle_memory_min_views: int = 2
+    # frames; a remembered point is forgotten after its place is seen free this many frames running (0: never)
+    obstacle_memory_forget_after: int = 3
     # m; obstacle points are remembered up to this range (NMPC reach ~2.1 m; a VLP-16 sees a 0.20 m
     # box only from ~2.1 m on; 4.5 remembered grass faces far ahead) (docs/defaults.md)
     obstacle_memory_range: float = 3.0

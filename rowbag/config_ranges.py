@@ -69,6 +69,7 @@ RANGES: dict[str, str] = {
     "nmpc.obstacle_radius": "(0, 100]",
     "nmpc.obstacle_memory_cell": "[0, 100]",
     "nmpc.obstacle_memory_min_views": "[1, 1000]",
+    "nmpc.obstacle_memory_forget_after": "[0, 1000]",
     "nmpc.guard_radius": "[0, 100]",
     "nmpc.slack_weight": "[0, 1e12]",
     "nmpc.max_obstacles": "[0, 1000]",

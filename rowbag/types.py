@@ -167,6 +167,37 @@ class RowDebug:
     step_ms: dict[str, float] = field(default_factory=dict)  # per-step timing
 
 
+@dataclass(frozen=True)
+class ObstacleView:
+    """Where this frame's obstacle test looked (rover frame), on a grid of ``cell`` metre squares
+    from (``x0``, ``y0``): ``seen``, the sensor returned points there (a body there would have
+    been seen); ``free``, it saw the ground there and nothing standing on it. Places outside
+    ``seen`` give no evidence."""
+
+    x0: float
+    y0: float
+    cell: float
+    seen: np.ndarray  # (nx, ny) bool
+    free: np.ndarray  # (nx, ny) bool, a subset of seen
+
+    def _lookup(self, grid: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        nx, ny = grid.shape
+        i = np.floor((xy[:, 0] - self.x0) / self.cell).astype(np.int64)
+        j = np.floor((xy[:, 1] - self.y0) / self.cell).astype(np.int64)
+        ok = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+        out = np.zeros(len(xy), bool)
+        out[ok] = grid[i[ok], j[ok]]
+        return out
+
+    def covers(self, xy: np.ndarray) -> np.ndarray:
+        """(K,) bool: the points ``xy (K, 2)`` lie in a seen cell."""
+        return self._lookup(self.seen, xy)
+
+    def shows_free(self, xy: np.ndarray) -> np.ndarray:
+        """(K,) bool: the points ``xy (K, 2)`` lie in a cell seen free (ground, nothing on it)."""
+        return self._lookup(self.free, xy)
+
+
 @dataclass
 class RowResult:
     stamp: float
@@ -182,6 +213,7 @@ class RowResult:
     confidence: float = float("nan")  # row tracking: 0..1 from the tracked lines' uncertainty (NaN: tracking off)
     reason: str = ""  # why borders were rejected or the confidence is low ("" when all is well)
     low_confidence: bool = False  # tracked lines below rows.min_confidence (mission.low_confidence applies)
+    view: ObstacleView | None = None  # where the low-obstacle test looked (None: no negative evidence)
 
     @property
     def has_lanes(self) -> bool:

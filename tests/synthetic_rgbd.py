@@ -144,7 +144,7 @@ class FakeNmpc:
     def free_distance(self, pose) -> float:
         return math.inf  # no obstacle memory
 
-    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None):
+    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None, view=None):
         from rowbag.types import ControlResult, SolveStatus
 
         b = 0.5 * (lane_left.b + lane_right.b)

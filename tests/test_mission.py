@@ -328,7 +328,7 @@ class RejectingNmpc(FakeNmpc):
         self.reject = False
         self.calls = 0
 
-    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None):
+    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None, view=None):
         from rowbag.types import ControlResult, SolveStatus
 
         self.calls += 1
@@ -532,7 +532,7 @@ class StuckNmpc(FakeNmpc):
         super().__init__()
         self.stuck = True
 
-    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None):
+    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None, view=None):
         from rowbag.types import ControlResult, SolveStatus
 
         if self.stuck:
@@ -616,7 +616,7 @@ class RecordingStuckNmpc(StuckNmpc):
         super().__init__()
         self.lanes = []
 
-    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None):
+    def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None, view=None):
         self.lanes.append((lane_left.b, lane_right.b))
         return super().solve(lane_left, lane_right, obstacles, last_cmd, pose)
 

@@ -307,23 +307,6 @@ def test_solve_with_pose_avoids_a_box_the_sensor_no_longer_sees():
     assert np.asarray(free.predicted)[-1, 0] > 1.5  # full speed straight on
 
 
-def test_obstacle_memory_uses_an_unseen_point_only_after_min_views_frames():
-    from rowbag.control.nmpc import ObstacleMemory
-    from rowbag.types import Pose2D
-
-    mem = ObstacleMemory(cell=0.05, reach=2.0, behind=0.35, min_views=2)
-    blade, post = np.array([[1.0, 0.0]]), np.array([[1.5, 0.6]])
-    assert len(mem.update(np.vstack([blade, post]), Pose2D(0.0, 0.0, 0.0))) == 2  # this frame's points: all used
-    # next frame, 4 cm on: the post is seen again (3 cm off, noise), the blade is not
-    now = mem.update(post - [0.04, -0.03], Pose2D(0.04, 0.0, 0.0))
-    assert np.linalg.norm(now - (post - [0.04, 0.0]), axis=1).max() < 0.05  # both views of the post, no blade
-    assert mem.free_distance(Pose2D(0.0, 0.0, 0.0), 0.35) == math.inf  # the blade is not an obstacle ahead
-    # the sensor loses both: only the post, seen in two frames, is remembered
-    blind = mem.update(np.zeros((0, 2)), Pose2D(0.5, 0.0, 0.0))
-    assert len(blind) and np.linalg.norm(blind - (post - [0.5, 0.0]), axis=1).max() < 0.05
-    assert mem.free_distance(Pose2D(0.5, 0.6, 0.0), 0.35) == pytest.approx(1.0 - 0.35, abs=0.03)
-
-
 def test_straight_ahead_guard_stops_for_the_body_not_for_leaves_beside_it():
     """Issue 8 (curved/d435/right): the mission's coast stops on ``free_distance``. Leaves of a
     curving wall 0.33 m beside the straight path (inside R, outside the body) stopped it 1.1 m

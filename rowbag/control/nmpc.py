@@ -23,9 +23,10 @@ import numpy as np
 from rowbag.config import NmpcConfig
 from rowbag.errors import ConfigError
 from rowbag.control import objective as obj
+from rowbag.control.obstacle_memory import ObstacleMemory, straight_free_distance
 from rowbag.control.ocp import Problem, build, rollout_cost_function, weights_of
 from rowbag.control.unicycle import NX, rk4_function, states_to_poses, to_frame_of
-from rowbag.types import ControlResult, Line, Pose2D, SolveStatus
+from rowbag.types import ControlResult, Line, ObstacleView, Pose2D, SolveStatus
 
 __all__ = ["NmpcController", "ObstacleMemory", "plan_class", "safe_command", "weights_of", "reach_radius"]
 
@@ -167,17 +168,6 @@ def detour_controls(cfg: NmpcConfig, lanes: obj.Lanes, points: np.ndarray, side:
     return out
 
 
-def straight_free_distance(points: np.ndarray, radius: float) -> float:
-    """How far the rover can drive straight ahead (+x) before one of ``points`` (rover frame,
-    (M, 2)) comes within ``radius`` of base_link (inf: none on the way; 0: one already is)."""
-    if len(points) and (np.hypot(points[:, 0], points[:, 1]) < radius).any():
-        return 0.0
-    ahead = points[(points[:, 0] > 0) & (np.abs(points[:, 1]) < radius)]
-    if len(ahead) == 0:
-        return math.inf
-    return max(float(np.min(ahead[:, 0] - np.sqrt(radius**2 - ahead[:, 1] ** 2))), 0.0)
-
-
 def stop_controls(cfg: NmpcConfig, points: np.ndarray) -> np.ndarray:
     """Controls ``(2, N)`` of a guess that drives straight ahead at v_max and stops
     ``detour_margin`` before the first of ``points`` (rover frame) would come within R (at once
@@ -190,74 +180,6 @@ def stop_controls(cfg: NmpcConfig, points: np.ndarray) -> np.ndarray:
     travelled = np.minimum(np.arange(1, cfg.horizon + 1) * cfg.v_max * cfg.dt, max(free, 0.0))
     out[0] = np.diff(travelled, prepend=0.0) / cfg.dt
     return out
-
-
-def _rover_to_odom(pose: Pose2D) -> tuple[np.ndarray, np.ndarray]:
-    """(rotation (2, 2), origin (2,)) of the rover frame at ``pose`` in the odometry frame:
-    odom = rover @ rotation.T + origin, rover = (odom - origin) @ rotation."""
-    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-    return np.array([[c, -s], [s, c]]), np.array([pose.x, pose.y])
-
-
-class ObstacleMemory:
-    """Obstacle points kept in the odometry frame across frames (NmpcConfig.obstacle_memory_cell).
-
-    ``update(points (M, 2) rover frame, pose) -> (K, 2)`` rover frame: this frame's points plus
-    the remembered ones that were seen in at least ``min_views`` frames, one per grid cell (this
-    frame's first), dropping those behind the rover (x < -``behind``) or farther than ``reach``.
-    A point counts as seen again when a later frame has a point within ``confirm`` metres of it
-    (one grid step of slack for sensor noise and odometry between frames). Static world assumed:
-    a confirmed point that moved away stays until passed or out of reach (a clean stop in front
-    of it, never a collision); a point seen in fewer frames (a blade of grass that passed the
-    solidity test once, a noise blob) is used only in the frame that sees it."""
-
-    def __init__(self, cell: float, reach: float, behind: float, min_views: int = 1):
-        self.cell, self.reach, self.behind, self.min_views = cell, reach, behind, max(int(min_views), 1)
-        self.confirm = 2.0 * cell
-        self._world = np.zeros((0, 2))
-        self._views = np.zeros(0, np.int64)
-
-    def clear(self) -> None:
-        self._world = np.zeros((0, 2))
-        self._views = np.zeros(0, np.int64)
-
-    def _seen_again(self, current: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(views of this frame's points, views of the remembered ones) after this frame: a
-        current point inherits 1 + the views of the nearest remembered point within ``confirm``;
-        a remembered point with a current point within ``confirm`` gains one view."""
-        cur = np.ones(len(current), np.int64)
-        old = self._views.copy()
-        if len(current) and len(self._world):
-            d = np.linalg.norm(current[:, None, :] - self._world[None, :, :], axis=2)  # (M, K)
-            near = d <= self.confirm
-            nearest = np.argmin(d, axis=1)
-            hit = near[np.arange(len(current)), nearest]
-            cur[hit] += old[nearest[hit]]
-            old += near.any(axis=0)
-        cap = self.min_views  # counts above it carry no information
-        return np.minimum(cur, cap), np.minimum(old, cap)
-
-    def update(self, points: np.ndarray, pose: Pose2D) -> np.ndarray:
-        rot, origin = _rover_to_odom(pose)
-        current = np.asarray(points, float).reshape(-1, 2) @ rot.T + origin
-        cur_views, old_views = self._seen_again(current)
-        world = np.vstack([current, self._world])
-        views = np.concatenate([cur_views, old_views])
-        local = (world - origin) @ rot
-        keep = (local[:, 0] >= -self.behind) & (np.hypot(local[:, 0], local[:, 1]) <= self.reach)
-        is_current = np.arange(len(world)) < len(current)
-        world, local, views, is_current = world[keep], local[keep], views[keep], is_current[keep]
-        _, first = np.unique(np.floor(world / self.cell).astype(np.int64), axis=0, return_index=True)
-        first = np.sort(first)  # this frame's points first, then memory in insertion order
-        self._world, self._views = world[first], views[first]
-        used = is_current[first] | (views[first] >= self.min_views)
-        return local[first][used]
-
-    def free_distance(self, pose: Pose2D, radius: float) -> float:
-        """How far the rover at ``pose`` can drive straight ahead before a remembered point comes
-        within ``radius`` of base_link (inf: none; 0: one is already that close)."""
-        rot, origin = _rover_to_odom(pose)
-        return straight_free_distance(((self._world - origin) @ rot)[self._views >= self.min_views], radius)
 
 
 class NmpcController:
@@ -292,7 +214,7 @@ class NmpcController:
         self._detour_cooldown = 0  # frames to skip the "slow" multi-start trigger
         self.memory = ObstacleMemory(self.cfg.obstacle_memory_cell,
                                      max(reach_radius(self.cfg), self.cfg.obstacle_memory_range), self.cfg.obstacle_radius,
-                                     self.cfg.obstacle_memory_min_views)
+                                     self.cfg.obstacle_memory_min_views, self.cfg.obstacle_memory_forget_after)
 
     # ------------------------------------------------------------------ public
     def reset(self, keep_obstacles: bool = False) -> None:
@@ -323,7 +245,7 @@ class NmpcController:
                 self.problem(k, solver)
 
     def solve(self, lane_left: Line | None, lane_right: Line | None, obstacles=None, last_cmd=(0.0, 0.0),
-              pose: Pose2D | None = None) -> ControlResult:
+              pose: Pose2D | None = None, view: ObstacleView | None = None) -> ControlResult:
         t0 = time.perf_counter()
         obstacles = np.zeros((0, 2)) if obstacles is None else obstacles
         reason = validate_inputs(lane_left, lane_right, obstacles, last_cmd)
@@ -335,7 +257,7 @@ class NmpcController:
             pts = np.asarray(obstacles, float)
             pts = pts[:, :2] if pts.size else np.zeros((0, 2))
             if pose is not None and self.cfg.obstacle_memory_cell > 0:
-                pts = self.memory.update(pts, pose)
+                pts = self.memory.update(pts, pose, view)
             return self._solve(lane_left, lane_right, pts, (float(last_cmd[0]), float(last_cmd[1])), t0)
         except Exception as exc:  # noqa: BLE001 - contract: a solver error yields a safe command
             self._prev = None

@@ -283,8 +283,10 @@ class _Leaf(py_trees.behaviour.Behaviour):
                 mem.nmpc.reset(keep_obstacles=True)
                 mem.nmpc_stale = False
             t0 = time.perf_counter()
-            # the odometry pose lets the NMPC remember obstacle points the sensor stops seeing close in
-            result = mem.nmpc.solve(*mem.row_lanes(row), row.obstacles, mem.last_cmd, pose=self.bb.pose)
+            # the odometry pose lets the NMPC remember obstacle points the sensor stops seeing close in;
+            # the view lets it forget those whose place the sensor sees free again
+            result = mem.nmpc.solve(*mem.row_lanes(row), row.obstacles, mem.last_cmd, pose=self.bb.pose,
+                                     view=row.view)
             mem.control_ms += (time.perf_counter() - t0) * 1e3
             if result.status != SolveStatus.BAD_INPUT:
                 mem.unusable_since = None

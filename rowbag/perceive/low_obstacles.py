@@ -220,9 +220,12 @@ def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> n
     # grass: leaves at random depths within the step tolerance)
     step_abs = np.where(cont, np.abs(r - np.r_[r[:1], r[:-1]]), 0.0)
     rough = np.add.reduceat(step_abs, starts) / np.maximum(n_bins - 1, 1)
+    # jumps: links that step more than sensor noise does on a face (grass: blade to blade)
+    jump_tol = cfg.obstacle_face_jump + 0.5 * cfg.obstacle_face_step_per_m2 * r * r
+    jumps = np.add.reduceat((step_abs > jump_tol).astype(np.float64), starts) / np.maximum(n_bins - 1, 1)
     high = np.maximum.reduceat(top[e, a], starts)
     wide = ((width * step * r_mean >= cfg.obstacle_min_face_width) & (high >= cfg.obstacle_min_body_height)
-            & (n_bins >= cfg.obstacle_face_min_bins)
+            & (n_bins >= cfg.obstacle_face_min_bins) & (jumps <= cfg.obstacle_face_max_jumps)
             & (rough <= cfg.obstacle_face_roughness + cfg.obstacle_face_roughness_per_m * r_mean
                + 0.5 * cfg.obstacle_face_step_per_m2 * r_mean * r_mean))
     out = np.zeros((ne, na), bool)
@@ -230,19 +233,26 @@ def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> n
     return out
 
 
-def low_obstacles(band: np.ndarray, sensor_xyz: np.ndarray, cfg: RowsConfig,
-                  lane: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
-    """(M, 2) float32 rover-frame (x, y) of the band points on solid low bodies; ``lane``: a mask
-    of the (K, 2) points worth testing (those inside the lane), to save time."""
+def heights(band: np.ndarray, cfg: RowsConfig) -> np.ndarray | None:
+    """(K,) float32 height of each band point above the local ground (None: no ground)."""
     if band.shape[0] == 0:
-        return np.zeros((0, 2), np.float32)
+        return None
     # the ground from at most ~8000 points (a cell's lowest of fewer samples is still the ground)
     sample = band[:: max(1, band.shape[0] // 8000)]
     ground = local_ground(sample, cfg, max(cfg.min_x, 0.0), -cfg.obstacle_low_lateral, cfg.obstacle_low_reach,
                           cfg.obstacle_low_lateral)
     if ground is None:
+        return None
+    return band[:, 2] - ground.at(band)
+
+
+def low_obstacles(band: np.ndarray, h: np.ndarray | None, sensor_xyz: np.ndarray, cfg: RowsConfig,
+                  lane: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """(M, 2) float32 rover-frame (x, y) of the band points on solid low bodies (``h``: their
+    ``heights``); ``lane``: a mask of the (K, 2) points worth testing (those inside the lane), to
+    save time."""
+    if band.shape[0] == 0 or h is None:
         return np.zeros((0, 2), np.float32)
-    h = band[:, 2] - ground.at(band)
     cand = np.flatnonzero(h >= cfg.obstacle_ground_clearance)
     if lane is not None and cand.size:
         cand = cand[lane(band[cand, :2])]

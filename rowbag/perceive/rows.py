@@ -22,7 +22,7 @@ from rowbag.errors import ConfigError, InputError
 from rowbag.perceive import borders, grid, lines, low_obstacles, obstacles, reduce, vegetation
 from rowbag.perceive.depth import depth_to_points
 from rowbag.perceive.tracking import LEFT, RIGHT, Motion, RowTrack, TrackNoise, through_footprint
-from rowbag.types import CameraIntrinsics, DepthImage, Line, RowDebug, RowResult, RowStatus
+from rowbag.types import CameraIntrinsics, DepthImage, Line, ObstacleView, RowDebug, RowResult, RowStatus
 
 _OUTLIER_METHODS = ("lattice", "open3d")
 _LANES = ("middle", "right", "left")
@@ -232,10 +232,13 @@ class RowDetector:
             points = o_xy[solid]
             if reduced.low_band is not None and reduced.low_band.shape[0]:
                 left, right = o_left, o_right
+                h = low_obstacles.heights(reduced.low_band, cfg)
                 low = low_obstacles.low_obstacles(
-                    reduced.low_band, t[:3, 3], cfg,
+                    reduced.low_band, h, t[:3, 3], cfg,
                     lambda p: obstacles.inside_lane_mask(p, left, right, cfg.obstacle_margin))
                 points = np.concatenate([points, low]) if low.shape[0] else points
+                if h is not None:
+                    result.view = self._view(reduced.low_band, h, o_left, o_right)
             # ahead of the rover only (it does not reverse in a row), and not its own body
             points = points[(points[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(points)]
             result.obstacles = obstacles.lane_obstacles(points, o_left, o_right, cfg.obstacle_margin, cfg.max_obstacles)
@@ -282,6 +285,35 @@ class RowDetector:
             return left, right
         extra = {k: max(cfg.obstacle_border_sigmas * s - cfg.obstacle_margin, 0.0) for k, s in track.edge_sigma.items()}
         return lines.shifted(left, -extra.get(LEFT, 0.0)), lines.shifted(right, extra.get(RIGHT, 0.0))
+
+    def _view(self, band: np.ndarray, h: np.ndarray, left: Line, right: Line) -> ObstacleView:
+        """Where the low-obstacle test looked this frame, on ``obstacle_view_cell`` cells of the
+        band box inside the obstacle lines, ahead of ``obstacle_min_x``, outside the footprint:
+        ``seen``, a band point there (ground or body); ``free``, the ground seen there (below
+        ``obstacle_free_max_z``) and nothing above ``obstacle_ground_clearance`` (``h``: heights
+        above the local ground)."""
+        cfg = self.cfg
+        cell = cfg.obstacle_view_cell
+        x0, y0 = max(cfg.min_x, 0.0), -cfg.obstacle_low_lateral
+        nx = int(math.ceil((cfg.obstacle_low_reach - x0) / cell))
+        ny = int(math.ceil(2 * cfg.obstacle_low_lateral / cell))
+        xy = band[:, :2]
+        keep = (xy[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(xy)
+        keep[keep] = obstacles.inside_lane_mask(xy[keep], left, right, cfg.obstacle_margin)
+        # ground: near the local ground and near the rover's own ground plane (a body's top, when
+        # no ground around it is in view, is the local ground estimate there)
+        xy, above = xy[keep], h[keep] >= cfg.obstacle_ground_clearance
+        low = band[keep, 2] <= cfg.obstacle_free_max_z
+        flat = (np.clip(((xy[:, 0] - x0) / cell).astype(np.int64), 0, nx - 1) * ny
+                + np.clip(((xy[:, 1] - y0) / cell).astype(np.int64), 0, ny - 1))
+        seen = np.zeros(nx * ny, bool)
+        seen[flat] = True
+        standing = np.zeros(nx * ny, bool)
+        standing[flat[above]] = True
+        ground = np.zeros(nx * ny, bool)
+        ground[flat[~above & low]] = True
+        free = ground if cfg.obstacle_free_with_standing else ground & ~standing
+        return ObstacleView(x0, y0, cell, seen.reshape(nx, ny), free.reshape(nx, ny))
 
     def _in_footprint(self, xy: np.ndarray) -> np.ndarray:
         """Voxels inside the rover's footprint: the rover's own body (a mast LIDAR sees it)."""
