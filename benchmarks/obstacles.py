@@ -14,6 +14,10 @@ every frame with the default configuration. Per case:
   nearer than ~2.2 m: its lowest beam is at -15 deg).
 - ``false_rate``: frames with an obstacle point on the rover's path (the lane's middle 1 m, up to
   4 m ahead) that is not on the body.
+- ``false_rate_memory``, ``recall_memory_within_4m``: the same for what the NMPC is handed: the
+  frames' points and views fed through the obstacle memory (``rowbag.control.obstacle_memory``,
+  default ``nmpc`` keys) with the true poses; recall over every frame within 4 m (the memory
+  keeps a body the sensor no longer sees close in).
 - ``low_ms``: median wall time of the low-band step per frame (``low_band`` + the share of
   ``obstacles``), and ``detect_ms`` of the whole detector.
 
@@ -31,6 +35,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -41,7 +46,10 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rowbag.config import Config, RowsConfig  # noqa: E402
+from rowbag.config import Config, NmpcConfig, RowsConfig  # noqa: E402
+from rowbag.control.nmpc import reach_radius  # noqa: E402
+from rowbag.control.obstacle_memory import ObstacleMemory  # noqa: E402
+from rowbag.types import Pose2D  # noqa: E402
 from rowbag.perceive import RowDetector  # noqa: E402
 from rowbag.sim.obstacle_scenes import BODIES, SENSORS, approach_frames, build_scene, score  # noqa: E402
 
@@ -51,34 +59,46 @@ MIXED = (("box_0.20", "tall_grass"), ("box_0.15", "grass_patches"))
 
 def run_case(sensor: str, body: str | None, vegetation: str, seeds: int, step: float, cfg: RowsConfig) -> dict:
     visible = hits = within = hits_within = false = frames = 0
+    m_hits = m_within = m_false = 0
     detect_ms, low_ms = [], []
+    ncfg = NmpcConfig()
     for seed in range(seeds):
         scene = build_scene(body, vegetation, seed)
         det = RowDetector(cfg)
+        memory = ObstacleMemory(ncfg.obstacle_memory_cell, max(reach_radius(ncfg), ncfg.obstacle_memory_range),
+                                ncfg.obstacle_radius, ncfg.obstacle_memory_min_views, ncfg.obstacle_memory_forget_after)
         for f in approach_frames(scene, sensor, step=step, seed=seed):
             t0 = time.perf_counter()
             res = det.detect(f.xyz, f.sensor_to_base, f.stamp)
             detect_ms.append((time.perf_counter() - t0) * 1e3)
             low_ms.append(det.last_step_ms.get("low_band", 0.0) + det.last_step_ms.get("obstacles", 0.0))
             s = score(scene, f, res.obstacles)
+            b2w = f.base_to_world
+            pose = Pose2D(float(b2w[0, 3]), float(b2w[1, 3]), float(np.arctan2(b2w[1, 0], b2w[0, 0])))
+            sm = score(scene, f, memory.update(res.obstacles, pose, res.view).astype(np.float32))
             frames += 1
             false += s.false_on_path
+            m_false += sm.false_on_path
             if s.body_distance <= 4.0:
                 within += 1
                 hits_within += s.hit
+                m_within += 1
+                m_hits += sm.hit
                 if s.body_points >= 3:
                     visible += 1
                     hits += s.hit
     out = {"frames": frames, "false_rate": round(false / max(frames, 1), 4),
+           "false_rate_memory": round(m_false / max(frames, 1), 4),
            "detect_ms": round(float(np.median(detect_ms)), 3), "obstacles_ms": round(float(np.median(low_ms)), 3)}
     if body is not None:
         out.update(visible_frames=visible, recall=round(hits / max(visible, 1), 4),
-                   recall_within_4m=round(hits_within / max(within, 1), 4))
+                   recall_within_4m=round(hits_within / max(within, 1), 4),
+                   recall_memory_within_4m=round(m_hits / max(m_within, 1), 4))
     return out
 
 
-def open_loop(sensors: list[str], seeds: int, step: float) -> dict:
-    cfg = RowsConfig()
+def open_loop(sensors: list[str], seeds: int, step: float, rows: dict | None = None) -> dict:
+    cfg = dataclasses.replace(RowsConfig(), **(rows or {}))
     result: dict = {}
     for sensor in sensors:
         cases: dict = {}
@@ -92,6 +112,8 @@ def open_loop(sensors: list[str], seeds: int, step: float) -> dict:
         cases["summary"] = {
             "min_recall": min(c["recall"] for c in bodies),
             "max_false_rate_vegetation": max(cases[v]["false_rate"] for v in VEG_ONLY),
+            "min_recall_memory_within_4m": min(c["recall_memory_within_4m"] for c in bodies),
+            "max_false_rate_memory_vegetation": max(cases[v]["false_rate_memory"] for v in VEG_ONLY),
             "targets": {"recall": 0.95, "false_rate": 0.02},
         }
         result[sensor] = cases
@@ -149,13 +171,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--step", type=float, default=0.1, help="m between frames")
     ap.add_argument("--closed-loop", action="store_true")
+    ap.add_argument("--rows", default="{}", help='open loop: rows keys over the defaults, JSON ({"obstacle_face_max_jumps": 0.3})')
     args = ap.parse_args()
     import cv2
 
     cv2.setNumThreads(1)
     sensors = [s for s in args.sensors.split(",") if s]
     load = os.getloadavg()
-    body = closed_loop(sensors) if args.closed_loop else open_loop(sensors, args.seeds, args.step)
+    body = closed_loop(sensors) if args.closed_loop else open_loop(sensors, args.seeds, args.step, json.loads(args.rows))
     print(json.dumps({"mode": "closed_loop" if args.closed_loop else "open_loop", "seeds": args.seeds, **body,
                       "load_average": {"before": [round(x, 2) for x in load],
                                        "after": [round(x, 2) for x in os.getloadavg()]}}, indent=2))

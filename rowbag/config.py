@@ -175,7 +175,7 @@ class NmpcConfig:
     obstacle_memory_cell: float = 0.05  # m; cell size of the obstacle memory in the odometry frame (docs/defaults.md)
     # frames; an obstacle point is used once seen in this many consecutive frames in view (docs/defaults.md)
     obstacle_memory_min_views: int = 2
-    # frames; a remembered point is forgotten after its place is seen free this many frames running (0: never)
+    # frames; a remembered point is forgotten after its place is seen free this many times (0: never) (docs/defaults.md)
     obstacle_memory_forget_after: int = 3
     # m; obstacle points are remembered up to this range (NMPC reach ~2.1 m; a VLP-16 sees a 0.20 m
     # box only from ~2.1 m on; 4.5 remembered grass faces far ahead) (docs/defaults.md)

@@ -74,7 +74,12 @@ def test_score_targets_counts_approached_missed_double_spurious() -> None:
 
 def test_matrix_shape() -> None:
     full = bench.build_matrix(seeds=5)
-    nav = [c for c in full if not c.n_boxes]
+    nav = [c for c in full if not c.n_boxes and not c.variant]
+    variants = [c for c in full if c.variant]
+    assert {(c.variant, c.world) for c in variants if c.variant == "input_seg"} == {("input_seg", "straight"), ("input_seg", "curved")}
+    assert all(c.sensor in bench.CAMERAS for c in variants if c.variant == "input_seg")
+    assert {c.sensor for c in variants if c.variant == "low_box"} == set(bench.SENSORS)
+    assert all(c.controller == "nmpc" and c.lane == "center" for c in variants)
     assert len({c.group for c in nav}) == 6 * (3 * 2 + 2)  # nmpc everywhere, segmin camera+centre
     assert {c.world for c in nav} == set(bench.WORLDS) | {"orchard", "real_like"}
     starts = {c.seed: c.start for c in nav}  # seeds 3 and 4 start off the lane centre, turned
@@ -88,6 +93,32 @@ def test_matrix_shape() -> None:
     assert len({c.name for c in full}) == len(full)
     right = bench.build_matrix(seeds=5, lanes=["right"], controllers=["nmpc"], target_runs=False)
     assert right == [c for c in full if c.lane == "right" and c.controller == "nmpc" and not c.n_boxes]
+    assert not bench.build_matrix(reduced=True, variant_runs=False, worlds=["straight"], target_runs=False)[-1].variant
+
+
+def test_variant_rows_checks_and_input_seg_thesis_column() -> None:
+    seg = bench.Case("nmpc", "straight", "d435", "center", 0, 6.0, variant="input_seg")
+    plain = bench.Case("nmpc", "straight", "vlp16", "center", 0, 6.0)
+    grass = bench.Case("nmpc", "straight", "vlp16", "center", 0, 12.0, variant="tall_grass")
+    box = bench.Case("nmpc", "straight", "vlp16", "center", 0, 12.0, variant="low_box")
+    recs = [_fake_record(c, 0.03, 0.02) for c in (seg, plain, grass, box)]
+    recs[3]["metrics"]["completed"] = False  # it stops in front of the box
+    recs[3]["lane_obstacle"] = {"min_body_clearance": 0.09, "min_base_clearance": 0.4, "passed": False}
+    rows = bench.aggregate(recs)
+    assert [r["variant"] for r in rows] == ["", "input_seg", "low_box", "tall_grass"]
+    by = {(r["sensor"], r["variant"]): r for r in rows}
+    assert by[("d435", "input_seg")]["thesis"]["label"] == "PCD cam, input seg"
+    assert by[("vlp16", "low_box")]["thesis"] is None
+    checks = bench.checks(rows, bench.aggregate_targets(recs))
+    assert all(c["pass"] for c in checks), [c for c in checks if not c["pass"]]
+    names = [c["check"] for c in checks]
+    assert any("low_box 0 collisions" in n for n in names) and any("tall_grass w_std" in n for n in names)
+    assert "T6.5 PCD cam, input seg" in bench.markdown(rows, bench.aggregate_targets(recs), checks)
+    recs[3]["lane_obstacle"]["min_body_clearance"] = 0.0  # touched it
+    recs[2]["w_std"] = None
+    recs[2]["metrics"]["w_std"] = 0.05  # tall grass made it weave
+    failed = [c["check"] for c in bench.checks(bench.aggregate(recs), bench.aggregate_targets(recs)) if not c["pass"]]
+    assert any("low_box" in n for n in failed) and any("tall_grass w_std" in n for n in failed)
 
 
 def _fake_record(case: bench.Case, mae: float, w_std: float, collisions: int = 0) -> dict:
@@ -230,14 +261,15 @@ def test_reduced_matrix_nmpc_completes_without_collision(reduced: dict) -> None:
     hits = [f"{r['world']}/{r['sensor']}/{r['lane']}: {r['collisions']} collisions" for r in rows if r["collisions"]]
     assert not hits, hits
     bad = [f"{r['world']}/{r['sensor']}/{r['lane']}: {r['completed']}/{r['runs']} done" for r in rows
-           if r["completed"] != r["runs"] and (r["world"], r["sensor"], r["lane"]) not in KNOWN_INCOMPLETE]
+           if r["completed"] != r["runs"] and (r["world"], r["sensor"], r["lane"]) not in KNOWN_INCOMPLETE
+           and r["variant"] != "low_box"]  # it stops in front of the box (its own check)
     assert not bad, bad
 
 
 @pytest.mark.slow
 def test_reduced_matrix_nmpc_straight_rows_loose_bounds(reduced: dict) -> None:
     for row in _rows(reduced, "nmpc"):
-        if row["world"] == "straight" and row["lane"] == "center":
+        if row["world"] == "straight" and row["lane"] == "center" and row["variant"] in ("", "tall_grass"):
             assert row["mae"]["mean"] < 0.10 and row["v_avg"]["mean"] > 0.35, row["sensor"]
 
 

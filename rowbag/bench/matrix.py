@@ -18,6 +18,12 @@ SENSORS = ("vlp16", "d435", "d455")
 CAMERAS = ("d435", "d455")
 LANES = ("center", "right")
 CONTROLLERS = ("nmpc", "segmin")
+# NMPC variants of a cell: the thesis' "Input Seg" (rows.input_seg exg, cameras; tables 6.5/6.6
+# "Yes" rows), and lanes of rowbag.sim.obstacle_scenes: a low box among grass patches, tall grass alone
+INPUT_SEG = "input_seg"
+SCENE_VARIANTS = {"low_box": ("box_0.20", "grass_patches"), "tall_grass": (None, "tall_grass")}
+VARIANTS = (INPUT_SEG, *SCENE_VARIANTS)
+SCENE_ROW_LENGTH = 12.0  # m; the obstacle scenes' rows (the body stands 7 m along the lane)
 
 
 @dataclass(frozen=True)
@@ -33,6 +39,7 @@ class Case:
     n_boxes: int = 0  # fruit boxes in the row (target-approach runs)
     odom_drift: bool = False
     start: str = "centred"  # "off_centre": OFF_CENTRE from the lane centre and turned
+    variant: str = ""  # "" or one of VARIANTS
 
     @property
     def sim_world(self) -> str:
@@ -43,11 +50,12 @@ class Case:
     def name(self) -> str:
         kind = f"-boxes{self.n_boxes}" if self.n_boxes else ""
         start = "-off" if self.start == "off_centre" else ""
-        return f"{self.controller}-{self.world}-{self.sensor}-{self.lane}{kind}{start}-s{self.seed}"
+        variant = f"-{self.variant}" if self.variant else ""
+        return f"{self.controller}-{self.world}-{self.sensor}-{self.lane}{variant}{kind}{start}-s{self.seed}"
 
     @property
-    def group(self) -> tuple[str, str, str, str]:
-        return (self.controller, self.world, self.sensor, self.lane)
+    def group(self) -> tuple[str, ...]:
+        return (self.controller, self.world, self.sensor, self.lane) + ((self.variant,) if self.variant else ())
 
 
 FULL_ROW_LENGTH = 20.0  # m; the simulator's default row (thesis' Gazebo rows: ≈ 20 m at 0.4 m/s)
@@ -58,7 +66,7 @@ REDUCED_TARGET_ROW_LENGTH = 12.0  # m; 3 boxes 2.5 m apart
 
 def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool = False,
                  worlds: Iterable[str] = ALL_WORLDS, controllers: Iterable[str] = CONTROLLERS,
-                 target_runs: bool = True, lanes: Iterable[str] = LANES) -> list[Case]:
+                 target_runs: bool = True, lanes: Iterable[str] = LANES, variant_runs: bool = True) -> list[Case]:
     """The navigation matrix plus the target-approach runs, in a fixed order.
 
     SegMin runs only with camera sensors (it needs a depth image) and in the centre lane (it has
@@ -66,6 +74,9 @@ def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool 
     D435, straight rows with 3, 4, 5, 3 boxes (15 in all) and odometry drift; one row when reduced.
     ``worlds`` / ``controllers`` / ``lanes`` select cells (matrix order is kept). Seeds from
     OFF_CENTRE_FROM_SEED on start off the lane centre and turned, as real runs start.
+    ``variant_runs`` (NMPC, centre lane): Input Seg on straight and curved rows with each camera
+    (reduced: straight only), and the scene lanes (low box, tall grass) on the straight world's
+    place with every sensor (reduced: VLP-16 and D435).
     """
     if reduced:
         seeds = 1
@@ -82,6 +93,15 @@ def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool 
                     for seed in range(seeds):
                         start = "off_centre" if seed >= OFF_CENTRE_FROM_SEED else "centred"
                         cases.append(Case(controller, world, sensor, lane, seed, row_length, start=start))
+    if variant_runs and "nmpc" in controllers and "center" in set(lanes):
+        for world in [w for w in (("straight",) if reduced else ("straight", "curved")) if w in set(worlds)]:
+            for sensor in CAMERAS:
+                cases += [Case("nmpc", world, sensor, "center", seed, row_length, variant=INPUT_SEG) for seed in range(seeds)]
+        if "straight" in set(worlds):
+            for variant in SCENE_VARIANTS:
+                for sensor in (("vlp16", "d435") if reduced else SENSORS):
+                    cases += [Case("nmpc", "straight", sensor, "center", seed, SCENE_ROW_LENGTH, variant=variant)
+                              for seed in range(seeds)]
     if target_runs and "nmpc" in controllers:
         boxes = (3,) if reduced else (3, 4, 5, 3)
         length = max(row_length, REDUCED_TARGET_ROW_LENGTH if reduced else TARGET_ROW_LENGTH)

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, Iterable
 
 from rowbag import metrics
-from rowbag.bench.matrix import ALL_WORLDS, CONTROLLERS, LANES, SENSORS
+from rowbag.bench.matrix import ALL_WORLDS, CONTROLLERS, INPUT_SEG, LANES, SENSORS, VARIANTS
 
 # ------------------------------------------------------------------------- thesis' own figures
 # Tables 6.5-6.8 of the seed, in the order (clearance time, Cum. γ_avg, v_avg, ω_std, MAE, MSE),
@@ -45,6 +45,13 @@ THESIS: dict[tuple[str, str, str], ThesisRow] = {
     ("pergola", "d435", "center"): _row("6.8", "PCD camera, centered (real)", [None, (0.122, None), (0.399, None), (0.063, None), (0.313, None), (0.129, None)], names=_REAL),
     ("pergola", "d435", "right"): _row("6.8", "PCD camera, right lane (real)", [None, (0.047, None), (0.399, None), (0.04, None), (0.092, None), (0.011, None)], names=_REAL),
 }
+# the "Input Seg: Yes" rows of tables 6.5 / 6.6 (rowbag: rows.input_seg exg)
+THESIS_INPUT_SEG: dict[tuple[str, str, str], ThesisRow] = {
+    ("straight", "d435", "center"): _row("6.5", "PCD cam, input seg", [(68.768, 8.545), (0.024, 0.009), (0.303, 0.032), (0.040, 0.002), (0.080, 0.008), (0.009, 0.002)]),
+    ("straight", "d455", "center"): _row("6.5", "RGBD cam, input seg", [(57.796, 7.277), (0.023, 0.008), (0.351, 0.033), (0.041, 0.003), (0.072, 0.014), (0.008, 0.002)]),
+    ("curved", "d435", "center"): _row("6.6", "PCD cam, input seg", [(66.705, 1.388), (-0.016, 0.012), (0.322, 0.006), (0.047, 0.003), (0.188, 0.011), (0.049, 0.005)]),
+    ("curved", "d455", "center"): _row("6.6", "RGBD cam, input seg", [(70.645, 6.252), (-0.026, 0.015), (0.313, 0.023), (0.047, 0.036), (0.213, 0.023), (0.064, 0.011)]),
+}
 THESIS_TARGETS = {"boxes": 14, "approached": 11, "double_stops": 2, "note": "thesis 6.4, real vineyard, Jackal"}
 
 
@@ -61,12 +68,12 @@ def aggregate(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for r in records:
         if r["case"]["n_boxes"] == 0:
             c = r["case"]
-            groups[(c["controller"], c["world"], c["sensor"], c["lane"])].append(r)
+            groups[(c["controller"], c["world"], c["sensor"], c["lane"], c.get("variant", ""))].append(r)
     rows = []
     for key in sorted(groups, key=_group_order):
         rs = groups[key]
         ok = [r for r in rs if r.get("error") is None]
-        row: dict[str, Any] = dict(zip(("controller", "world", "sensor", "lane"), key))
+        row: dict[str, Any] = dict(zip(("controller", "world", "sensor", "lane", "variant"), key))
         row["runs"] = len(rs)
         row["failed_runs"] = len(rs) - len(ok)
         for m in METRICS + ("gamma_std", "bias", "mae_gps", "path_obstacle_fraction", "lane_offset_rmse",
@@ -77,15 +84,21 @@ def aggregate(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
         row["collisions"] = sum(r["collisions"] for r in ok)
         clear = [r["min_clearance"] for r in ok if r.get("min_clearance") is not None]
         row["min_clearance"] = min(clear) if clear else None
-        ref = THESIS.get(key[1:]) if key[0] == "nmpc" else None
+        met = [r["lane_obstacle"] for r in ok if r.get("lane_obstacle")]
+        row["lane_obstacle"] = ({"min_body_clearance": min(m["min_body_clearance"] for m in met),
+                                 "min_base_clearance_passed": min((m["min_base_clearance"] for m in met if m["passed"]), default=None),
+                                 "passed": sum(m["passed"] for m in met), "runs": len(met)} if met else None)
+        table = THESIS_INPUT_SEG if key[4] == INPUT_SEG else THESIS if not key[4] else {}
+        ref = table.get(key[1:4]) if key[0] == "nmpc" else None
         row["thesis"] = asdict(ref) if ref else None
         rows.append(row)
     return rows
 
 
 def _group_order(key: tuple) -> tuple:
-    controller, world, sensor, lane = key
+    controller, world, sensor, lane, variant = key
     return (ALL_WORLDS.index(world) if world in ALL_WORLDS else 99, LANES.index(lane) if lane in LANES else 9,
+            (VARIANTS.index(variant) + 1) if variant in VARIANTS else 0,
             SENSORS.index(sensor) if sensor in SENSORS else 9, CONTROLLERS.index(controller))
 
 
@@ -113,10 +126,28 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
     for r in rows:
         if r["controller"] != "nmpc":
             continue
-        cell = f"{r['world']}/{r['sensor']}/{r['lane']}"
+        variant = r.get("variant", "")
+        cell = f"{r['world']}/{r['sensor']}/{r['lane']}" + (f"/{variant}" if variant else "")
         v, w, e = r["v_avg"]["mean"], r["w_std"]["mean"], r["mae"]["mean"]
         why = failure_reason(r)
-        if r["world"] == "straight" and r["lane"] == "center":
+        if variant == "low_box":
+            lo = r["lane_obstacle"] or {}
+            body, base = lo.get("min_body_clearance"), lo.get("min_base_clearance_passed")
+            stopped_clear = body is not None and body > LOW_BOX_STOP_CLEARANCE
+            passed_clear = lo.get("passed", 0) == 0 or (base is not None and base >= R_CLEARANCE)
+            add(f"{cell} 0 collisions, stops before the box or passes it with clearance R",
+                f"{r['collisions']} collisions, body {body if body is None else round(body, 3)} m from it, "
+                f"passed {lo.get('passed', 0)}/{lo.get('runs', 0)}",
+                r["collisions"] == 0 and stopped_clear and passed_clear, why)
+            continue
+        if variant == "tall_grass":
+            plain = next((p for p in rows if p["controller"] == "nmpc" and p["world"] == "straight" and p["sensor"] == r["sensor"]
+                          and p["lane"] == "center" and not p.get("variant")), None)
+            add(f"{cell} v_avg >= 0.39", v, v is not None and v >= 0.39, why)
+            if plain is not None and plain["w_std"]["mean"] is not None:
+                limit = plain["w_std"]["mean"] + GRASS_W_STD_SLACK
+                add(f"{cell} w_std <= the straight row's + {GRASS_W_STD_SLACK}", w, w is not None and w <= limit, why)
+        if r["world"] == "straight" and r["lane"] == "center" and not variant:
             add(f"{cell} v_avg >= 0.39", v, v is not None and v >= 0.39, why)
             add(f"{cell} w_std <= 0.05", w, w is not None and w <= 0.05, why)
             add(f"{cell} MAE <= 0.05", e, e is not None and e <= 0.05, why)
@@ -124,7 +155,7 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
             add(f"{cell} MAE <= 0.10", e, e is not None and e <= 0.10, why)
         add(f"{cell} completed without collision", f"{r['completed']}/{r['runs']} done, {r['collisions']} collisions",
             r["completed"] == r["runs"] and r["collisions"] == 0, why)
-    by_cell = {(r["world"], r["sensor"], r["lane"], r["controller"]): r for r in rows}
+    by_cell = {(r["world"], r["sensor"], r["lane"], r["controller"]): r for r in rows if not r.get("variant")}
     for (world, sensor, lane, ctrl), r in sorted(by_cell.items()):
         if ctrl != "segmin" or (world, sensor, lane, "nmpc") not in by_cell:
             continue
@@ -140,6 +171,9 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
     return out
 
 
+LOW_BOX_STOP_CLEARANCE = 0.05  # m between the rover's body and the low box when it stops in front
+R_CLEARANCE = 0.35  # m; base_link to the box when it passes (nmpc.obstacle_radius)
+GRASS_W_STD_SLACK = 0.01  # rad/s; tall grass may cost this much ω_std over the plain straight row
 PATH_OBSTACLE_NOTE = 0.05  # fraction of NMPC frames with obstacle points on the lane path worth citing
 
 
@@ -191,19 +225,22 @@ def baseline_reason(nmpc_row: dict[str, Any], metric: str) -> str | None:
 
 def markdown(rows: list[dict[str, Any]], targets: dict[str, Any], check_list: list[dict[str, Any]]) -> str:
     """The summary in the thesis' table format, the thesis' figures in the last column."""
-    head = ["Controller", "World", "Sensor", "Lane", "Runs", "Clearance time [s]", "Cum. γ_avg [rad]",
+    head = ["Controller", "World", "Sensor", "Lane", "Variant", "Runs", "Clearance time [s]", "Cum. γ_avg [rad]",
             "v_avg [m/s]", "ω_std [rad/s]", "MAE [m]", "MSE [m²]", "Bias [m]", "MAE GPS [m]", "Done", "Collisions",
             "Min clearance [m]", "Thesis (same columns)"]
     lines = [
         "Closed-loop runs, mean ± std over seeds. Metrics from the simulator's true poses, v and ω against "
         "the driven lane's centre line (right lane: a quarter of the row width right of it, as `rowbag "
         "evaluate`); Bias: mean signed lateral error (+ left); MAE GPS: `rowbag evaluate` on the log's GPS (straight lanes only). Thesis: tables "
-        "6.5/6.6 (Gazebo), 6.7/6.8 (real vineyards: γ_std instead of Cum. γ_avg, no clearance time).",
+        "6.5/6.6 (Gazebo), 6.7/6.8 (real vineyards: γ_std instead of Cum. γ_avg, no clearance time). "
+        "Variants: input_seg = the thesis' Input Seg (`rows.input_seg: exg`, beside its \"Yes\" rows); "
+        "low_box = a 0.20 m box on the lane among grass patches, tall_grass = tall grass (to 0.7 m) over the lane "
+        "(rowbag.sim.obstacle_scenes, 12 m rows).",
         "",
         "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
     ]
     for r in rows:
-        cells = [r["controller"], r["world"], r["sensor"], r["lane"], str(r["runs"])]
+        cells = [r["controller"], r["world"], r["sensor"], r["lane"], r.get("variant") or "-", str(r["runs"])]
         cells += [_fmt(r[m]["mean"], r[m]["std"], 2 if m == "clearance_time" else 3) for m in METRICS + ("bias", "mae_gps")]
         cells += [f"{r['completed']}/{r['runs']}", str(r["collisions"]),
                   "-" if r["min_clearance"] is None else f"{r['min_clearance']:.3f}", _thesis_cell(r["thesis"])]

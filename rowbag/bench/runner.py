@@ -12,14 +12,16 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from rowbag import __version__
-from rowbag.bench.matrix import Case, case_dict
+from rowbag.bench.matrix import INPUT_SEG, SCENE_VARIANTS, Case, case_dict
 from rowbag.bench.report import aggregate, aggregate_targets, checks, markdown
 from rowbag.bench.scoring import (
     NmpcFrameProbe,
     drive_lane,
     gps_evaluate,
+    lane_obstacle_clearance,
     lane_perception_error,
     min_clearance,
+    scene_of,
     score_run,
 )
 from rowbag.config import Config
@@ -120,8 +122,10 @@ def scenario_config(case: Case, cfg: Config) -> Config:
         sim.update(start_lateral=sign * OFF_CENTRE[0], start_yaw_deg=-sign * OFF_CENTRE[1])
     if case.odom_drift:
         sim.update(odom_gyro_bias=2.5 * cfg.sim.odom_gyro_bias, odom_scale_error=2.5 * cfg.sim.odom_scale_error)
-    return cfg.replace(rows={"lane": "middle" if case.lane == "center" else case.lane},
-                       evaluate={"lane": case.lane}, sim=sim)
+    rows: dict[str, Any] = {"lane": "middle" if case.lane == "center" else case.lane}
+    if case.variant == INPUT_SEG:
+        rows["input_seg"] = "exg"
+    return cfg.replace(rows=rows, evaluate={"lane": case.lane}, sim=sim)
 
 
 def lane_length(case: Case, cfg: Config, vines_csv: Path | None) -> float:
@@ -164,9 +168,13 @@ def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, ke
     out = runs_dir / f"{case.name}.mcap"
     probe = NmpcFrameProbe(cfg)
     factory = _segmin_factory(cfg) if case.controller == "segmin" else _nmpc_factory(cfg, probe)
-    result = sim_mod.simulate(opts, cfg, out, driver_factory=factory)
+    scene = scene_of(case) if case.variant in SCENE_VARIANTS else None
+    result = sim_mod.simulate(opts, cfg, out, driver_factory=factory, world=None if scene is None else scene.world)
     truth = json.loads(result.truth.read_text())
     record = score_run(case, truth, cfg)
+    if scene is not None and scene.body is not None:
+        b = scene.body
+        record["lane_obstacle"] = lane_obstacle_clearance(truth, {"centre": b.centre, "size": b.size, "yaw": b.yaw})
     if case.controller == "nmpc":
         record["metrics"]["path_obstacle_fraction"] = probe.fraction
         e, g = lane_perception_error(probe.lanes, truth, np.asarray(drive_lane(truth)["world"], float),

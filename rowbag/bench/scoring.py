@@ -4,6 +4,7 @@ error of the NMPC frames, minimum clearance to the solid world."""
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -12,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from rowbag import metrics
-from rowbag.bench.matrix import Case, case_dict
+from rowbag.bench.matrix import SCENE_VARIANTS, Case, case_dict
 from rowbag.config import Config
 from rowbag.geo import project_onto_polyline
 from rowbag.geometry import pose_matrix, wrap_angle
@@ -251,8 +252,11 @@ def min_clearance(case: Case, truth: dict[str, Any], cfg: Config, vines_csv: Pat
     from rowbag.sim.rover import ROVERS, footprint_points
     from rowbag.sim.world import build_world
 
-    world = build_world(case.sim_world, cfg.sim, case.seed, vines_csv=vines_csv if case.world == "riseholme" else None,
-                        targets=case.n_boxes)
+    if case.variant in SCENE_VARIANTS:
+        world = scene_of(case).world
+    else:
+        world = build_world(case.sim_world, cfg.sim, case.seed, vines_csv=vines_csv if case.world == "riseholme" else None,
+                            targets=case.n_boxes)
     scene = world.solid_scene
     if scene is None:
         return None
@@ -262,3 +266,37 @@ def min_clearance(case: Case, truth: dict[str, Any], cfg: Config, vines_csv: Pat
     pts = np.concatenate([body @ m[:3, :3].T + m[:3, 3] for m in mats]).astype(np.float32)
     d = scene.compute_distance(o3d.core.Tensor(pts)).numpy()
     return float(d.min()) if d.size else None
+
+
+def scene_of(case: Case) -> Any:
+    """The obstacle scene (rowbag.sim.obstacle_scenes.Scene) of a scene-variant case."""
+    from rowbag.sim.obstacle_scenes import build_scene
+
+    body, vegetation = SCENE_VARIANTS[case.variant]
+    return build_scene(body, vegetation, case.seed)
+
+
+def lane_obstacle_clearance(truth: dict[str, Any], obstacle: dict[str, Any]) -> dict[str, Any]:
+    """How the rover met a body on its lane (``truth`` poses; ``obstacle``: centre, size, yaw):
+    the smallest distance of its body box and of base_link to the body's footprint, and whether
+    it passed it (ended beyond its far side along x)."""
+    from rowbag.sim.rover import ROVERS, footprint_points
+
+    body = footprint_points(ROVERS[truth["rover"]["name"]])[:, :2]
+    p = truth["poses"]
+    centre, half = np.asarray(obstacle["centre"][:2], float), np.asarray(obstacle["size"][:2], float) / 2
+    cb, sb = math.cos(obstacle["yaw"]), math.sin(obstacle["yaw"])
+
+    def gap(pts: np.ndarray) -> np.ndarray:
+        d = pts - centre
+        local = np.column_stack([d[..., 0] * cb + d[..., 1] * sb, -d[..., 0] * sb + d[..., 1] * cb])
+        return np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=-1)
+
+    x, y, yaw = (np.asarray(p[k], float) for k in ("x", "y", "yaw"))
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    world_body = np.stack([x[:, None] + c * body[None, :, 0] - s * body[None, :, 1],
+                           y[:, None] + s * body[None, :, 0] + c * body[None, :, 1]], axis=-1)
+    body_gap = gap(world_body.reshape(-1, 2)).reshape(len(x), -1).min(axis=1)
+    base_gap = gap(np.column_stack([x, y]))
+    return {"min_body_clearance": float(body_gap.min()), "min_base_clearance": float(base_gap.min()),
+            "passed": bool(x[-1] > centre[0] + half[0])}
