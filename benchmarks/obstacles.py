@@ -14,10 +14,11 @@ every frame with the default configuration. Per case:
   nearer than ~2.2 m: its lowest beam is at -15 deg).
 - ``false_rate``: frames with an obstacle point on the rover's path (the lane's middle 1 m, up to
   4 m ahead) that is not on the body.
-- ``false_rate_memory``, ``recall_memory_within_4m``: the same for what the NMPC is handed: the
-  frames' points and views fed through the obstacle memory (``rowbag.control.obstacle_memory``,
-  default ``nmpc`` keys) with the true poses; recall over every frame within 4 m (the memory
-  keeps a body the sensor no longer sees close in).
+- ``false_rate_memory``, ``recall_memory``: the same for what the NMPC is handed: the frames'
+  points and views fed through the obstacle memory (``rowbag.control.obstacle_memory``, default
+  ``nmpc`` keys) with the true poses; recall over every frame with the body within the memory's
+  range (``nmpc.obstacle_memory_range``, 3 m; the NMPC reaches 2.1 m), visible or not (the
+  memory keeps a body the sensor no longer sees close in).
 - ``low_ms``: median wall time of the low-band step per frame (``low_band`` + the share of
   ``obstacles``), and ``detect_ms`` of the whole detector.
 
@@ -82,18 +83,19 @@ def run_case(sensor: str, body: str | None, vegetation: str, seeds: int, step: f
             if s.body_distance <= 4.0:
                 within += 1
                 hits_within += s.hit
-                m_within += 1
-                m_hits += sm.hit
                 if s.body_points >= 3:
                     visible += 1
                     hits += s.hit
+            if s.body_distance <= memory.reach:
+                m_within += 1
+                m_hits += sm.hit
     out = {"frames": frames, "false_rate": round(false / max(frames, 1), 4),
            "false_rate_memory": round(m_false / max(frames, 1), 4),
            "detect_ms": round(float(np.median(detect_ms)), 3), "obstacles_ms": round(float(np.median(low_ms)), 3)}
     if body is not None:
         out.update(visible_frames=visible, recall=round(hits / max(visible, 1), 4),
                    recall_within_4m=round(hits_within / max(within, 1), 4),
-                   recall_memory_within_4m=round(m_hits / max(m_within, 1), 4))
+                   recall_memory=round(m_hits / max(m_within, 1), 4))
     return out
 
 
@@ -112,7 +114,7 @@ def open_loop(sensors: list[str], seeds: int, step: float, rows: dict | None = N
         cases["summary"] = {
             "min_recall": min(c["recall"] for c in bodies),
             "max_false_rate_vegetation": max(cases[v]["false_rate"] for v in VEG_ONLY),
-            "min_recall_memory_within_4m": min(c["recall_memory_within_4m"] for c in bodies),
+            "min_recall_memory": min(c["recall_memory"] for c in bodies),
             "max_false_rate_memory_vegetation": max(cases[v]["false_rate_memory"] for v in VEG_ONLY),
             "targets": {"recall": 0.95, "false_rate": 0.02},
         }

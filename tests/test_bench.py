@@ -101,11 +101,12 @@ def test_variant_rows_checks_and_input_seg_thesis_column() -> None:
     plain = bench.Case("nmpc", "straight", "vlp16", "center", 0, 6.0)
     grass = bench.Case("nmpc", "straight", "vlp16", "center", 0, 12.0, variant="tall_grass")
     box = bench.Case("nmpc", "straight", "vlp16", "center", 0, 12.0, variant="low_box")
-    recs = [_fake_record(c, 0.03, 0.02) for c in (seg, plain, grass, box)]
+    bare = bench.Case("nmpc", "straight", "vlp16", "center", 0, 12.0, variant="bare_lane")
+    recs = [_fake_record(c, 0.03, 0.02) for c in (seg, plain, grass, box, bare)]
     recs[3]["metrics"]["completed"] = False  # it stops in front of the box
     recs[3]["lane_obstacle"] = {"min_body_clearance": 0.09, "min_base_clearance": 0.4, "passed": False}
     rows = bench.aggregate(recs)
-    assert [r["variant"] for r in rows] == ["", "input_seg", "low_box", "tall_grass"]
+    assert [r["variant"] for r in rows] == ["", "input_seg", "low_box", "tall_grass", "bare_lane"]
     by = {(r["sensor"], r["variant"]): r for r in rows}
     assert by[("d435", "input_seg")]["thesis"]["label"] == "PCD cam, input seg"
     assert by[("vlp16", "low_box")]["thesis"] is None

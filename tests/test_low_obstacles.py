@@ -86,3 +86,23 @@ def test_a_smooth_face_is_solid_and_scattered_blades_are_not():
     blades = face.copy()
     blades[:, 0] = rng.uniform(2.5, 3.5, len(blades))
     assert not low_obstacles.solid_faces(blades, blades[:, 2], sensor, cfg).any()
+
+
+@pytest.mark.parametrize("sensor", ["vlp16", "d435"])
+def test_view_sees_the_ground_free_and_not_the_box_or_what_is_out_of_view(sensor):
+    """The per-frame ``ObstacleView`` (negative evidence for the obstacle memory): the open lane
+    before a 0.30 m box is seen free, the box's top is seen but never free, the place hidden
+    behind it and the place under the sensor's near limit are not seen."""
+    scene = build_scene("box_0.30", "none", seed=1)
+    f = frames(scene, sensor, start=BODY_AT - 3.0, stop=BODY_AT - 3.0)[0]
+    res = RowDetector(RowsConfig()).detect(f.xyz, f.sensor_to_base, f.stamp)
+    v = res.view
+    assert v is not None and v.free.sum() > 20 and not (v.free & ~v.seen).any()
+    x_face = BODY_AT - float(f.base_to_world[0, 3])  # the box's near face, rover frame
+    box = np.array([[x_face + 0.2, 0.0], [x_face + 0.35, 0.1]])
+    behind = np.array([[x_face + 0.8, 0.0]])  # the box's shadow on the ground
+    near = np.array([[0.6 if sensor == "d435" else 1.2, 0.0]])  # below the view
+    xs = np.arange(1.0, x_face - 0.1, 0.05)
+    before = np.column_stack([xs, np.zeros_like(xs)])  # the open lane in front of it
+    assert not v.shows_free(box).any() and v.shows_free(before).any()
+    assert not v.covers(behind).any() and not v.covers(near).any()

@@ -19,9 +19,10 @@ CAMERAS = ("d435", "d455")
 LANES = ("center", "right")
 CONTROLLERS = ("nmpc", "segmin")
 # NMPC variants of a cell: the thesis' "Input Seg" (rows.input_seg exg, cameras; tables 6.5/6.6
-# "Yes" rows), and lanes of rowbag.sim.obstacle_scenes: a low box among grass patches, tall grass alone
+# "Yes" rows), and lanes of rowbag.sim.obstacle_scenes: a low box among grass patches, tall grass
+# alone, and the same lane bare (the reference of the tall-grass lane's ω_std)
 INPUT_SEG = "input_seg"
-SCENE_VARIANTS = {"low_box": ("box_0.20", "grass_patches"), "tall_grass": (None, "tall_grass")}
+SCENE_VARIANTS = {"low_box": ("box_0.20", "grass_patches"), "tall_grass": (None, "tall_grass"), "bare_lane": (None, "none")}
 VARIANTS = (INPUT_SEG, *SCENE_VARIANTS)
 SCENE_ROW_LENGTH = 12.0  # m; the obstacle scenes' rows (the body stands 7 m along the lane)
 

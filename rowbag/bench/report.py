@@ -141,12 +141,12 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
                 r["collisions"] == 0 and stopped_clear and passed_clear, why)
             continue
         if variant == "tall_grass":
-            plain = next((p for p in rows if p["controller"] == "nmpc" and p["world"] == "straight" and p["sensor"] == r["sensor"]
-                          and p["lane"] == "center" and not p.get("variant")), None)
+            bare = next((p for p in rows if p["controller"] == "nmpc" and p["world"] == r["world"] and p["sensor"] == r["sensor"]
+                         and p["lane"] == r["lane"] and p.get("variant") == "bare_lane"), None)
             add(f"{cell} v_avg >= 0.39", v, v is not None and v >= 0.39, why)
-            if plain is not None and plain["w_std"]["mean"] is not None:
-                limit = plain["w_std"]["mean"] + GRASS_W_STD_SLACK
-                add(f"{cell} w_std <= the straight row's + {GRASS_W_STD_SLACK}", w, w is not None and w <= limit, why)
+            if bare is not None and bare["w_std"]["mean"] is not None:
+                limit = bare["w_std"]["mean"] + GRASS_W_STD_SLACK
+                add(f"{cell} w_std <= the bare lane's + {GRASS_W_STD_SLACK}", w, w is not None and w <= limit, why)
         if r["world"] == "straight" and r["lane"] == "center" and not variant:
             add(f"{cell} v_avg >= 0.39", v, v is not None and v >= 0.39, why)
             add(f"{cell} w_std <= 0.05", w, w is not None and w <= 0.05, why)
@@ -173,7 +173,7 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
 
 LOW_BOX_STOP_CLEARANCE = 0.05  # m between the rover's body and the low box when it stops in front
 R_CLEARANCE = 0.35  # m; base_link to the box when it passes (nmpc.obstacle_radius)
-GRASS_W_STD_SLACK = 0.01  # rad/s; tall grass may cost this much ω_std over the plain straight row
+GRASS_W_STD_SLACK = 0.01  # rad/s; tall grass may cost this much ω_std over the same lane bare
 PATH_OBSTACLE_NOTE = 0.05  # fraction of NMPC frames with obstacle points on the lane path worth citing
 
 
@@ -234,8 +234,8 @@ def markdown(rows: list[dict[str, Any]], targets: dict[str, Any], check_list: li
         "evaluate`); Bias: mean signed lateral error (+ left); MAE GPS: `rowbag evaluate` on the log's GPS (straight lanes only). Thesis: tables "
         "6.5/6.6 (Gazebo), 6.7/6.8 (real vineyards: γ_std instead of Cum. γ_avg, no clearance time). "
         "Variants: input_seg = the thesis' Input Seg (`rows.input_seg: exg`, beside its \"Yes\" rows); "
-        "low_box = a 0.20 m box on the lane among grass patches, tall_grass = tall grass (to 0.7 m) over the lane "
-        "(rowbag.sim.obstacle_scenes, 12 m rows).",
+        "low_box = a 0.20 m box on the lane among grass patches, tall_grass = tall grass (to 0.7 m) over the lane, "
+        "bare_lane = the same lane without either (rowbag.sim.obstacle_scenes, 12 m rows).",
         "",
         "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
     ]

@@ -25,6 +25,7 @@ from rowbag.perceive.tracking import LEFT, RIGHT, Motion, RowTrack, TrackNoise, 
 from rowbag.types import CameraIntrinsics, DepthImage, Line, ObstacleView, RowDebug, RowResult, RowStatus
 
 _OUTLIER_METHODS = ("lattice", "open3d")
+VIEW_POINTS = 8000  # band points sampled for the obstacle view (~7 per 10 cm cell of the band box)
 _LANES = ("middle", "right", "left")
 
 
@@ -288,31 +289,31 @@ class RowDetector:
 
     def _view(self, band: np.ndarray, h: np.ndarray, left: Line, right: Line) -> ObstacleView:
         """Where the low-obstacle test looked this frame, on ``obstacle_view_cell`` cells of the
-        band box inside the obstacle lines, ahead of ``obstacle_min_x``, outside the footprint:
-        ``seen``, a band point there (ground or body); ``free``, the ground seen there (below
-        ``obstacle_free_max_z``) and nothing above ``obstacle_ground_clearance`` (``h``: heights
-        above the local ground)."""
+        band box whose centres lie inside the obstacle lines, ahead of ``obstacle_min_x`` and
+        outside the footprint: ``seen``, a band point there (ground or body); ``free``, the
+        ground seen there (below ``obstacle_free_max_z``) and, unless
+        ``obstacle_free_with_standing``, nothing above ``obstacle_ground_clearance`` (``h``:
+        heights above the local ground)."""
         cfg = self.cfg
         cell = cfg.obstacle_view_cell
         x0, y0 = max(cfg.min_x, 0.0), -cfg.obstacle_low_lateral
         nx = int(math.ceil((cfg.obstacle_low_reach - x0) / cell))
         ny = int(math.ceil(2 * cfg.obstacle_low_lateral / cell))
-        xy = band[:, :2]
-        keep = (xy[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(xy)
-        keep[keep] = obstacles.inside_lane_mask(xy[keep], left, right, cfg.obstacle_margin)
-        # ground: near the local ground and near the rover's own ground plane (a body's top, when
-        # no ground around it is in view, is the local ground estimate there)
-        xy, above = xy[keep], h[keep] >= cfg.obstacle_ground_clearance
-        low = band[keep, 2] <= cfg.obstacle_free_max_z
-        flat = (np.clip(((xy[:, 0] - x0) / cell).astype(np.int64), 0, nx - 1) * ny
-                + np.clip(((xy[:, 1] - y0) / cell).astype(np.int64), 0, ny - 1))
-        seen = np.zeros(nx * ny, bool)
-        seen[flat] = True
-        standing = np.zeros(nx * ny, bool)
-        standing[flat[above]] = True
-        ground = np.zeros(nx * ny, bool)
-        ground[flat[~above & low]] = True
-        free = ground if cfg.obstacle_free_with_standing else ground & ~standing
+        k = max(1, band.shape[0] // VIEW_POINTS)  # a regular sample: many points per cell remain
+        band, h = band[::k], h[::k]
+        flat = (np.clip(((band[:, 0] - x0) / cell).astype(np.int64), 0, nx - 1) * ny
+                + np.clip(((band[:, 1] - y0) / cell).astype(np.int64), 0, ny - 1))
+        above = h >= cfg.obstacle_ground_clearance
+        seen = np.bincount(flat, minlength=nx * ny) > 0
+        ground = np.bincount(flat[~above & (band[:, 2] <= cfg.obstacle_free_max_z)], minlength=nx * ny) > 0
+        free = ground if cfg.obstacle_free_with_standing else ground & ~(np.bincount(flat[above], minlength=nx * ny) > 0)
+        # only cells the obstacle test covers (their centres)
+        idx = np.flatnonzero(seen)
+        centres = np.column_stack([x0 + (idx // ny + 0.5) * cell, y0 + (idx % ny + 0.5) * cell])
+        out = (centres[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(centres)
+        out[out] = obstacles.inside_lane_mask(centres[out], left, right, cfg.obstacle_margin)
+        seen[idx[~out]] = False
+        free &= seen
         return ObstacleView(x0, y0, cell, seen.reshape(nx, ny), free.reshape(nx, ny))
 
     def _in_footprint(self, xy: np.ndarray) -> np.ndarray:
