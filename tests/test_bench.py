@@ -219,7 +219,9 @@ def reduced(tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("bench")
     vines = SHARED / "field" / "riseholme" / "vines_latlon.csv"
     worlds = [w for w in bench.WORLDS if w != "riseholme" or vines.is_file()]
-    cases = bench.build_matrix(reduced=True, worlds=worlds)
+    # the variant lanes (input seg, low box, tall grass) stay out of the suite (time); their checks
+    # are unit-tested above, their closed loop is benchmarks/obstacles.py --closed-loop
+    cases = bench.build_matrix(reduced=True, worlds=worlds, variant_runs=False)
     t0 = time.perf_counter()
     report = bench.run_bench(cases, out, Config(), jobs=2, vines_csv=vines if vines.is_file() else None)
     print(f"reduced matrix: {len(cases)} runs in {time.perf_counter() - t0:.0f} s")
