@@ -12,6 +12,7 @@ Frame-to-frame memory is the explicit ``RowState``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 import time
 from dataclasses import dataclass, field
 
@@ -22,9 +23,10 @@ from rowbag.errors import ConfigError, InputError
 from rowbag.perceive import borders, grid, lines, low_obstacles, obstacles, reduce, vegetation
 from rowbag.perceive.depth import depth_to_points
 from rowbag.perceive.tracking import LEFT, RIGHT, Motion, RowTrack, TrackNoise, through_footprint
-from rowbag.types import CameraIntrinsics, DepthImage, Line, RowDebug, RowResult, RowStatus
+from rowbag.types import CameraIntrinsics, DepthImage, Line, ObstacleView, RowDebug, RowResult, RowStatus
 
 _OUTLIER_METHODS = ("lattice", "open3d")
+VIEW_POINTS = 8000  # band points sampled for the obstacle view (~7 per 10 cm cell of the band box)
 _LANES = ("middle", "right", "left")
 
 
@@ -233,8 +235,11 @@ class RowDetector:
             points = o_xy[solid]
             in_lane = self._lane_mask(o_left, o_right)
             if reduced.low_band is not None and reduced.low_band.shape[0]:
-                low = low_obstacles.low_obstacles(reduced.low_band, t[:3, 3], cfg, in_lane)
+                h = low_obstacles.heights(reduced.low_band, cfg)
+                low = low_obstacles.low_obstacles(reduced.low_band, h, t[:3, 3], cfg, in_lane)
                 points = np.concatenate([points, low]) if low.shape[0] else points
+                if h is not None:
+                    result.view = self._view(reduced.low_band, h, in_lane)
             # ahead of the rover only (it does not reverse in a row), and not its own body
             points = points[(points[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(points)]
             points = points[in_lane(points)]
@@ -283,7 +288,7 @@ class RowDetector:
         extra = {k: max(cfg.obstacle_border_sigmas * s - cfg.obstacle_margin, 0.0) for k, s in track.edge_sigma.items()}
         return lines.shifted(left, -extra.get(LEFT, 0.0)), lines.shifted(right, extra.get(RIGHT, 0.0))
 
-    def _lane_mask(self, left: Line, right: Line):
+    def _lane_mask(self, left: Line, right: Line) -> Callable[[np.ndarray], np.ndarray]:
         """Mask function: points ``obstacle_margin`` inside both borders. With a tracked curved
         row the points are first moved by how far the curved border lies off its straight
         ``lane_chord`` chord at their x, so that a curve's inner wall far ahead is not "in the lane"."""
@@ -300,6 +305,35 @@ class RowDetector:
             return obstacles.inside_lane_mask(np.column_stack([x, xy[:, 1] - off]), left, right, margin)
 
         return mask
+
+    def _view(self, band: np.ndarray, h: np.ndarray, in_lane: Callable[[np.ndarray], np.ndarray]) -> ObstacleView:
+        """Where the low-obstacle test looked this frame, on ``obstacle_view_cell`` cells of the
+        band box whose centres lie inside the obstacle lines (``in_lane``, see ``_lane_mask``), ahead of ``obstacle_min_x`` and
+        outside the footprint: ``seen``, a band point there (ground or body); ``free``, the
+        ground seen there (below ``obstacle_free_max_z``) and, unless
+        ``obstacle_free_with_standing``, nothing above ``obstacle_ground_clearance`` (``h``:
+        heights above the local ground)."""
+        cfg = self.cfg
+        cell = cfg.obstacle_view_cell
+        x0, y0 = max(cfg.min_x, 0.0), -cfg.obstacle_low_lateral
+        nx = int(math.ceil((cfg.obstacle_low_reach - x0) / cell))
+        ny = int(math.ceil(2 * cfg.obstacle_low_lateral / cell))
+        k = max(1, band.shape[0] // VIEW_POINTS)  # a regular sample: many points per cell remain
+        band, h = band[::k], h[::k]
+        flat = (np.clip(((band[:, 0] - x0) / cell).astype(np.int64), 0, nx - 1) * ny
+                + np.clip(((band[:, 1] - y0) / cell).astype(np.int64), 0, ny - 1))
+        above = h >= cfg.obstacle_ground_clearance
+        seen = np.bincount(flat, minlength=nx * ny) > 0
+        ground = np.bincount(flat[~above & (band[:, 2] <= cfg.obstacle_free_max_z)], minlength=nx * ny) > 0
+        free = ground if cfg.obstacle_free_with_standing else ground & ~(np.bincount(flat[above], minlength=nx * ny) > 0)
+        # only cells the obstacle test covers (their centres)
+        idx = np.flatnonzero(seen)
+        centres = np.column_stack([x0 + (idx // ny + 0.5) * cell, y0 + (idx % ny + 0.5) * cell])
+        out = (centres[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(centres)
+        out[out] = in_lane(centres[out])
+        seen[idx[~out]] = False
+        free &= seen
+        return ObstacleView(x0, y0, cell, seen.reshape(nx, ny), free.reshape(nx, ny))
 
     def _in_footprint(self, xy: np.ndarray) -> np.ndarray:
         """Voxels inside the rover's footprint: the rover's own body (a mast LIDAR sees it)."""
