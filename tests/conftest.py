@@ -4,6 +4,7 @@ when it is absent, as it is on a user's machine."""
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,11 @@ import pytest
 # no compiled NMPC (rowbag.control.compiled) in tests, nor in the commands they start: no
 # background compiles, nothing written to the user's cache (test_nmpc_compiled sets its own)
 os.environ["ROWBAG_CACHE_DIR"] = "none"
+
+# the Ctrl-C tests need SIGINT as a terminal delivers it: a background job of a script (`cmd &`)
+# starts with SIGINT ignored, and the commands the tests start would inherit that
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
