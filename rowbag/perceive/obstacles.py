@@ -89,9 +89,15 @@ def obstacle_voxels(
     return keep
 
 
-def inside_lane_mask(xy: np.ndarray, left: Line, right: Line, margin: float) -> np.ndarray:
-    """Mask of the points at least ``margin`` metres inside both border lines (perpendicular distance)."""
+def inside_lane_mask(xy: np.ndarray, left: Line, right: Line, margin: float, kappa: float = 0.0,
+                     chord: float = 0.0) -> np.ndarray:
+    """Mask of the points at least ``margin`` metres inside both border lines (perpendicular
+    distance). ``kappa``: the borders are a row curving by that much, the lines their chords over
+    x in [0, ``chord``]; each point is first moved by how far the curved border lies off its chord
+    at the point's x, so that a curve's inner wall far ahead is not "in the lane"."""
     x, y = xy[:, 0].astype(np.float64), xy[:, 1].astype(np.float64)
+    if kappa != 0.0:
+        y = y - kappa * (0.5 * x * x - 0.5 * chord * x + chord * chord / 12.0)
     nl = np.sqrt(1.0 + left.a * left.a)
     nr = np.sqrt(1.0 + right.a * right.a)
     below_left = (left.a * x + left.b - y) / nl >= margin
@@ -99,9 +105,10 @@ def inside_lane_mask(xy: np.ndarray, left: Line, right: Line, margin: float) -> 
     return below_left & above_right
 
 
-def inside_lane(xy: np.ndarray, left: Line, right: Line, margin: float) -> np.ndarray:
-    """Points at least ``margin`` metres inside both border lines (perpendicular distance)."""
-    return xy[inside_lane_mask(xy, left, right, margin)]
+def inside_lane(xy: np.ndarray, left: Line, right: Line, margin: float, kappa: float = 0.0,
+                chord: float = 0.0) -> np.ndarray:
+    """Points at least ``margin`` metres inside both border lines (see ``inside_lane_mask``)."""
+    return xy[inside_lane_mask(xy, left, right, margin, kappa, chord)]
 
 
 def thin_nearest(points: np.ndarray, max_count: int) -> np.ndarray:
@@ -120,6 +127,7 @@ def thin_nearest(points: np.ndarray, max_count: int) -> np.ndarray:
     return points[np.concatenate([order[:near], picks])]
 
 
-def lane_obstacles(xy: np.ndarray, left: Line, right: Line, margin: float, max_count: int) -> np.ndarray:
-    """(M, 2) float32 obstacle points, M <= max_count, nearest first."""
-    return thin_nearest(inside_lane(xy, left, right, margin), max_count).astype(np.float32)
+def lane_obstacles(xy: np.ndarray, left: Line, right: Line, margin: float, max_count: int, kappa: float = 0.0,
+                   chord: float = 0.0) -> np.ndarray:
+    """(M, 2) float32 obstacle points inside the lane (``inside_lane_mask``), M <= max_count, nearest first."""
+    return thin_nearest(inside_lane(xy, left, right, margin, kappa, chord), max_count).astype(np.float32)

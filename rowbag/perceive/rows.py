@@ -233,7 +233,11 @@ class RowDetector:
             solid = obstacles.obstacle_voxels(o_index, box.shape, box.resolution, cfg.obstacle_min_extent,
                                               cfg.obstacle_min_rise, cfg.obstacle_open)
             points = o_xy[solid]
-            in_lane = self._lane_mask(o_left, o_right)
+            kappa, margin = self._curvature(), cfg.obstacle_margin
+
+            def in_lane(p: np.ndarray) -> np.ndarray:
+                return obstacles.inside_lane_mask(p, o_left, o_right, margin, kappa, cfg.lane_chord)
+
             if reduced.low_band is not None and reduced.low_band.shape[0]:
                 h = low_obstacles.heights(reduced.low_band, cfg)
                 low = low_obstacles.low_obstacles(reduced.low_band, h, t[:3, 3], cfg, in_lane)
@@ -242,8 +246,8 @@ class RowDetector:
                     result.view = self._view(reduced.low_band, h, in_lane)
             # ahead of the rover only (it does not reverse in a row), and not its own body
             points = points[(points[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(points)]
-            points = points[in_lane(points)]
-            result.obstacles = obstacles.thin_nearest(points, cfg.max_obstacles).astype(np.float32)
+            result.obstacles = obstacles.lane_obstacles(points, o_left, o_right, margin, cfg.max_obstacles, kappa,
+                                                        cfg.lane_chord)
         clock.lap("obstacles")
         return result
 
@@ -288,27 +292,14 @@ class RowDetector:
         extra = {k: max(cfg.obstacle_border_sigmas * s - cfg.obstacle_margin, 0.0) for k, s in track.edge_sigma.items()}
         return lines.shifted(left, -extra.get(LEFT, 0.0)), lines.shifted(right, extra.get(RIGHT, 0.0))
 
-    def _lane_mask(self, left: Line, right: Line) -> Callable[[np.ndarray], np.ndarray]:
-        """Mask function: points ``obstacle_margin`` inside both borders. With a tracked curved
-        row the points are first moved by how far the curved border lies off its straight
-        ``lane_chord`` chord at their x, so that a curve's inner wall far ahead is not "in the lane"."""
-        margin = self.cfg.obstacle_margin
+    def _curvature(self) -> float:
+        """Curvature of the tracked row (0 without tracking or a track)."""
         track = self.state.track
-        kappa = track.curvature if track is not None and track.active else 0.0
-        h = self.cfg.lane_chord
-
-        def mask(xy: np.ndarray) -> np.ndarray:
-            if kappa == 0.0 or xy.shape[0] == 0:
-                return obstacles.inside_lane_mask(xy, left, right, margin)
-            x = xy[:, 0].astype(np.float64)
-            off = kappa * (0.5 * x * x - 0.5 * h * x + h * h / 12.0)
-            return obstacles.inside_lane_mask(np.column_stack([x, xy[:, 1] - off]), left, right, margin)
-
-        return mask
+        return track.curvature if track is not None and track.active else 0.0
 
     def _view(self, band: np.ndarray, h: np.ndarray, in_lane: Callable[[np.ndarray], np.ndarray]) -> ObstacleView:
         """Where the low-obstacle test looked this frame, on ``obstacle_view_cell`` cells of the
-        band box whose centres lie inside the obstacle lines (``in_lane``, see ``_lane_mask``), ahead of ``obstacle_min_x`` and
+        band box whose centres lie inside the obstacle lines (``in_lane``: ``obstacles.inside_lane_mask``), ahead of ``obstacle_min_x`` and
         outside the footprint: ``seen``, a band point there (ground or body); ``free``, the
         ground seen there (below ``obstacle_free_max_z``) and, unless
         ``obstacle_free_with_standing``, nothing above ``obstacle_ground_clearance`` (``h``:
