@@ -96,6 +96,9 @@ class RowsConfig:
     footprint_half_length: float = 0.30  # m; the rover's footprint (|x|, |y|), which no border
     footprint_half_width: float = 0.25  # m; may cross; points inside it are the rover's own
     obstacle_min_x: float = 0.0  # m; obstacle points only ahead of this (rows use points from min_x)
+    # m; frames without lane lines: solid points this far straight ahead are obstacles (0: off) (docs/defaults.md)
+    path_guard_reach: float = 2.0
+    path_guard_half_width: float = 0.35  # m; ... within this of the rover's axis (R of eq. 5.12)
     obstacle_border_sigmas: float = 2.0  # Row tracking: points within this many robust sigmas of a border are its canopy edge, not obstacles (docs/defaults.md)
     track_gate: float = 13.8  # squared Mahalanobis distance of a border fit (chi2, 2 dof, 99.9 %)
     track_max_coast_s: float = 1.0  # s; lines predicted this long without an accepted border
@@ -263,6 +266,8 @@ class MissionConfig:
     # them at most low_confidence_v, "coast" as if measured, "fallback" treats them as unusable
     low_confidence: str = "slow"
     low_confidence_v: float = 0.2  # m/s
+    # s; "slow": low-confidence lines are driven this long after the last confident ones (< 0: no limit) (docs/defaults.md)
+    low_confidence_max_s: float = 3.0
     # s; rows misaligned / too narrow this long hands over to the fallback (docs/defaults.md)
     fallback_after_s: float = 0.2
     # deg; rover yaw this far from the row direction triggers the fallback (docs/defaults.md)

@@ -50,6 +50,8 @@ RANGES: dict[str, str] = {
     "rows.max_line_angle_deg": "(0, 90]",
     "rows.max_obstacles": "[0, 10000]",
     "rows.obstacle_margin": "[0, 100]",
+    "rows.path_guard_reach": "[0, 1000]",
+    "rows.path_guard_half_width": "[0, 100]",
     "rows.obstacle_min_extent": "[0, 100]",
     "rows.obstacle_min_rise": "[0, 100]",
     "rows.obstacle_open": "[1, 101]",
@@ -134,6 +136,7 @@ RANGES: dict[str, str] = {
     "mission.blocked_backoff": "[0, 1000]",
     "mission.blocked_clear_distance": "[0, 1e6]",
     "mission.coast_stop_distance": "[0, 1000]",
+    "mission.low_confidence_max_s": "[-1, 1e6]",
     # evaluate
     "evaluate.row_width": "[0, 1000]",
     "evaluate.min_fix_status": "[-1, 2]",

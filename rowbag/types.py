@@ -208,11 +208,17 @@ class RowResult:
     lane_right: Line | None = None
     width: float = float("nan")  # tracked row width estimate (m)
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
+    # solid points on the rover's straight path (rows.path_guard_reach), lines or not: what stops a
+    # coast or the fallback, whose motion does not follow the lane lines
+    path_obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
     n_points: int = 0  # points kept after reduction
     debug: RowDebug | None = None
     confidence: float = float("nan")  # row tracking: 0..1 from the tracked lines' uncertainty (NaN: tracking off)
     reason: str = ""  # why borders were rejected or the confidence is low ("" when all is well)
     low_confidence: bool = False  # tracked lines below rows.min_confidence (mission.low_confidence applies)
+    # the row direction alone below rows.min_confidence (a one-sided view knows the direction but
+    # not the lane centre): such lines may not start the mission or fix its row frame
+    low_direction_confidence: bool = False
     view: ObstacleView | None = None  # where the low-obstacle test looked (None: no negative evidence)
 
     @property

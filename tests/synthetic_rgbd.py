@@ -141,8 +141,14 @@ class FakeNmpc:
     def reset(self, keep_obstacles: bool = False) -> None:
         pass
 
-    def free_distance(self, pose) -> float:
-        return math.inf  # no obstacle memory
+    def free_distance(self, pose, seen=None) -> float:
+        """No obstacle memory: only this frame's ``seen`` points (the real NMPC's guard radius)."""
+        from rowbag.config import NmpcConfig
+        from rowbag.control.obstacle_memory import straight_free_distance
+
+        if seen is None or len(seen) == 0:
+            return math.inf
+        return straight_free_distance(np.asarray(seen, float).reshape(-1, 2), NmpcConfig().guard_radius)
 
     def solve(self, lane_left, lane_right, obstacles=None, last_cmd=(0.0, 0.0), pose=None, view=None):
         from rowbag.types import ControlResult, SolveStatus

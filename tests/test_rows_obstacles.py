@@ -164,3 +164,32 @@ def test_detector_keeps_a_box_among_grass():
     on_box = (obs[:, 0] > 1.95) & (obs[:, 0] < 2.45) & (np.abs(obs[:, 1]) < 0.35)
     assert obs.shape[0] > 0 and on_box.all()
     assert obs[0, 0] < 2.1  # the near face is there
+
+
+@pytest.mark.parametrize("sensor", ["d435", "vlp16"])
+def test_path_guard_reports_a_trunk_ahead_without_lane_lines(sensor):
+    """Two trunks and nothing else in view (a bare orchard seen by a camera): no lane lines, but
+    the trunk on the rover's straight path is a path obstacle (it stops a coast or the fallback);
+    the one 1 m to the side is not."""
+    ahead = Box((1.5, -0.08, 0.0), (1.66, 0.08, 1.8))
+    aside = Box((1.5, -1.08, 0.0), (1.66, -0.92, 1.8))
+    scene = vineyard(left=False, right=False, neighbours=False, boxes=(ahead, aside))
+    xyz, t = d435_cloud(scene, intr=D435_QUARTER) if sensor == "d435" else vlp16_cloud(scene)
+    res = RowDetector(CFG).detect(xyz, t, 0.0)
+    assert not res.has_lanes and res.obstacles.shape[0] == 0
+    p = res.path_obstacles
+    assert p.shape[0] > 0 and (np.abs(p[:, 1]) <= CFG.path_guard_half_width).all()
+    assert ((p[:, 0] > 1.45) & (p[:, 0] < 1.7)).all()  # the trunk ahead only
+    off = RowDetector(dataclasses.replace(CFG, path_guard_reach=0.0)).detect(xyz, t, 0.0)
+    assert off.path_obstacles.shape[0] == 0
+
+
+def test_path_guard_with_lane_lines_leaves_the_lane_obstacles_unchanged():
+    box = Box((2.0, -0.3, 0.0), (2.4, 0.3, 0.6))
+    scene = grass_scene(30, seed=4, extra=(box,))
+    xyz, t = d435_cloud(scene, intr=D435_QUARTER)
+    res = RowDetector(CFG).detect(xyz, t, 0.0)
+    off = RowDetector(dataclasses.replace(CFG, path_guard_reach=0.0)).detect(xyz, t, 0.0)
+    assert res.status is RowStatus.OK
+    np.testing.assert_array_equal(res.obstacles, off.obstacles)
+    assert res.path_obstacles.shape[0] > 0 and (res.path_obstacles[:, 0] > 1.95).all()

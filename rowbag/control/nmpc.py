@@ -278,10 +278,15 @@ class NmpcController:
             self.last_failure = f"solver error: {exc}".splitlines()[0]
             return self._safe(SolveStatus.FAILED, last_cmd, t0)
 
-    def free_distance(self, pose: Pose2D) -> float:
-        """How far the rover at ``pose`` can drive straight ahead before a remembered obstacle
-        point comes within ``guard_radius`` (R if 0; inf: none remembered)."""
-        return self.memory.free_distance(pose, self.cfg.guard_radius or self.cfg.obstacle_radius)
+    def free_distance(self, pose: Pose2D | None, seen: np.ndarray | None = None) -> float:
+        """How far the rover can drive straight ahead before an obstacle point comes within
+        ``guard_radius`` (R if 0): a remembered one (with ``pose``) or one of ``seen`` (rover
+        frame, this frame's); inf: none."""
+        radius = self.cfg.guard_radius or self.cfg.obstacle_radius
+        free = self.memory.free_distance(pose, radius) if pose is not None else math.inf
+        if seen is not None and len(seen):
+            free = min(free, straight_free_distance(np.asarray(seen, float).reshape(-1, 2), radius))
+        return free
 
     def solve_from(self, lane_left: Line, lane_right: Line, obstacles, last_cmd, controls: np.ndarray) -> ControlResult:
         """ONE start of the primary solver from ``controls (N, 2)`` (screening and verification as

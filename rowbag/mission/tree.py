@@ -5,7 +5,7 @@
     │                        rows seen, rate-limited), lane-centre goal candidate, "rows absent
     │                        since" / "no drivable lines since" bookkeeping
     └── Tasks (Sequence, memory)
-        ├── Start?           waits (v = w = 0) for the start topic or the first usable frame
+        ├── Start?           waits (v = w = 0) for the start topic or the first usable, confident frame
         ├── FailureIsSuccess
         │   └── Move or be cancelled (Selector, no memory)
         │       ├── Cancel?  SUCCESS once the cancel variable is set (pre-empts Navigate?)
@@ -63,8 +63,9 @@ class RowController(Protocol):
         pose: Pose2D | None = None,
     ) -> ControlResult: ...
 
-    def free_distance(self, pose: Pose2D) -> float:
-        """Free straight-ahead distance before a remembered obstacle (inf: none remembered)."""
+    def free_distance(self, pose: Pose2D | None, seen: np.ndarray | None = None) -> float:
+        """Free straight-ahead distance before a remembered obstacle (needs ``pose``) or one of
+        the points ``seen`` this frame (rover frame; inf: none)."""
         ...
 
     def reset(self, keep_obstacles: bool = False) -> None:
@@ -147,6 +148,9 @@ class _Memory:
     # first frame of the current run without drivable lines: rows misaligned / too narrow / facing
     # away, or lines the NMPC rejects (bad_input); ended by lines the NMPC accepts or absent rows
     unusable_since: float | None = None
+    low_s: float = 0.0  # time driven on low-confidence lines since the last confident ones (s)
+    absent: bool = False  # no row this frame: an absent status, or doubtful lines (see _confidence_verdict)
+    lost_reason: str = ""  # set when low-confidence lines lasted too long: the mission fails
     last_stamp: float | None = None  # previous frame's stamp (row-heading filter)
     row_ok: bool = False  # this frame's lane lines can be driven on (usable, heading along the row)
     nmpc_stale: bool = False  # another branch commanded since the last NMPC solve → reset it
@@ -236,6 +240,13 @@ class _Memory:
             return row_gap_lanes(row.left, row.right, row.lane_left, row.lane_right)
         return row.lane_left, row.lane_right
 
+    def trusted(self, row: RowResult) -> bool:
+        """The row's lines may start the mission and fix the row frame: their direction is not
+        below rows.min_confidence (a one-sided view knows the direction, not the lane centre),
+        unless mission.low_confidence "coast" takes such lines as measured. A first fit from one
+        or two trunks must not set the row direction for the whole row."""
+        return not row.low_direction_confidence or self.cfg.low_confidence == "coast"
+
     def heading_ok(self, pose: Pose2D | None) -> bool:
         """The rover faces along the row frame (always true before the frame is fixed); during a
         fallback, within the tighter ``resume_heading_error_deg`` (hysteresis: no handing back
@@ -276,8 +287,8 @@ class _Leaf(py_trees.behaviour.Behaviour):
         ``mission.fallback_after_s``."""
         row: RowResult = self.bb.row
         mem, stamp = self.mem, self.bb.stamp
-        if mem.check_blocked(stamp, row, self.bb.pose):
-            return None  # a standstill: the fallback branch takes over
+        if mem.lost_reason or mem.check_blocked(stamp, row, self.bb.pose):
+            return None  # a standstill or lost lines: the fallback branch takes over (or fails)
         if mem.row_ok:
             if mem.nmpc_stale:  # the plan is stale; the remembered obstacles (odometry frame) are not
                 mem.nmpc.reset(keep_obstacles=True)
@@ -290,7 +301,8 @@ class _Leaf(py_trees.behaviour.Behaviour):
             mem.control_ms += (time.perf_counter() - t0) * 1e3
             if result.status != SolveStatus.BAD_INPUT:
                 mem.unusable_since = None
-                if mem.frame_goal is not None:
+                # the fallback's goal is a lane centre: from lines whose offset is trusted too
+                if mem.frame_goal is not None and (not row.low_confidence or mem.cfg.low_confidence == "coast"):
                     mem.last_good_goal = mem.frame_goal
             elif mem.unusable_since is None:
                 mem.unusable_since = stamp
@@ -300,7 +312,7 @@ class _Leaf(py_trees.behaviour.Behaviour):
                 result = dataclasses.replace(result, v=mem.cfg.low_confidence_v)
             mem.last_row_v = result.v
             return result
-        if row.status in ABSENT and mem.last_good_goal is not None:
+        if mem.absent and mem.last_good_goal is not None:
             return self._coast()
         if mem.unusable_since is not None and stamp - mem.unusable_since < mem.cfg.fallback_after_s:
             return command(0.0, 0.0, "hold")
@@ -309,10 +321,11 @@ class _Leaf(py_trees.behaviour.Behaviour):
     def _coast(self) -> ControlResult:
         """Drive on at the last NMPC speed along the row frame's heading (bounded yaw-rate
         correction, turning on the spot first when far off it); straight on without a frame.
-        Stop when a remembered obstacle point lies within ``coast_stop_distance`` ahead (close
-        in, a camera loses both the rows and the obstacle in front of it)."""
+        Stop when a remembered obstacle point (close in, a camera loses both the rows and the
+        obstacle in front of it) or one of this frame's path-guard points (rows.path_guard_reach)
+        lies within ``coast_stop_distance`` ahead."""
         mem, pose, cfg = self.mem, self.bb.pose, self.mem.cfg
-        if pose is not None and mem.nmpc.free_distance(pose) < cfg.coast_stop_distance:
+        if mem.nmpc.free_distance(pose, self.bb.row.path_obstacles) < cfg.coast_stop_distance:
             return command(0.0, 0.0, "coast")
         if mem.row_frame is None or pose is None:
             return command(mem.last_row_v, 0.0, "coast")
@@ -338,27 +351,56 @@ class Topics2BB(_Leaf):
             raise RuntimeError("Topics2BB ticked outside Mission.tick")
         self.bb.stamp, self.bb.row, self.bb.pose = inp.stamp, inp.row, inp.pose
         row, pose = inp.row, inp.pose
-        mem.row_ok = row.has_lanes and mem.heading_ok(pose) and not (
-            row.low_confidence and mem.cfg.low_confidence == "fallback")
+        verdict = self._confidence_verdict(row, pose, inp.stamp)
+        mem.absent = row.status in ABSENT or verdict == "absent"
+        mem.row_ok = row.has_lanes and mem.heading_ok(pose) and verdict == "drive"
         mem.drive_decided = False
         if pose is not None and mem.row_ok:
             self._follow_row(row, pose, inp.stamp)
         mem.frame_goal = self._frame_goal(row, pose) if mem.row_ok else None
         mem.last_stamp = inp.stamp
         self._count_absent(row, pose, inp.stamp)
-        if row.status in ABSENT:
+        if mem.absent:
             mem.unusable_since = None
         elif not mem.row_ok and mem.unusable_since is None:
             mem.unusable_since = inp.stamp
         return Status.SUCCESS
 
+    def _confidence_verdict(self, row: RowResult, pose: Pose2D | None, stamp: float) -> str:
+        """What the mission makes of lines below rows.min_confidence: "drive" them (mode "slow":
+        at most low_confidence_v, for at most ``low_confidence_max_s`` of driving since the last
+        confident lines; then the mission fails, see ``lost_reason``), take them as "absent" (no
+        row: coast along the row frame, end-of-row counters run) when they point more than
+        ``goal_max_heading_error_deg`` off the row frame, or "unusable" (mode "fallback"). Junk
+        fits from a few trunks must not steer the rover for long or across the row."""
+        mem, cfg = self.mem, self.mem.cfg
+        if not row.has_lanes:
+            return "drive"  # nothing to judge (row_ok is False anyway)
+        if not row.low_confidence:
+            mem.low_s = 0.0
+            return "drive"
+        if cfg.low_confidence != "slow" or not mem.started:
+            return "unusable" if cfg.low_confidence == "fallback" else "drive"
+        frame = mem.row_frame
+        if frame is not None and pose is not None:
+            err = math.remainder(row_heading(pose, row.lane_left, row.lane_right) - frame.heading, 2.0 * math.pi)
+            if abs(err) > math.radians(cfg.goal_max_heading_error_deg):
+                return "absent"
+        if mem.last_stamp is not None:
+            mem.low_s += max(stamp - mem.last_stamp, 0.0)
+        if cfg.low_confidence_max_s >= 0 and mem.low_s > cfg.low_confidence_max_s + 1e-9:
+            if not mem.lost_reason:
+                mem.lost_reason = f"row lines below rows.min_confidence for {cfg.low_confidence_max_s:g} s of driving"
+            return "unusable"
+        return "drive"
+
     def _follow_row(self, row: RowResult, pose: Pose2D, stamp: float) -> None:
-        """Fix the row frame at the first usable frame after the start, then let its heading
+        """Fix the row frame at the first trusted frame after the start, then let its heading
         follow lines from two seen borders that agree (one_side lines share one slope, so they
         always "agree"), at most ``row_heading_max_rate`` fast."""
         mem, cfg = self.mem, self.mem.cfg
         if mem.row_frame is None:
-            if mem.started:
+            if mem.started and mem.trusted(row):
                 mem.row_frame = RowFrame.at_row_start(pose, row.lane_left, row.lane_right)
             return
         if row.status != RowStatus.OK or not lanes_agree(row.lane_left, row.lane_right, cfg.row_heading_max_spread_deg):
@@ -384,7 +426,7 @@ class Topics2BB(_Leaf):
     def _count_absent(self, row: RowResult, pose: Pose2D | None, stamp: float) -> None:
         """Time and path length since the rows went out of view (end-of-row test)."""
         mem = self.mem
-        if row.status not in ABSENT:
+        if not mem.absent:
             mem.absent_since, mem.absent_distance, mem.absent_last_pose = None, 0.0, None
             return
         if mem.absent_since is None:
@@ -397,11 +439,12 @@ class Topics2BB(_Leaf):
 class WaitForStart(_Leaf):
     def update(self) -> Status:
         row: RowResult = self.bb.row
-        if self.bb.start or (not self.mem.wait_for_start and row.status.usable):
+        trusted = row.status.usable and self.mem.trusted(row)
+        if self.bb.start or (not self.mem.wait_for_start and trusted):
             mem = self.mem
             mem.started = True
             pose = self.bb.pose
-            if pose is not None and row.has_lanes:
+            if pose is not None and row.has_lanes and trusted:
                 mem.row_frame = RowFrame.at_row_start(pose, row.lane_left, row.lane_right)
             mem.events.emit(self.bb.stamp, "start", trigger="topic" if self.bb.start else "first_usable_frame")
             return Status.SUCCESS
@@ -556,6 +599,8 @@ class Fallback(_Leaf):
 
     def update(self) -> Status:
         mem, pose = self.mem, self.bb.pose
+        if mem.lost_reason:  # no recovery: a manoeuvre would steer on the same doubtful lines
+            return self._fail(mem.lost_reason)
         if pose is None:
             return self._fail("no odometry for the fallback")
         if self.finished:
@@ -582,6 +627,8 @@ class Fallback(_Leaf):
             mem.events.emit(self.t0, "fallback_start", trigger=trigger, status=self.bb.row.status.value, heading_ok=mem.heading_ok(pose), goal=[round(goal.x, 6), round(goal.y, 6), round(goal.yaw, 6)])
         t0 = time.perf_counter()
         v, w, done = mem.fallback.step(pose, self.bb.stamp)
+        if v > 0.0 and mem.nmpc.free_distance(pose, self.bb.row.path_obstacles) < mem.cfg.coast_stop_distance:
+            v = 0.0  # the manoeuvre ignores the lane lines: it stops for what stands on its path
         mem.control_ms += (time.perf_counter() - t0) * 1e3
         if mem.fallback.failed:
             return self._fail("fallback timeout")

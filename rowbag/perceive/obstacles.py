@@ -105,6 +105,12 @@ def inside_lane_mask(xy: np.ndarray, left: Line, right: Line, margin: float, kap
     return below_left & above_right
 
 
+def in_path_mask(xy: np.ndarray, reach: float, half_width: float) -> np.ndarray:
+    """Mask of the points on the rover's straight path: 0 <= x <= ``reach``, |y| <= ``half_width``
+    (base_link). Without lane lines this is where an obstacle test can still look."""
+    return (xy[:, 0] >= 0.0) & (xy[:, 0] <= reach) & (np.abs(xy[:, 1]) <= half_width)
+
+
 def inside_lane(xy: np.ndarray, left: Line, right: Line, margin: float, kappa: float = 0.0,
                 chord: float = 0.0) -> np.ndarray:
     """Points at least ``margin`` metres inside both border lines (see ``inside_lane_mask``)."""

@@ -215,41 +215,68 @@ class RowDetector:
         if n_reference == 0:  # no finite point
             return RowResult(stamp, RowStatus.EMPTY, width=width, debug=dbg)
         if reduce.is_empty(index.size, n_reference, cfg):
-            return RowResult(stamp, RowStatus.EMPTY, width=width, n_points=int(index.size), debug=dbg)
-        crop = self._crop_mask(index) & ~self._in_footprint(xy)
-        left_pts, right_pts = self._borders(index[crop], xy[crop], (float(t[0, 3]), float(t[1, 3])), clock, dbg)
-        if self.state.track is None:
-            result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
+            result = RowResult(stamp, RowStatus.EMPTY, width=width, n_points=int(index.size), debug=dbg)
         else:
-            result = self._tracked_lines(stamp, left_pts, right_pts, int(index.size), dbg)
-        clock.lap("lines")
+            crop = self._crop_mask(index) & ~self._in_footprint(xy)
+            left_pts, right_pts = self._borders(index[crop], xy[crop], (float(t[0, 3]), float(t[1, 3])), clock, dbg)
+            if self.state.track is None:
+                result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
+            else:
+                result = self._tracked_lines(stamp, left_pts, right_pts, int(index.size), dbg)
+            clock.lap("lines")
+        in_lane: Callable[[np.ndarray], np.ndarray] | None = None
         if result.status.usable and result.left is not None and result.right is not None:
             o_left, o_right = self._obstacle_lines(result.left, result.right)
-            o_index = index if reduced.all_index is None else reduced.all_index  # input seg: the whole cloud
-            o_xy = xy if reduced.all_xy is None else reduced.all_xy
-            if cfg.obstacle_low:  # the band below obstacle_solid_min_height takes the low-band test
-                above = self._crop_mask(o_index, cfg.obstacle_solid_min_height)
-                o_index, o_xy = o_index[above], o_xy[above]
-            solid = obstacles.obstacle_voxels(o_index, box.shape, box.resolution, cfg.obstacle_min_extent,
-                                              cfg.obstacle_min_rise, cfg.obstacle_open)
-            points = o_xy[solid]
             kappa, margin = self._curvature(), cfg.obstacle_margin
 
             def in_lane(p: np.ndarray) -> np.ndarray:
                 return obstacles.inside_lane_mask(p, o_left, o_right, margin, kappa, cfg.lane_chord)
 
-            if reduced.low_band is not None and reduced.low_band.shape[0]:
-                h = low_obstacles.heights(reduced.low_band, cfg)
-                low = low_obstacles.low_obstacles(reduced.low_band, h, t[:3, 3], cfg, in_lane)
-                points = np.concatenate([points, low]) if low.shape[0] else points
-                if h is not None:
-                    result.view = self._view(reduced.low_band, h, in_lane)
-            # ahead of the rover only (it does not reverse in a row), and not its own body
-            points = points[(points[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(points)]
-            result.obstacles = obstacles.lane_obstacles(points, o_left, o_right, margin, cfg.max_obstacles, kappa,
-                                                        cfg.lane_chord)
+        def in_path(p: np.ndarray) -> np.ndarray:
+            return obstacles.in_path_mask(p, cfg.path_guard_reach, cfg.path_guard_half_width)
+
+        guard = cfg.path_guard_reach > 0.0
+        if in_lane is not None or guard:
+            lane_test = in_lane
+
+            def inside(p: np.ndarray) -> np.ndarray:
+                if lane_test is None:
+                    return in_path(p)
+                return (lane_test(p) | in_path(p)) if guard else lane_test(p)
+
+            points = self._obstacle_points(reduced, index, xy, t, inside, in_lane, result)
+            if in_lane is not None:
+                result.obstacles = obstacles.lane_obstacles(points, o_left, o_right, margin, cfg.max_obstacles, kappa,
+                                                            cfg.lane_chord)
+            if guard:
+                result.path_obstacles = obstacles.thin_nearest(points[in_path(points)], cfg.max_obstacles).astype(np.float32)
         clock.lap("obstacles")
         return result
+
+    def _obstacle_points(self, reduced: ReducedCloud, index: np.ndarray, xy: np.ndarray, t: np.ndarray,
+                         inside: Callable[[np.ndarray], np.ndarray], in_lane: Callable[[np.ndarray], np.ndarray] | None,
+                         result: RowResult) -> np.ndarray:
+        """Solid voxels (and, with ``obstacle_low``, the low band's bodies where ``inside``) ahead of
+        ``obstacle_min_x`` and off the footprint, (M, 2) base_link; input seg: from the whole cloud.
+        With lane lines (``in_lane``), ``result.view`` is set from the low band (the obstacle
+        memory's free evidence)."""
+        cfg, box = self.cfg, self.box
+        o_index = index if reduced.all_index is None else reduced.all_index
+        o_xy = xy if reduced.all_xy is None else reduced.all_xy
+        if cfg.obstacle_low:  # the band below obstacle_solid_min_height takes the low-band test
+            above = self._crop_mask(o_index, cfg.obstacle_solid_min_height)
+            o_index, o_xy = o_index[above], o_xy[above]
+        solid = obstacles.obstacle_voxels(o_index, box.shape, box.resolution, cfg.obstacle_min_extent,
+                                          cfg.obstacle_min_rise, cfg.obstacle_open)
+        points = o_xy[solid]
+        if reduced.low_band is not None and reduced.low_band.shape[0]:
+            h = low_obstacles.heights(reduced.low_band, cfg)
+            low = low_obstacles.low_obstacles(reduced.low_band, h, t[:3, 3], cfg, inside)
+            points = np.concatenate([points, low]) if low.shape[0] else points
+            if h is not None and in_lane is not None:
+                result.view = self._view(reduced.low_band, h, in_lane)
+        # ahead of the rover only (it does not reverse in a row), and not its own body
+        return points[(points[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(points)]
 
     def _reduce_cloud(self, xyz: np.ndarray, t: np.ndarray, clock: _Clock, debug: bool,
                       crop: np.ndarray | None = None) -> ReducedCloud:
@@ -481,10 +508,11 @@ class RowDetector:
         conf = math.exp(-0.5 * ((s_dir / math.radians(cfg.confidence_angle_deg)) ** 2
                                 + (s_off / cfg.confidence_offset) ** 2))
         low = conf < cfg.min_confidence
+        low_dir = math.exp(-0.5 * (s_dir / math.radians(cfg.confidence_angle_deg)) ** 2) < cfg.min_confidence
         if low:
             reasons.append("low confidence")
         common = dict(width=st.width, n_points=n_kept, debug=dbg, confidence=conf, reason="; ".join(reasons),
-                      low_confidence=low)
+                      low_confidence=low, low_direction_confidence=low_dir)
         if st.width < cfg.min_width:
             return RowResult(stamp, RowStatus.TOO_NARROW, left=left, right=right, **common)
         if lines.is_misaligned(left, cfg.max_line_angle_deg) or lines.is_misaligned(right, cfg.max_line_angle_deg):
