@@ -144,6 +144,8 @@ class RowsConfig:
     obstacle_face_roughness_per_m: float = 0.006  # m per m of range added to it
     obstacle_face_jump: float = 0.03  # m; a link of a face stepping more than this is a jump (+ stereo noise)
     obstacle_face_max_jumps: float = 1.0  # Largest fraction of a face's links that may jump (grass: blade to blade) (docs/defaults.md)
+    obstacle_face_max_see_through: float = 0.0  # Largest fraction of a face's inner bins through which farther points show (weeds; 1 = off) (docs/defaults.md)
+    obstacle_see_through_margin: float = 0.05  # m per m of range beyond the front (+ the step tolerance) a point must lie to show through
     obstacle_view_cell: float = 0.10  # m; cell of the grid of places the low-obstacle test saw (negative evidence)
     obstacle_free_with_standing: bool = True  # A place whose ground is seen is free even with points above it (grass) unless they are obstacles
     obstacle_free_max_z: float = 0.08  # m above base_link; ground seen higher gives no negative evidence (a body's top)

@@ -290,6 +290,8 @@ HELP: dict[str, tuple[str, str, str]] = {
     'rows.obstacle_face_roughness_per_m': ('... plus this per metre of range', 'm/m', ROWBAG),
     'rows.obstacle_face_jump': ('A link of a face stepping more than this (plus the stereo term) is a jump', 'm', ROWBAG),
     'rows.obstacle_face_max_jumps': ("Largest fraction of a face's links that may jump (grass: blade to blade)", '1', ROWBAG),
+    'rows.obstacle_face_max_see_through': ("Largest fraction of a face's inner bins through which farther points show, lower down (weeds; 1 = off)", '1', ROWBAG),
+    'rows.obstacle_see_through_margin': ('Per m of range: how far beyond a face (+ the step tolerance) a point must lie to show through it', 'm/m', ROWBAG),
     'rows.obstacle_free_with_standing': ('A place whose ground is seen counts as free even with non-obstacle points above it (grass)', '', ROWBAG),
     'rows.obstacle_free_max_z': ("Ground seen higher than this above base_link gives no negative evidence (a body's top)", 'm', ROWBAG),
     'rows.obstacle_view_cell': ('Cell of the grid of places the low-obstacle test saw (negative evidence for the obstacle memory)', 'm', ROWBAG),

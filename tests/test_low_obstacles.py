@@ -106,3 +106,53 @@ def test_view_sees_the_ground_free_and_not_the_box_or_what_is_out_of_view(sensor
     before = np.column_stack([xs, np.zeros_like(xs)])  # the open lane in front of it
     assert not v.shows_free(box).any() and v.shows_free(before).any()
     assert not v.covers(behind).any() and not v.covers(near).any()
+
+
+def _ring_scan(porous: bool, sensor: np.ndarray, seed: int = 0) -> np.ndarray:
+    """A LIDAR scan (rings every 2 deg from -15 deg, 0.2 deg azimuth steps) of flat ground
+    (z = 0) with a 0.4 m wide, 0.25 m high front face at x = 3 m, 0.4 m deep. ``porous``: the
+    face is a weed clump instead, its leaves in 2 of every 4 azimuth steps, the other rays
+    passing through to the ground (or the top) behind."""
+    rng = np.random.default_rng(seed)
+    el = np.radians(np.arange(-15.0, -4.0, 2.0))[:, None]
+    az = np.radians(np.arange(-5.0, 5.0, 0.2))[None, :]
+    el, az = np.broadcast_arrays(el, az)
+    dx, dy, dz = np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)
+    t_face = (3.0 - sensor[0]) / dx
+    hit_face = (np.abs(sensor[1] + t_face * dy) <= 0.2) & (sensor[2] + t_face * dz <= 0.25)
+    if porous:
+        hit_face &= (np.arange(az.shape[1]) % 4 < 2)[None, :]
+        t_face = t_face + rng.uniform(0.0, 0.01, t_face.shape)  # leaves at slightly different depths
+    t_ground = -sensor[2] / dz
+    t_top = (0.25 - sensor[2]) / dz  # the body's top (a clump has leaves up there too)
+    on_top = (sensor[0] + t_top * dx >= 3.0) & (sensor[0] + t_top * dx <= 3.4) & (np.abs(sensor[1] + t_top * dy) <= 0.2)
+    t = np.where(hit_face & (t_face < t_ground), t_face, np.where(on_top & (t_top < t_ground), t_top, t_ground))
+    return (sensor + np.stack([dx, dy, dz], -1) * t[..., None]).reshape(-1, 3).astype(np.float32)
+
+
+def test_a_face_seen_through_is_a_weed_clump():
+    """Rays below a weed clump's leaves reach the ground behind it; a box's face hides that
+    ground. The clump's leaves make as continuous a front as the box's in their ring (the
+    face test alone, see-through off, takes both), the see-through test keeps the box only."""
+    sensor = np.array([0.1, 0.0, 0.75])
+    on = RowsConfig()
+    off = RowsConfig(obstacle_face_max_see_through=1.0)
+    box, clump = _ring_scan(False, sensor), _ring_scan(True, sensor)
+    for cfg in (on, off):
+        obs = low_obstacles.low_obstacles(box, box[:, 2], sensor, cfg)
+        assert len(obs) >= 8 and np.all((obs[:, 0] > 2.95) & (obs[:, 0] < 3.45))  # the face and the top
+    assert len(low_obstacles.low_obstacles(clump, clump[:, 2], sensor, off)) >= 4
+    assert len(low_obstacles.low_obstacles(clump, clump[:, 2], sensor, on)) == 0
+
+
+@pytest.mark.parametrize("sensor,seed,start,stop", [("os1", 1, 6.2, 7.6), ("vlp16", 0, 5.5, 7.3)])
+def test_weed_clumps_that_were_obstacles_are_not(sensor, seed, start, stop):
+    """Weeds (``benchmarks/obstacles.py``'s worst case): frames whose clumps gave obstacle points
+    on the path without the see-through test give none with it."""
+    scene = build_scene(None, "weeds", seed=seed)
+    fs = frames(scene, sensor, start=start, stop=stop, step=0.2)
+    on = RowDetector(RowsConfig())
+    off = RowDetector(RowsConfig(obstacle_face_max_see_through=1.0))
+    false_off = [score(scene, f, off.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).false_on_path for f in fs]
+    false_on = [score(scene, f, on.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).false_on_path for f in fs]
+    assert sum(false_off) >= 2 and not any(false_on), (false_off, false_on)

@@ -19,6 +19,11 @@ looks at the band below it, in front of the rover, from the same per-point pass:
    (<= 2 cm) give fronts that jump from blade to blade, even in dense patches; a box, a stone,
    a lying person or a post give continuous fronts. The run's points are obstacles when it
    reaches ``obstacle_min_body_height`` above the ground.
+4. See-through: a solid face that rises from the ground hides everything behind it along the
+   rays below its own row; a weed clump or a grass patch does not (its leaves cover about half
+   of its outline). A run is vegetation when, in more than ``obstacle_face_max_see_through`` of
+   its inner azimuth bins, a band point (ground or not) lies in a lower elevation bin farther
+   than the run's front by the step tolerance + ``obstacle_see_through_margin`` x range.
 
 All steps are vectorised numpy / OpenCV on the band's points (a few thousand above the ground).
 """
@@ -146,9 +151,12 @@ def _fill(g: np.ndarray) -> np.ndarray:
     return g
 
 
-def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg: RowsConfig) -> np.ndarray:
+def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg: RowsConfig,
+                behind: np.ndarray | None = None, behind_keep: np.ndarray | None = None) -> np.ndarray:
     """Mask of the candidate ``points`` (K, 3) on a continuous front face of a body reaching
-    ``obstacle_min_body_height`` (``height``: above the local ground); see the module doc."""
+    ``obstacle_min_body_height`` (``height``: above the local ground); see the module doc.
+    ``behind``: (G, 3) further band points that may show through a face (those of
+    ``behind_keep``, a (G,) mask, if given: the ground)."""
     if points.shape[0] < 2:
         return np.zeros(points.shape[0], bool)
     d = points.astype(np.float64) - sensor
@@ -156,8 +164,9 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
     step = math.radians(cfg.obstacle_face_bin_deg)
     az = np.floor(np.arctan2(d[:, 1], d[:, 0]) / step).astype(np.int64)
     el = np.floor(np.arctan2(d[:, 2], r) / step).astype(np.int64)
-    az -= az.min()
-    el -= el.min()
+    origin = (int(az.min()), int(el.min()))
+    az -= origin[0]
+    el -= origin[1]
     na = int(az.max()) + 3
     key = el * na + az
     order = np.lexsort((r, key))
@@ -170,7 +179,35 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
     top[key[first]] = height[first]
     front = front.reshape(ne, na)
     top = top.reshape(ne, na)
-    face_bins = _runs(_without_occluders(front, cfg), top, step, cfg)
+
+    def farthest(lo: int, hi: int, near: float) -> np.ndarray:
+        """(ne, hi - lo + 1) range of the farthest point (candidate or ``behind``) at or below
+        each elevation bin of the azimuth columns lo..hi (a cumulative max); ``near``: nothing
+        nearer than this can show through."""
+        inside = np.flatnonzero((az >= lo) & (az <= hi))
+        ce, cr, ca = el[inside], r[inside], az[inside] - lo
+        if behind is not None and behind.shape[0]:
+            gx = behind[:, 0] - np.float32(sensor[0])
+            gy = behind[:, 1] - np.float32(sensor[1])
+            m = np.abs(gx) + np.abs(gy) > np.float32(near)  # >= the range: a cheap first cut
+            a0, a1 = (lo + origin[0]) * step - 1e-4, (hi + 1 + origin[0]) * step + 1e-4
+            if -math.pi / 2 < a0 and a1 < math.pi / 2:  # the columns' wedge: no angles for the rest
+                m &= (gx > 0) & (gy >= np.float32(math.tan(a0)) * gx) & (gy <= np.float32(math.tan(a1)) * gx)
+            if behind_keep is not None:
+                m &= behind_keep
+            g = behind[np.flatnonzero(m)].astype(np.float64) - sensor
+            gr = np.hypot(g[:, 0], g[:, 1])
+            ga = np.floor(np.arctan2(g[:, 1], g[:, 0]) / step).astype(np.int64) - origin[0]
+            ge = np.floor(np.arctan2(g[:, 2], gr) / step).astype(np.int64) - origin[1]
+            ok = (gr > near) & (ga >= lo) & (ga <= hi) & (ge < ne)
+            ce = np.concatenate([ce, np.maximum(ge[ok], 0)])
+            cr = np.concatenate([cr, gr[ok]])
+            ca = np.concatenate([ca, ga[ok] - lo])
+        far = np.zeros((ne, hi - lo + 1))
+        np.maximum.at(far, (ce, ca), cr)
+        return np.maximum.accumulate(far, axis=0)
+
+    face_bins = _runs(_without_occluders(front, cfg), top, step, cfg, farthest)
     # every candidate of a face bin near that bin's front belongs to the face
     tol = _step_tol(r, cfg)
     on = face_bins.ravel()[key] & (np.abs(r - front.ravel()[key]) <= tol)
@@ -198,8 +235,10 @@ def _without_occluders(front: np.ndarray, cfg: RowsConfig) -> np.ndarray:
     return np.where((front < _EMPTY) & (f < far - tol), _EMPTY, front)
 
 
-def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> np.ndarray:
-    """(ne, na) mask of the bins in a continuous run wide and high enough (``solid_faces``)."""
+def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig,
+          farthest: Callable[[int, int, float], np.ndarray] | None = None) -> np.ndarray:
+    """(ne, na) mask of the bins in a continuous run wide and high enough, not seen through
+    (``solid_faces``; ``farthest``: its cumulative farthest ranges per azimuth column)."""
     ne, na = front.shape
     e, a = np.nonzero(front < _EMPTY)  # raster order: a run is contiguous along a within a row
     if e.size == 0:
@@ -228,9 +267,42 @@ def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig) -> n
             & (n_bins >= cfg.obstacle_face_min_bins) & (jumps <= cfg.obstacle_face_max_jumps)
             & (rough <= cfg.obstacle_face_roughness + cfg.obstacle_face_roughness_per_m * r_mean
                + 0.5 * cfg.obstacle_face_step_per_m2 * r_mean * r_mean))
+    if farthest is not None and cfg.obstacle_face_max_see_through < 1.0 and wide.any():
+        wide &= ~_seen_through(e, a, r, run, wide, farthest, cfg)
     out = np.zeros((ne, na), bool)
     out[e, a] = wide[run]
     return out
+
+
+def _seen_through(e: np.ndarray, a: np.ndarray, r: np.ndarray, run: np.ndarray, test: np.ndarray,
+                  farthest: Callable[[int, int, float], np.ndarray], cfg: RowsConfig) -> np.ndarray:
+    """Per run (``test``: the runs to look at), whether more than ``obstacle_face_max_see_through``
+    of its inner azimuth bins (the span without its end bins, empty bins included: they carry the
+    front of the bin before) show a point farther than the front in a lower elevation bin."""
+    idx = np.flatnonzero(test[run])
+    ei, ai, ri, ru = e[idx], a[idx], r[idx], run[idx]
+    new_run = ru[1:] != ru[:-1]
+    cnt = np.ones(idx.size, np.int64)  # each bin and the empty ones after it in its run
+    cnt[:-1] = np.where(new_run, 1, ai[1:] - ai[:-1])
+    rep = np.repeat(np.arange(idx.size), cnt)
+    span_a = ai[rep] + (np.arange(rep.size) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+    span_r, span_e, span_run = ri[rep], ei[rep], ru[rep]
+    # inner: not the first or last bin of its run's span, with an elevation bin below
+    inner = span_e > 0
+    edge = np.flatnonzero(span_run[1:] != span_run[:-1])
+    inner[0] = inner[-1] = False
+    inner[edge] = inner[edge + 1] = False
+    k = np.flatnonzero(inner)
+    n_runs = int(run[-1]) + 1
+    n_inner = np.bincount(span_run[k], minlength=n_runs)
+    if k.size == 0:
+        return np.zeros(n_runs, bool)
+    lo = int(span_a[k].min())
+    far = farthest(lo, int(span_a[k].max()), float(span_r[k].min()))
+    rk = span_r[k]
+    seen = far[span_e[k] - 1, span_a[k] - lo] > rk + _step_tol(rk, cfg) + cfg.obstacle_see_through_margin * rk
+    n_seen = np.bincount(span_run[k[seen]], minlength=n_runs)
+    return (n_inner > 0) & (n_seen > cfg.obstacle_face_max_see_through * n_inner)
 
 
 def heights(band: np.ndarray, cfg: RowsConfig) -> np.ndarray | None:
@@ -256,5 +328,6 @@ def low_obstacles(band: np.ndarray, h: np.ndarray | None, sensor_xyz: np.ndarray
     cand = np.flatnonzero(h >= cfg.obstacle_ground_clearance)
     if lane is not None and cand.size:
         cand = cand[lane(band[cand, :2])]
-    face = solid_faces(band[cand], h[cand], np.asarray(sensor_xyz, np.float64), cfg)
+    face = solid_faces(band[cand], h[cand], np.asarray(sensor_xyz, np.float64), cfg, band,
+                       h < cfg.obstacle_ground_clearance)
     return band[cand[face], :2].astype(np.float32)
