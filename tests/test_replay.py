@@ -211,7 +211,7 @@ def test_output_writers_format(tmp_path):
 
     values = {c: math.nan for c in FRAME_COLUMNS}
     values.update(t=0.5, stamp=T0 + 0.5, v_cmd=0.1234567, row_status="ok", solve_status="ok", control_source="nmpc",
-                  mission_state="navigating", n_points=10, n_obstacles=0, iterations=3, n_events=0, solve_ms=1.0)
+                  mission_state="navigating", n_points=10, n_obstacles=0, n_path_obstacles=0, iterations=3, n_events=0, solve_ms=1.0)
     with FramesCsvWriter(tmp_path / "f.csv") as w:
         w.write(FrameRecord(**values))
     line = (tmp_path / "f.csv").read_text().splitlines()[1].split(",")

@@ -19,7 +19,7 @@ FRAME_COLUMNS: tuple[str, ...] = (
     "a_l", "b_l", "a_r", "b_r",  # fitted borders y = a x + b (rover frame)
     "lane_a_l", "lane_b_l", "lane_a_r", "lane_b_r",  # lane lines handed to the NMPC
     "width", "row_confidence", "row_reason",  # row tracking: confidence 0..1, why it is low / borders rejected
-    "n_points", "n_obstacles", "iterations", "n_events",
+    "n_points", "n_obstacles", "n_path_obstacles", "iterations", "n_events",
     "solve_ms", "frame_ms",
 )
 TIMING_COLUMNS: tuple[str, ...] = ("solve_ms", "frame_ms")
@@ -66,6 +66,7 @@ class FrameRecord:
     row_reason: str
     n_points: int
     n_obstacles: int
+    n_path_obstacles: int  # solid points on the straight path (rows.path_guard_reach): stop a coast / the fallback
     iterations: int
     n_events: int
     solve_ms: float
@@ -98,7 +99,7 @@ def frame_record(result: Any, t0: float, rec_cmd: tuple[float, float], odom: tup
         a_l=a_l, b_l=b_l, a_r=a_r, b_r=b_r, lane_a_l=la_l, lane_b_l=lb_l, lane_a_r=la_r, lane_b_r=lb_r,
         width=float(row.width), row_confidence=float(getattr(row, "confidence", math.nan)),
         row_reason=str(getattr(row, "reason", "")), n_points=int(row.n_points), n_obstacles=int(len(row.obstacles)),
-        iterations=int(ctl.iterations), n_events=len(result.events),
+        n_path_obstacles=int(len(getattr(row, "path_obstacles", ()))), iterations=int(ctl.iterations), n_events=len(result.events),
         solve_ms=float(ctl.solve_ms), frame_ms=float(timings.get("total", sum(timings.values()))),
     )
 
