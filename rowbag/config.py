@@ -140,6 +140,9 @@ class RowsConfig:
     obstacle_face_step: float = 0.04  # m; neighbouring fronts of one face differ by less than this
     obstacle_face_step_per_m: float = 0.01  # m per m of range added to it (depth noise)
     obstacle_face_step_per_m2: float = 0.0  # ... plus this per square metre of range (stereo depth noise) (docs/defaults.md)
+    obstacle_face_noise_scale: float = 0.2  # This times the ground's range-squared scatter (range_noise) is added to the stereo term (0 = off) (docs/defaults.md)
+    obstacle_face_smooth_rows: int = 5  # With range-growing noise: far fronts take the median over this many elevation bins up and down (0 = off) (docs/defaults.md)
+    obstacle_face_noise_max: float = 0.006  # m/m^2; cap on that scatter coefficient (grass on a camera's ground)
     obstacle_min_face_width: float = 0.12  # m; a face at least this wide across the view is solid
     obstacle_min_body_height: float = 0.10  # m above the ground the face must reach
     obstacle_face_min_bins: int = 4  # ... and hold at least this many bins with a return

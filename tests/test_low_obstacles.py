@@ -156,3 +156,57 @@ def test_weed_clumps_that_were_obstacles_are_not(sensor, seed, start, stop):
     false_off = [score(scene, f, off.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).false_on_path for f in fs]
     false_on = [score(scene, f, on.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).false_on_path for f in fs]
     assert sum(false_off) >= 2 and not any(false_on), (false_off, false_on)
+
+
+def _ground_rays(noise, seed=0):
+    """A flat ground (z = 0) seen from 0.5 m up through a 0.44 deg pixel grid (a decimated
+    D435), ranges 1.3-4.6 m, with a range std of ``noise(r)``."""
+    rng = np.random.default_rng(seed)
+    az = np.radians(np.arange(-30.0, 30.0, 0.44))
+    el = np.radians(np.arange(-np.degrees(np.arctan2(0.5, 1.3)), -np.degrees(np.arctan2(0.5, 4.6)), 0.44))
+    A, E = np.meshgrid(az, el)
+    dist = 0.5 / np.sin(-E)  # along the ray to the ground
+    dist = dist + rng.standard_normal(dist.shape) * noise(dist)
+    d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1) * dist[..., None]
+    return (d.reshape(-1, 3) + [0.0, 0.0, 0.5]).astype(np.float32)
+
+
+def test_range_noise_is_the_range_squared_part_of_the_ground_scatter():
+    """Stereo-like noise (std 0.005 r^2) is measured from the cloud; a LIDAR's constant noise
+    (1.5 cm), or none, gives 0, so nothing changes for them."""
+    cfg = RowsConfig()
+    sensor = np.array([0.0, 0.0, 0.5])
+    for noise, lo, hi in ((lambda r: 0.005 * r * r, 0.0035, 0.006), (lambda r: 0.015 + 0 * r, 0.0, 0.0),
+                          (lambda r: 0 * r, 0.0, 0.0)):
+        g = _ground_rays(noise)
+        k = low_obstacles.range_noise(g, np.ones(len(g), bool), sensor, cfg)
+        assert lo <= k <= hi, (k, lo, hi)
+
+
+def test_column_median_smooths_a_noisy_face_and_keeps_blades():
+    """A face's per-bin noise is averaged down its column; blades at their own depths (one
+    depth per column, as vertical blades) keep them; near bins are left alone."""
+    rng = np.random.default_rng(0)
+    face = 3.7 + 0.07 * rng.standard_normal((8, 30))
+    out = low_obstacles._column_median(face, 3, 2.0)
+    assert np.abs(np.diff(out, axis=1)).mean() < 0.6 * np.abs(np.diff(face, axis=1)).mean()
+    blades = np.repeat(3.5 + rng.uniform(-0.2, 0.2, (1, 30)), 8, axis=0)
+    assert np.array_equal(low_obstacles._column_median(blades, 3, 2.0), blades)
+    assert np.array_equal(low_obstacles._column_median(face, 3, 4.5), face)
+
+
+def test_far_stereo_faces_are_obstacles():
+    """At 3.3-4 m a D435's depth noise (6-8 cm) breaks a low face into runs too rough for the
+    fixed tolerances; with the cloud's own noise estimate (wider tolerances, fronts smoothed down
+    their columns) more are solid (seeds 0, 1, a 0.15 m box, a stone and a post: 33 vs 28 of 48
+    frames)."""
+    off = RowsConfig(obstacle_face_noise_scale=0.0, obstacle_face_smooth_rows=0)
+    hits_on = hits_off = 0
+    for body in ("box_0.15", "stone", "post"):
+        for seed in (0, 1):
+            scene = build_scene(body, "none", seed=seed)
+            for f in approach_frames(scene, "d435", start=BODY_AT - 4.0, stop=BODY_AT - 3.3, step=0.1, seed=seed):
+                det_on, det_off = RowDetector(RowsConfig()), RowDetector(off)
+                hits_on += score(scene, f, det_on.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).hit
+                hits_off += score(scene, f, det_off.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).hit
+    assert hits_on >= hits_off + 4 and hits_on >= 32, (hits_on, hits_off)

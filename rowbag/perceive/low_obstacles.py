@@ -24,12 +24,20 @@ looks at the band below it, in front of the rover, from the same per-point pass:
    of its outline). A run is vegetation when, in more than ``obstacle_face_max_see_through`` of
    its inner azimuth bins, a band point (ground or not) lies in a lower elevation bin farther
    than the run's front by the step tolerance + ``obstacle_see_through_margin`` x range.
+5. Range-growing noise (a stereo camera's depth: std ~ r^2) is measured from the cloud itself,
+   not from a sensor type: ``range_noise`` compares the ground's range scatter between
+   neighbouring bins at 3-4.5 m with that at 1.5-2.5 m. Where it grows with range, that
+   coefficient x ``obstacle_face_noise_scale`` joins ``obstacle_face_step_per_m2`` for the frame
+   and far fronts take the median over ``obstacle_face_smooth_rows`` elevation bins of their
+   column (per-pixel noise averages out on a face; a vertical blade keeps its own depth).
+   LIDAR clouds give 0: unchanged.
 
 All steps are vectorised numpy / OpenCV on the band's points (a few thousand above the ground).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -152,11 +160,13 @@ def _fill(g: np.ndarray) -> np.ndarray:
 
 
 def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg: RowsConfig,
-                behind: np.ndarray | None = None, behind_keep: np.ndarray | None = None) -> np.ndarray:
+                behind: np.ndarray | None = None, behind_keep: np.ndarray | None = None,
+                smooth_rows: int = 0, noise_m2: float = 0.0) -> np.ndarray:
     """Mask of the candidate ``points`` (K, 3) on a continuous front face of a body reaching
     ``obstacle_min_body_height`` (``height``: above the local ground); see the module doc.
     ``behind``: (G, 3) further band points that may show through a face (those of
-    ``behind_keep``, a (G,) mask, if given: the ground)."""
+    ``behind_keep``, a (G,) mask, if given: the ground). ``noise_m2``: the frame's
+    ``range_noise``; > 0 with ``smooth_rows``: fronts where it matters take ``_column_median``."""
     if points.shape[0] < 2:
         return np.zeros(points.shape[0], bool)
     d = points.astype(np.float64) - sensor
@@ -207,7 +217,11 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
         np.maximum.at(far, (ce, ca), cr)
         return np.maximum.accumulate(far, axis=0)
 
-    face_bins = _runs(_without_occluders(front, cfg), top, step, cfg, farthest)
+    fronts = _without_occluders(front, cfg)
+    if smooth_rows > 0 and noise_m2 > 0.0:
+        # where the estimated noise is at least half the constant step tolerance
+        fronts = _column_median(fronts, smooth_rows, math.sqrt(0.5 * cfg.obstacle_face_step / noise_m2))
+    face_bins = _runs(fronts, top, step, cfg, farthest)
     # every candidate of a face bin near that bin's front belongs to the face
     tol = _step_tol(r, cfg)
     on = face_bins.ravel()[key] & (np.abs(r - front.ravel()[key]) <= tol)
@@ -215,6 +229,27 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
 
 
 _EMPTY = 1e9  # front range of a bin without candidates
+
+
+def _column_median(front: np.ndarray, k: int, r_min: float) -> np.ndarray:
+    """Each non-empty front at least ``r_min`` away replaced by the median of the non-empty fronts
+    within ``k`` elevation bins of it in its column: per-pixel depth noise averages out on a face,
+    a vertical blade keeps its own depth."""
+    ne, na = front.shape
+    e, a = np.nonzero((front < _EMPTY) & (front >= r_min))
+    if e.size == 0:
+        return front
+    off = np.arange(-k, k + 1)
+    ee = e[:, None] + off[None, :]
+    ok = (ee >= 0) & (ee < ne)
+    vals = np.where(ok, front[np.clip(ee, 0, ne - 1), a[:, None]], _EMPTY)
+    vals.sort(axis=1)
+    n = (vals < _EMPTY).sum(axis=1)
+    lo = vals[np.arange(e.size), (n - 1) // 2]
+    hi = vals[np.arange(e.size), n // 2]
+    out = front.copy()
+    out[e, a] = 0.5 * (lo + hi)
+    return out
 
 
 def _step_tol(r: np.ndarray, cfg: RowsConfig) -> np.ndarray:
@@ -305,6 +340,50 @@ def _seen_through(e: np.ndarray, a: np.ndarray, r: np.ndarray, run: np.ndarray, 
     return (n_inner > 0) & (n_seen > cfg.obstacle_face_max_see_through * n_inner)
 
 
+NOISE_NEAR = (1.5, 2.5)  # m; ranges of the ground links for the near and far scatter of range_noise
+NOISE_FAR = (3.0, 4.5)
+NOISE_MIN_LINKS = 12  # links each range needs for an estimate
+NOISE_GROWTH = 2.0  # the far scatter must be at least this times the near one (stereo: ~3)
+
+
+def range_noise(band: np.ndarray, ground: np.ndarray, sensor: np.ndarray, cfg: RowsConfig) -> float:
+    """Coefficient (m per m^2 of range, >= 0, at most ``obstacle_face_noise_max``) of the part of
+    the ground points' (``band`` (K, 3) where ``ground``) range scatter that grows with range
+    squared: the median |range step| between neighbouring points of one elevation bin row
+    (flat ground keeps its range along a row, so the step is sensor noise) at 3-4.5 m less that at
+    1.5-2.5 m, over the difference of their squared ranges, if it is at least ``NOISE_GROWTH``
+    times that. A stereo camera's depth noise grows with range squared (D435: ~0.005); a LIDAR's
+    does not, and grass on the ground scatters it about as much near as far: both give 0. 0
+    without enough links in either range."""
+    x = band[:, 0] - np.float32(sensor[0])
+    ay = np.abs(band[:, 1] - np.float32(sensor[1]))
+    # a wedge ahead; near, where the ground is dense, a narrower one (time)
+    sel = np.flatnonzero((((x >= NOISE_FAR[0] - 0.1) & (x < NOISE_FAR[1]) & (ay < 0.5 * x))
+                          | ((x >= NOISE_NEAR[0] - 0.1) & (x < NOISE_NEAR[1]) & (ay < 0.15 * x))) & ground)
+    if sel.size < 2 * NOISE_MIN_LINKS:
+        return 0.0
+    d = band[sel].astype(np.float64) - sensor
+    r = np.hypot(d[:, 0], d[:, 1])
+    step = math.radians(cfg.obstacle_face_bin_deg)
+    az = np.arctan2(d[:, 1], d[:, 0]) / step  # in bins, within +-90 deg
+    el = np.floor(np.arctan2(d[:, 2], r) / step)
+    order = np.argsort(el * 1e4 + az)  # rows, each by azimuth
+    az, el, r = az[order], el[order], r[order]
+    da = az[1:] - az[:-1]
+    link = (el[1:] == el[:-1]) & (da > 0.5) & (da <= cfg.obstacle_face_max_gap + 1)
+    dr, rl = np.abs(r[1:] - r[:-1])[link], r[1:][link]
+    near = (rl >= NOISE_NEAR[0]) & (rl < NOISE_NEAR[1])
+    far = (rl >= NOISE_FAR[0]) & (rl < NOISE_FAR[1])
+    if near.sum() < NOISE_MIN_LINKS or far.sum() < NOISE_MIN_LINKS:
+        return 0.0
+    s_near, s_far = float(np.median(dr[near])), float(np.median(dr[far]))
+    if s_far < NOISE_GROWTH * s_near:  # not growing with range (a LIDAR; grass)
+        return 0.0
+    r2n, r2f = np.median(rl[near]) ** 2, np.median(rl[far]) ** 2
+    k = (s_far - s_near) / (r2f - r2n)
+    return float(min(max(k, 0.0), cfg.obstacle_face_noise_max))
+
+
 def heights(band: np.ndarray, cfg: RowsConfig) -> np.ndarray | None:
     """(K,) float32 height of each band point above the local ground (None: no ground)."""
     if band.shape[0] == 0:
@@ -328,6 +407,14 @@ def low_obstacles(band: np.ndarray, h: np.ndarray | None, sensor_xyz: np.ndarray
     cand = np.flatnonzero(h >= cfg.obstacle_ground_clearance)
     if lane is not None and cand.size:
         cand = cand[lane(band[cand, :2])]
-    face = solid_faces(band[cand], h[cand], np.asarray(sensor_xyz, np.float64), cfg, band,
-                       h < cfg.obstacle_ground_clearance)
+    ground = h < cfg.obstacle_ground_clearance
+    sensor = np.asarray(sensor_xyz, np.float64)
+    k2 = 0.0
+    if (cfg.obstacle_face_noise_scale > 0.0 or cfg.obstacle_face_smooth_rows > 0) and cand.size:
+        k2 = range_noise(band, ground, sensor, cfg)
+        extra = cfg.obstacle_face_noise_scale * k2
+        if extra > 0.0:  # the frame's own stereo-like noise widens the face tolerances
+            cfg = dataclasses.replace(cfg, obstacle_face_step_per_m2=cfg.obstacle_face_step_per_m2 + extra)
+    face = solid_faces(band[cand], h[cand], sensor, cfg, band, ground,
+                       cfg.obstacle_face_smooth_rows, k2)
     return band[cand[face], :2].astype(np.float32)
