@@ -9,7 +9,8 @@ direction (deg from the rover's x axis), lane-facing border offsets at x = 0 (m,
 the command the NMPC would have given (the platforms drove straight along the row). Figures:
 fraction of frames with usable lines, median / p95 absolute slope error, median absolute
 offset error, frame-to-frame slope jitter (std of the change, deg), width drift (max - min, m)
-and the |w_cmd| range. Recordings that are absent are skipped (a user's machine has no
+and the |w_cmd| range over the frames the mission commands (``waiting_frames``: those it waits
+for a confident row direction). Recordings that are absent are skipped (a user's machine has no
 ../shared).
 """
 
@@ -75,7 +76,10 @@ def score(frames: list[dict[str, str]], known: KnownRows) -> dict:
     ang_l = np.degrees(np.arctan(_floats(frames, "a_l")))
     jitter = np.diff(ang_l[usable]) if usable.sum() > 2 else np.array([])
     width = _floats(frames, "width")[usable]
-    w_cmd = np.abs(_floats(frames, "w_cmd"))
+    # |w_cmd| over the frames the mission commands: waiting for confident lines is w = 0 by design
+    waiting = np.array([r["mission_state"] == "waiting" for r in frames], bool)
+    w_signed = _floats(frames, "w_cmd")[~waiting]
+    w_cmd = np.abs(w_signed)
     conf = _floats(frames, "row_confidence")
     out = {
         "frames": len(frames),
@@ -88,8 +92,8 @@ def score(frames: list[dict[str, str]], known: KnownRows) -> dict:
         "width_drift_m": round(float(np.ptp(width)), 3) if width.size else None,
         "width_range_m": [round(float(width.min()), 3), round(float(width.max()), 3)] if width.size else None,
         "w_cmd_abs_max": round(float(np.nanmax(w_cmd)), 3) if w_cmd.size else None,
-        "w_cmd_range": [round(float(np.nanmin(_floats(frames, "w_cmd"))), 3),
-                        round(float(np.nanmax(_floats(frames, "w_cmd"))), 3)] if w_cmd.size else None,
+        "w_cmd_range": [round(float(np.nanmin(w_signed)), 3), round(float(np.nanmax(w_signed)), 3)] if w_cmd.size else None,
+        "waiting_frames": int(waiting.sum()),  # the mission waits (v = w = 0) for a confident row direction
         "confidence_median": round(float(np.nanmedian(conf)), 3) if np.isfinite(conf).any() else None,
     }
     out["targets_met"] = {k: (out[k] is not None and (out[k] >= v if op == ">=" else out[k] <= v))
