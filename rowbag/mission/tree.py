@@ -240,12 +240,14 @@ class _Memory:
             return row_gap_lanes(row.left, row.right, row.lane_left, row.lane_right)
         return row.lane_left, row.lane_right
 
-    def trusted(self, row: RowResult) -> bool:
+    def trusted(self, row: RowResult, whole: bool = False) -> bool:
         """The row's lines may start the mission and fix the row frame: their direction is not
-        below rows.min_confidence (a one-sided view knows the direction, not the lane centre),
-        unless mission.low_confidence "coast" takes such lines as measured. A first fit from one
+        below rows.min_confidence (a one-sided view knows the direction, not the lane centre);
+        ``whole``: the lines as a whole are not (a lane centre, the fallback's goal). Always with
+        mission.low_confidence "coast", which takes such lines as measured. A first fit from one
         or two trunks must not set the row direction for the whole row."""
-        return not row.low_direction_confidence or self.cfg.low_confidence == "coast"
+        low = row.low_confidence if whole else row.low_direction_confidence
+        return not low or self.cfg.low_confidence == "coast"
 
     def heading_ok(self, pose: Pose2D | None) -> bool:
         """The rover faces along the row frame (always true before the frame is fixed); during a
@@ -301,8 +303,7 @@ class _Leaf(py_trees.behaviour.Behaviour):
             mem.control_ms += (time.perf_counter() - t0) * 1e3
             if result.status != SolveStatus.BAD_INPUT:
                 mem.unusable_since = None
-                # the fallback's goal is a lane centre: from lines whose offset is trusted too
-                if mem.frame_goal is not None and (not row.low_confidence or mem.cfg.low_confidence == "coast"):
+                if mem.frame_goal is not None and mem.trusted(row, whole=True):
                     mem.last_good_goal = mem.frame_goal
             elif mem.unusable_since is None:
                 mem.unusable_since = stamp

@@ -239,10 +239,9 @@ class RowDetector:
         if in_lane is not None or guard:
             lane_test = in_lane
 
-            def inside(p: np.ndarray) -> np.ndarray:
-                if lane_test is None:
-                    return in_path(p)
-                return (lane_test(p) | in_path(p)) if guard else lane_test(p)
+            def inside(p: np.ndarray) -> np.ndarray:  # where the low-band test looks: lane and/or path
+                lane = lane_test(p) if lane_test is not None else np.zeros(p.shape[0], bool)
+                return lane | in_path(p) if guard else lane
 
             points = self._obstacle_points(reduced, index, xy, t, inside, in_lane, result)
             if in_lane is not None:
