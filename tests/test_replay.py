@@ -112,6 +112,9 @@ def test_replay_mcap_readable(left_replay):
         assert len(tf) >= 25 and {(t.header.frame_id, t.child_frame_id) for t in tf} == {("odom", "base_link")}
         states = [bm.msg.data for bm in bag.messages(topics=["/rowbag/mission_state"])]
         assert states and all(a != b for a, b in zip(states, states[1:]))  # written when it changes
+        # the lane's obstacles and the path guard's points, one marker each per frame
+        obstacles = [[mk.ns for mk in bm.msg.markers] for bm in bag.messages(topics=["/rowbag/obstacles"])]
+        assert obstacles and all(ns == ["obstacles", "path_obstacles"] for ns in obstacles)
 
 
 def test_deterministic_without_timings(left_bag, left_replay, tmp_path):

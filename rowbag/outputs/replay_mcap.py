@@ -72,9 +72,13 @@ class ReplayMcapWriter:
         markers.append(self._confidence_marker(st, result.row))
         self._w.write(TOPIC_ROWS, m.MARKER_ARRAY, m.marker_array(markers), log_time)
         obs = np.asarray(result.row.obstacles, np.float64).reshape(-1, 2)
+        # the path guard's points (what stops a coast or the fallback), smaller, in orange
+        path = np.asarray(getattr(result.row, "path_obstacles", np.zeros((0, 2))), np.float64).reshape(-1, 2)
         self._w.write(TOPIC_OBSTACLES, m.MARKER_ARRAY, m.marker_array([
             m.marker(st, self.base_frame, "obstacles", 0, m.MARKER_TYPES["sphere_list"], obs,
-                     scale=(0.08, 0.08, 0.08), rgba=(1.0, 0.0, 0.0, 1.0))]), log_time)
+                     scale=(0.08, 0.08, 0.08), rgba=(1.0, 0.0, 0.0, 1.0)),
+            m.marker(st, self.base_frame, "path_obstacles", 0, m.MARKER_TYPES["sphere_list"], path,
+                     scale=(0.05, 0.05, 0.05), rgba=(1.0, 0.55, 0.0, 1.0))]), log_time)
         pred = np.asarray(result.control.predicted, np.float64).reshape(-1, 3)
         self._w.write(TOPIC_PATH, m.PATH, m.path(st, self.base_frame, pred), log_time)
         changed = False
