@@ -96,7 +96,7 @@ class RowsConfig:
     footprint_half_length: float = 0.30  # m; the rover's footprint (|x|, |y|), which no border
     footprint_half_width: float = 0.25  # m; may cross; points inside it are the rover's own
     obstacle_min_x: float = 0.0  # m; obstacle points only ahead of this (rows use points from min_x)
-    # m; frames without lane lines: solid points this far straight ahead are obstacles (0: off) (docs/defaults.md)
+    # m; every frame, lines or not: solid points this far straight ahead stop a coast or the fallback (0: off) (docs/defaults.md)
     path_guard_reach: float = 2.0
     path_guard_half_width: float = 0.35  # m; ... within this of the rover's axis (R of eq. 5.12)
     obstacle_border_sigmas: float = 2.0  # Row tracking: points within this many robust sigmas of a border are its canopy edge, not obstacles (docs/defaults.md)

@@ -107,7 +107,7 @@ def inside_lane_mask(xy: np.ndarray, left: Line, right: Line, margin: float, kap
 
 def in_path_mask(xy: np.ndarray, reach: float, half_width: float) -> np.ndarray:
     """Mask of the points on the rover's straight path: 0 <= x <= ``reach``, |y| <= ``half_width``
-    (base_link). Without lane lines this is where an obstacle test can still look."""
+    (base_link): the path guard's region, which needs no lane lines."""
     return (xy[:, 0] >= 0.0) & (xy[:, 0] <= reach) & (np.abs(xy[:, 1]) <= half_width)
 
 
