@@ -297,7 +297,8 @@ def test_local_pool_retries_the_bags_of_a_killed_worker(fleet, local_run, tmp_pa
             try:
                 if (d.name.isdigit() and int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == me
                         and (d / "cmdline").read_bytes() == cmdline):
-                    time.sleep(0.5)  # inside its first bag (imports, NMPC build)
+                    # at once: its bags are still queued or running (after a delay a fast machine
+                    # had finished all four, and nothing was left to retry)
                     os.kill(int(d.name), signal.SIGKILL)
                     killed = int(d.name)
                     break
