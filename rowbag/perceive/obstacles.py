@@ -35,11 +35,11 @@ def solid_bodies(index: np.ndarray, shape: tuple[int, int, int], min_extent: int
     """
     if index.size == 0 or min_extent <= 1 or min_rise <= 1:
         return np.ones(index.shape, bool)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(occupancy_grid(index, shape), connectivity=8,
-                                                           ltype=cv2.CV_32S)
+    # labels only: connectedComponentsWithStats costs 10x as much on a 120 x 160 grid (0.13 vs
+    # 0.012 ms), and the bodies' bounding boxes come from the voxels' own segment reductions
+    n, labels = cv2.connectedComponents(occupancy_grid(index, shape), connectivity=8, ltype=cv2.CV_32S)
     labels = labels.ravel()
-    bottom, top = body_layers(index, shape[2], labels, n)
-    extent = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
+    extent, bottom, top = _body_extents(index, shape, labels, n)
     solid = (extent >= min_extent) | (top - bottom + 1 >= min_rise)
     return solid[labels[index // shape[2]]]
 
@@ -52,19 +52,36 @@ def body_layers(index: np.ndarray, nz: int, cell_label: np.ndarray, n: int) -> t
     voxel are its bottom and top; the bodies' extremes are then segment reductions over the cells
     grouped by body (no scatter ``ufunc.at``: 4x faster on a D435 frame).
     """
-    s = np.sort(index)
+    _, bottom, top = _body_extents(index, (0, 0, nz), cell_label, n)
+    return bottom, top
+
+
+def _body_extents(index: np.ndarray, shape: tuple[int, int, int], cell_label: np.ndarray,
+                  n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per body: the larger side (cells) of its bounding box on the (nx, ny) grid (what
+    ``connectedComponentsWithStats`` gives as max(width, height); 0 without voxels), and
+    ``body_layers``' bottom and top layers."""
+    _, ny, nz = shape
+    s = index if index.size < 2 or bool((index[1:] > index[:-1]).all()) else np.sort(index)  # Voxels come sorted
     cell = s // nz
     brk = np.flatnonzero(cell[1:] != cell[:-1])
     first, last = np.r_[0, brk + 1], np.r_[brk, s.size - 1]
-    body = cell_label[cell[first]]
+    cells = cell[first]
+    body = cell_label[cells]
     order = np.argsort(body, kind="stable")
     body = body[order]
     starts = np.flatnonzero(np.r_[True, body[1:] != body[:-1]])
+    ids = body[starts]
     bottom = np.full(n, nz, np.int64)
     top = np.full(n, -1, np.int64)
-    bottom[body[starts]] = np.minimum.reduceat((s[first] % nz)[order], starts)
-    top[body[starts]] = np.maximum.reduceat((s[last] % nz)[order], starts)
-    return bottom, top
+    bottom[ids] = np.minimum.reduceat((s[first] % nz)[order], starts)
+    top[ids] = np.maximum.reduceat((s[last] % nz)[order], starts)
+    extent = np.zeros(n, np.int64)
+    if ny > 0:
+        i, j = np.divmod(cells[order], ny)
+        extent[ids] = np.maximum(np.maximum.reduceat(i, starts) - np.minimum.reduceat(i, starts),
+                                 np.maximum.reduceat(j, starts) - np.minimum.reduceat(j, starts)) + 1
+    return extent, bottom, top
 
 
 def solid_cells(index: np.ndarray, shape: tuple[int, int, int], size: int) -> np.ndarray:

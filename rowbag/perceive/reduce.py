@@ -99,7 +99,7 @@ class _Split:
     """One chunk's points sorted into the box, the rest of the near block, and beyond it."""
 
     inside_key: np.ndarray  # (I,) int32 near keys of the points inside the box
-    inside_q: list[np.ndarray]  # x, y (and z) voxel units of those points, float32
+    inside_q: np.ndarray  # (I, 3) float32 voxel units of those points
     outside_key: np.ndarray  # (O,) int32 near keys of the other near points
     far_q: np.ndarray  # (F, 3) float32 voxel units of the other points (non-finite ones included)
 
@@ -107,24 +107,62 @@ class _Split:
 _INT_MIN, _INT_MAX = -(2**31) + 1, 2**31 - 1
 
 
-def _split(q: np.ndarray, box: VoxelBox, axes: int, footprint: bool = False) -> _Split:
-    """``q``: (n, 1, 3) voxel units (``voxel_units``). ``footprint``: the other points count only
-    inside the box's (x, y) extent, at any height."""
+def _split(q: np.ndarray, box: VoxelBox) -> _Split:
+    """``q``: (n, 1, 3) voxel units (``voxel_units``); the other points: the whole cloud's
+    (``_split_footprint``: only those above or below the box)."""
     with np.errstate(invalid="ignore"):  # NaN/inf -> INT_MIN: outside every range below
         qi = q.astype(np.int32)  # truncation == floor: q >= 1 wherever it is used
     nx, ny, nz = box.shape
     inside = cv2.inRange(qi, (_OFFSET,) * 3, (_OFFSET + nx - 1, _OFFSET + ny - 1, _OFFSET + nz - 1)).ravel() != 0
     key = cv2.transform(qi, _NEAR_KEY).ravel()  # exact: OpenCV computes integer transforms in double
     q = q.reshape(-1, 3)
-    inside_q = [q[:, k][inside] for k in range(axes)]
+    inside_q = _points(q, inside)
     near = _near(qi)
-    if footprint:
-        in_xy = cv2.inRange(qi, (_OFFSET, _OFFSET, _INT_MIN), (_OFFSET + nx - 1, _OFFSET + ny - 1, _INT_MAX)).ravel() != 0
-        other = in_xy & ~inside if near is None else in_xy & near & ~inside
-        return _Split(key[inside], inside_q, key[other], q[:0])
     if near is None:  # every point is finite and near
         return _Split(key[inside], inside_q, key[~inside], q[:0])
     return _Split(key[inside], inside_q, key[near & ~inside], np.compress(~near, q, axis=0))
+
+
+def _footprint_key(box: VoxelBox) -> np.ndarray:
+    """Affine map of integer voxel units to the footprint key (iz - z0) * cells + (ix, iy)'s cell,
+    z0 the near block's floor: z-major, so that the box is one key range, and unique over the
+    near block's heights above the box's (x, y) extent."""
+    nx, ny, _ = box.shape
+    cells = nx * ny
+    return np.array([[ny, 1.0, cells, -(_OFFSET * ny + _OFFSET + _NEAR_LO[2] * cells)]])
+
+
+def _split_footprint(q: np.ndarray, box: VoxelBox, key_map: np.ndarray) -> _Split:
+    """``_split`` for ``footprint``: one (x, y) range test and two on the footprint key (the box,
+    and the near block's heights), instead of two 3-channel ones and the near test. The inside
+    keys are z-major box indices (``_z_major``), the outside ones footprint keys."""
+    with np.errstate(invalid="ignore"):  # NaN/inf -> INT_MIN: outside every range below
+        qi = q.astype(np.int32)
+    nx, ny, nz = box.shape
+    cells = nx * ny
+    in_xy = cv2.inRange(qi, (_OFFSET, _OFFSET, _INT_MIN), (_OFFSET + nx - 1, _OFFSET + ny - 1, _INT_MAX)).ravel()
+    key = cv2.transform(qi, key_map).ravel()  # exact (integer transforms run in double); saturates
+    z0 = (_OFFSET - _NEAR_LO[2]) * cells  # the box's bottom layer
+    in_z = cv2.inRange(key, z0, z0 + nz * cells - 1).ravel()
+    near = cv2.inRange(key, 0, (_NEAR_HI[2] + 1 - _NEAR_LO[2]) * cells - 1).ravel()
+    inside = (in_xy & in_z) != 0
+    other = (in_xy & near & ~in_z) != 0
+    q = q.reshape(-1, 3)
+    return _Split(key[inside] - z0, _points(q, inside), key[other], q[:0])
+
+
+def _points(q: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``q[mask]`` of an (n, 3) float32 array, gathered as 12-byte items: ~2x faster than the
+    row index, and than gathering the x and y columns apart (benchmarks/rows.py)."""
+    items = np.ascontiguousarray(q).view(np.dtype((np.void, 12))).reshape(-1)
+    return items[mask].view(np.float32).reshape(-1, 3)
+
+
+def _z_major(occupied: np.ndarray, box: VoxelBox) -> np.ndarray:
+    """Linear box indices ((ix * ny) + iy) * nz + iz of z-major ones (iz * nx * ny + ix * ny + iy)."""
+    nx, ny, nz = box.shape
+    iz, cell = np.divmod(occupied, nx * ny)
+    return cell * nz + iz
 
 
 def voxelise(
@@ -139,21 +177,32 @@ def voxelise(
     extent besides the box's own, not the whole cloud (a 360-degree LIDAR sees ground to 100 m).
     """
     q = voxel_units(xyz_sensor, sensor_to_base, scale, box) if units is None else units
-    axes = 3 if with_z else 2
-    parts = [_split(q[i : i + _CHUNK], box, axes, footprint) for i in range(0, q.shape[0], _CHUNK)]
+    if footprint:
+        key_map = _footprint_key(box)
+        parts = [_split_footprint(q[i : i + _CHUNK], box, key_map) for i in range(0, q.shape[0], _CHUNK)]
+    else:
+        parts = [_split(q[i : i + _CHUNK], box) for i in range(0, q.shape[0], _CHUNK)]
     if not parts:
         return _no_voxels(0, with_z)
     n_outside = _distinct(np.concatenate([c.outside_key for c in parts]))
     n_outside += _distinct_far(np.concatenate([c.far_q for c in parts]))
-    lin = _box_index(np.concatenate([c.inside_key for c in parts]), box)
+    lin = np.concatenate([c.inside_key for c in parts])
+    lin = lin if footprint else _box_index(lin, box)
     if lin.size == 0:
         return _no_voxels(n_outside, with_z)
     occupied, voxel = _compact(lin, box.cells)
+    order = None
+    if footprint:  # z-major voxels: sums per voxel as before (same points, same order), then reordered
+        occupied = _z_major(occupied, box)
+        order = np.argsort(occupied)
+        occupied = occupied[order]
     counts = np.bincount(voxel, minlength=occupied.size)
+    inside_q = np.concatenate([c.inside_q for c in parts])
 
     def centroid(axis: int) -> np.ndarray:
-        units = np.concatenate([c.inside_q[axis] for c in parts])
+        units = inside_q[:, axis]
         mean = np.bincount(voxel, units, minlength=occupied.size) / counts  # float64 sums
+        mean = mean if order is None else mean[order]
         return ((mean - _OFFSET) * box.resolution + box.origin[axis]).astype(np.float32)
 
     xy = np.column_stack([centroid(0), centroid(1)])
@@ -167,13 +216,14 @@ def _no_voxels(n_reference: int, with_z: bool) -> Voxels:
 
 
 def _compact(lin: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sorted distinct values of ``lin`` (in ``[0, cells)``) and each element's rank among them."""
+    """Sorted distinct values of ``lin`` (in ``[0, cells)``) and each element's rank among them
+    (intp: ``np.bincount`` converts any other index type first, ~2x its own time)."""
     seen = np.zeros(cells, bool)
     seen[lin] = True
     occupied = np.flatnonzero(seen)
-    rank = np.empty(cells, np.int32)  # only the occupied entries are written and read
-    rank[occupied] = np.arange(occupied.size, dtype=np.int32)
-    return occupied, rank[lin]
+    rank = np.empty(cells, np.intp)  # only the occupied entries are written and read
+    rank[occupied] = np.arange(occupied.size, dtype=np.intp)
+    return occupied, np.take(rank, lin)  # np.take: ~2x faster than rank[lin]
 
 
 def _box_index(key: np.ndarray, box: VoxelBox) -> np.ndarray:
@@ -196,7 +246,14 @@ def _near(qi: np.ndarray) -> np.ndarray | None:
 
 
 def _distinct(keys: np.ndarray) -> int:
-    """Number of distinct values (sorts ``keys`` in place)."""
+    """Number of distinct values of int32 ``keys`` (may sort them in place). Many keys over a
+    short range (a camera's ground under the box): a bitmap of the range, ~25 % faster than the sort."""
+    if keys.size >= 4096:
+        lo, hi, _, _ = cv2.minMaxLoc(keys.reshape(1, -1))
+        if hi - lo < 8 * keys.size:
+            seen = np.zeros(int(hi - lo) + 1, bool)
+            seen[keys - np.int32(lo)] = True
+            return int(np.count_nonzero(seen))
     keys.sort()
     return int(keys.size and 1 + np.count_nonzero(keys[1:] != keys[:-1]))
 
@@ -220,14 +277,17 @@ def lattice_inliers(index: np.ndarray, box: VoxelBox, std_ratio: float) -> np.nd
         return np.zeros(0, bool)
     nx, ny, nz = box.shape
     occ = np.zeros((nx, ny, nz + 2), np.uint8)  # z padded; x, y padded by the filter's border
-    ix, rem = np.divmod(index, ny * nz)
-    iy, iz = np.divmod(rem, nz)
-    occ[ix, iy, iz + 1] = 1
+    # flat index of each voxel's layer below in the padded array: cell * (nz + 2) + iz
+    flat = index + 2 * (index // nz)
+    occ.reshape(-1)[flat + 1] = 1
     # 3 x 3 sums over (x, y), one channel per z layer (OpenCV: up to 512 channels), then over z
-    s = cv2.boxFilter(occ, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
-    n = s[ix, iy, iz] + s[ix, iy, iz + 1] + s[ix, iy, iz + 2]
-    spacing = 1.0 / np.sqrt(n.astype(np.float32))  # the sum includes the voxel itself
+    s = cv2.boxFilter(occ, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT).reshape(-1)
+    n = s[flat] + s[flat + 1] + s[flat + 2]  # <= 27: no uint8 overflow
+    spacing = _INV_SQRT[n]  # 1 / sqrt(n) (the sum includes the voxel itself), the same float32 values
     return spacing <= spacing.mean() + std_ratio * spacing.std()
+
+
+_INV_SQRT = np.concatenate([[np.float32(np.inf)], 1.0 / np.sqrt(np.arange(1, 28, dtype=np.float32))])  # [0]: never read
 
 
 def open3d_inliers(xyz: np.ndarray, neighbours: int, std_ratio: float) -> np.ndarray:
