@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from rowbag.perceive.grid import Shadow
+from rowbag.perceive.lines import median
 from rowbag.types import Line
 
 LEFT, RIGHT, BOTH = "left", "right", "both"
@@ -48,11 +49,11 @@ def facing_border(xy: np.ndarray, row: np.ndarray, idx: np.ndarray, side: str) -
     order = np.argsort(r, kind="stable")  # the pipeline's clusters come sorted: a linear pass
     r, members = r[order], idx[order]
     key = xy[members, 1] if side == LEFT else -xy[members, 1]
-    starts = np.flatnonzero(np.r_[True, r[1:] != r[:-1]])
+    starts = np.flatnonzero(np.concatenate(([True], r[1:] != r[:-1])))  # np.r_: ~10 us a call
     best = np.minimum.reduceat(key, starts)
-    group = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, r.size]))
+    group = np.repeat(np.arange(starts.size), np.diff(np.append(starts, r.size)))
     hits = np.flatnonzero(key == best[group])
-    return members[hits[np.r_[True, group[hits[1:]] != group[hits[:-1]]]]]
+    return members[hits[np.concatenate(([True], group[hits[1:]] != group[hits[:-1]]))]]
 
 
 def assign_sides(
@@ -81,7 +82,7 @@ def assign_sides(
                                min_border_points)
         if split is not None:
             return Sides(split[0], split[1], "hole")
-        side, how = _side_of_single(xy[only], memory)
+        side, how = _side_of_single(np.take(xy, only, axis=0), memory)
         return Sides(only, empty, how) if side == LEFT else Sides(empty, only, how)
     mean_y = np.array([xy[c, 1].mean() for c in clusters])
     order = np.argsort(-mean_y, kind="stable")  # left (largest y) first
@@ -98,7 +99,7 @@ def _two_sides(xy: np.ndarray, upper: np.ndarray, lower: np.ndarray, memory: Sid
     clusters; the row became the "left" border, memory kept it there and the lane moved into the
     next row gap."""
     if memory.last_left is not None and memory.last_right is not None:
-        sides = [_nearer_line(xy[c], memory) for c in (upper, lower)]
+        sides = [_nearer_line(np.take(xy, c, axis=0), memory) for c in (upper, lower)]  # ~10x xy[c]
         if sides[0] == sides[1]:
             both, empty = np.sort(np.concatenate([upper, lower])), np.zeros(0, np.int64)
             return Sides(both, empty, "memory") if sides[0] == LEFT else Sides(empty, both, "memory")
@@ -108,8 +109,8 @@ def _two_sides(xy: np.ndarray, upper: np.ndarray, lower: np.ndarray, memory: Sid
 def _nearer_line(xy: np.ndarray, memory: SideMemory) -> str:
     """LEFT or RIGHT: which of the previous frame's border lines the points lie nearer (median)."""
     assert memory.last_left is not None and memory.last_right is not None
-    dl = np.median(np.abs(xy[:, 1] - memory.last_left.y(xy[:, 0])))
-    dr = np.median(np.abs(xy[:, 1] - memory.last_right.y(xy[:, 0])))
+    dl = median(np.abs(xy[:, 1] - memory.last_left.y(xy[:, 0])))
+    dr = median(np.abs(xy[:, 1] - memory.last_right.y(xy[:, 0])))
     return LEFT if dl <= dr else RIGHT
 
 
@@ -185,7 +186,7 @@ def _split_on_hole(
     common, il, ir = np.intersect1d(row[bl], row[br], return_indices=True)
     if common.size < min_points:
         return None
-    gap = np.median(xy[bl[il], 1] - xy[br[ir], 1])
+    gap = median(xy[bl[il], 1] - xy[br[ir], 1])
     return (left, right) if gap >= min_gap else None
 
 

@@ -90,7 +90,7 @@ def median_width(left: np.ndarray, right: np.ndarray, weights: Weights) -> float
     fl = fit_line(left[:, 0], left[:, 1], weights.of(left[:, 0], left[:, 1]))
     fr = fit_line(right[:, 0], right[:, 1], weights.of(right[:, 0], right[:, 1]))
     w = np.concatenate([distance_to(fr, left[:, 0], left[:, 1]), distance_to(fl, right[:, 0], right[:, 1])])
-    return float(np.median(w))
+    return float(median(w))
 
 
 def _weighted_mean(v: np.ndarray, w: np.ndarray) -> float:
@@ -205,6 +205,19 @@ def weighted_median(v: np.ndarray, w: np.ndarray) -> float:
     order = np.argsort(v, kind="stable")
     cw = np.cumsum(w[order])
     return float(v[order][min(int(np.searchsorted(cw, 0.5 * cw[-1])), v.size - 1)])
+
+
+def median(v: np.ndarray) -> np.floating:
+    """``np.median`` of a 1-D float array, the same value and type (the mean of the two middle
+    values for even sizes, NaN if any), without its ~10 us of generic overhead a call."""
+    n = v.size
+    if n == 0:
+        return np.median(v)  # NaN, with numpy's warning
+    k = n // 2
+    p = np.partition(v, (k - 1, k, n - 1) if n % 2 == 0 else (k, n - 1))
+    if np.isnan(p[-1]):
+        return p[-1]
+    return p[k] if n % 2 else (p[k - 1] + p[k]) / 2
 
 
 def _median(v: np.ndarray) -> float:

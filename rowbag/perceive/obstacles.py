@@ -65,12 +65,12 @@ def _body_extents(index: np.ndarray, shape: tuple[int, int, int], cell_label: np
     s = index if index.size < 2 or bool((index[1:] > index[:-1]).all()) else np.sort(index)  # Voxels come sorted
     cell = s // nz
     brk = np.flatnonzero(cell[1:] != cell[:-1])
-    first, last = np.r_[0, brk + 1], np.r_[brk, s.size - 1]
+    first, last = np.concatenate(([0], brk + 1)), np.append(brk, s.size - 1)  # np.r_: ~10 us a call
     cells = cell[first]
     body = cell_label[cells]
     order = np.argsort(body, kind="stable")
     body = body[order]
-    starts = np.flatnonzero(np.r_[True, body[1:] != body[:-1]])
+    starts = np.flatnonzero(np.concatenate(([True], body[1:] != body[:-1])))
     ids = body[starts]
     bottom = np.full(n, nz, np.int64)
     top = np.full(n, -1, np.int64)
@@ -131,7 +131,7 @@ def in_path_mask(xy: np.ndarray, reach: float, half_width: float) -> np.ndarray:
 def inside_lane(xy: np.ndarray, left: Line, right: Line, margin: float, kappa: float = 0.0,
                 chord: float = 0.0) -> np.ndarray:
     """Points at least ``margin`` metres inside both border lines (see ``inside_lane_mask``)."""
-    return xy[inside_lane_mask(xy, left, right, margin, kappa, chord)]
+    return np.compress(inside_lane_mask(xy, left, right, margin, kappa, chord), xy, axis=0)  # ~10x xy[mask]
 
 
 def thin_nearest(points: np.ndarray, max_count: int) -> np.ndarray:
@@ -141,13 +141,13 @@ def thin_nearest(points: np.ndarray, max_count: int) -> np.ndarray:
     """
     order = np.argsort(np.hypot(points[:, 0], points[:, 1]), kind="stable")
     if points.shape[0] <= max_count:
-        return points[order]
+        return np.take(points, order, axis=0)  # ~10x points[order]
     if max_count <= 0:
         return points[:0]
     near = (max_count + 1) // 2
     rest = order[near:]
     picks = rest[np.linspace(0, rest.size - 1, max_count - near).round().astype(np.int64)]
-    return points[np.concatenate([order[:near], picks])]
+    return np.take(points, np.concatenate([order[:near], picks]), axis=0)
 
 
 def lane_obstacles(xy: np.ndarray, left: Line, right: Line, margin: float, max_count: int, kappa: float = 0.0,

@@ -218,7 +218,7 @@ class RowDetector:
             result = RowResult(stamp, RowStatus.EMPTY, width=width, n_points=int(index.size), debug=dbg)
         else:
             crop = self._crop_mask(index) & ~self._in_footprint(xy)
-            left_pts, right_pts = self._borders(index[crop], xy[crop], (float(t[0, 3]), float(t[1, 3])), clock, dbg)
+            left_pts, right_pts = self._borders(index[crop], np.compress(crop, xy, axis=0), (float(t[0, 3]), float(t[1, 3])), clock, dbg)
             if self.state.track is None:
                 result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
             else:
@@ -248,7 +248,7 @@ class RowDetector:
                 result.obstacles = obstacles.lane_obstacles(points, o_left, o_right, margin, cfg.max_obstacles, kappa,
                                                             cfg.lane_chord)
             if guard:
-                result.path_obstacles = obstacles.thin_nearest(points[in_path(points)], cfg.max_obstacles).astype(np.float32)
+                result.path_obstacles = obstacles.thin_nearest(np.compress(in_path(points), points, axis=0), cfg.max_obstacles).astype(np.float32)
         clock.lap("obstacles")
         return result
 
@@ -264,10 +264,11 @@ class RowDetector:
         o_xy = xy if reduced.all_xy is None else reduced.all_xy
         if cfg.obstacle_low:  # the band below obstacle_solid_min_height takes the low-band test
             above = self._crop_mask(o_index, cfg.obstacle_solid_min_height)
-            o_index, o_xy = o_index[above], o_xy[above]
+            o_index, o_xy = o_index[above], np.compress(above, o_xy, axis=0)
         solid = obstacles.obstacle_voxels(o_index, box.shape, box.resolution, cfg.obstacle_min_extent,
                                           cfg.obstacle_min_rise, cfg.obstacle_open)
-        points = o_xy[solid]
+        # np.compress / np.take for rows of (N, 2) arrays: the same rows, ~10x faster than a[mask] / a[idx]
+        points = np.compress(solid, o_xy, axis=0)
         if reduced.low_band is not None and reduced.low_band.shape[0]:
             h = low_obstacles.heights(reduced.low_band, cfg)
             low = low_obstacles.low_obstacles(reduced.low_band, h, t[:3, 3], cfg, inside)
@@ -275,7 +276,7 @@ class RowDetector:
             if h is not None and in_lane is not None:
                 result.view = self._view(reduced.low_band, h, in_lane)
         # ahead of the rover only (it does not reverse in a row), and not its own body
-        return points[(points[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(points)]
+        return np.compress((points[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(points), points, axis=0)
 
     def _reduce_cloud(self, xyz: np.ndarray, t: np.ndarray, clock: _Clock, debug: bool,
                       crop: np.ndarray | None = None) -> ReducedCloud:
@@ -294,7 +295,7 @@ class RowDetector:
             keep = self._inliers(rows)
             clock.lap("input_seg")
             clock.ms = {**step_ms, "input_seg": clock.ms["input_seg"]}
-            return ReducedCloud(rows.index[keep], rows.xy[keep], rows.n_reference, xyz.shape[0], whole.kept_points,
+            return ReducedCloud(rows.index[keep], np.compress(keep, rows.xy, axis=0), rows.n_reference, xyz.shape[0], whole.kept_points,
                                 dict(clock.ms), whole.low_band, whole.index, whole.xy)
         vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d", units=q,
                               footprint=cfg.empty_reference == "footprint")
@@ -306,7 +307,7 @@ class RowDetector:
         keep = self._inliers(vox)
         clock.lap("outliers")
         kept = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32) if debug and vox.z is not None else None
-        return ReducedCloud(vox.index[keep], vox.xy[keep], vox.n_reference, xyz.shape[0], kept, dict(clock.ms), band)
+        return ReducedCloud(vox.index[keep], np.compress(keep, vox.xy, axis=0), vox.n_reference, xyz.shape[0], kept, dict(clock.ms), band)
 
     def _obstacle_lines(self, left: Line, right: Line) -> tuple[Line, Line]:
         """The borders that obstacle points must lie ``obstacle_margin`` inside of: with row
@@ -388,8 +389,8 @@ class RowDetector:
             xy, row, labels.ravel()[cell], outlines, lit, sensor_xy, self.state.memory,
             cfg.hole_min_gap, cfg.hole_run_fraction, cfg.min_border_points,
         )
-        left_pts = xy[borders.facing_border(xy, row, sides.left, borders.LEFT)]
-        right_pts = xy[borders.facing_border(xy, row, sides.right, borders.RIGHT)]
+        left_pts = np.take(xy, borders.facing_border(xy, row, sides.left, borders.LEFT), axis=0)
+        right_pts = np.take(xy, borders.facing_border(xy, row, sides.right, borders.RIGHT), axis=0)
         clock.lap("borders")
         if dbg is not None:
             res, (x0, y0) = box.resolution, dbg.grid_origin
