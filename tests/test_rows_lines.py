@@ -140,3 +140,18 @@ def test_borders_that_agree_keep_their_own_fits():
     left, right = np.column_stack([x, 1.0 + 0.05 * x]), np.column_stack([x, -1.0 + 0.02 * x])  # 1.7 deg apart
     fl, fr = lines.fit_pair(left, right, 2.0, w, 2, max_spread_deg=5.0, short_x_std=10.0)
     assert fl.a == pytest.approx(0.05) and fr.a == pytest.approx(0.02)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_median_is_numpy_median_bit_for_bit(dtype):
+    rng = np.random.default_rng(7)
+    for n in [*range(1, 30), 999, 1000]:
+        for _ in range(20):
+            v = rng.normal(size=n).astype(dtype)
+            if rng.random() < 0.3:
+                v = np.round(v, 1)  # ties
+            if rng.random() < 0.1:
+                v[rng.integers(n)] = np.nan
+            want, got = np.median(v), lines.median(v)
+            assert type(got) is type(want)
+            assert got == want or (np.isnan(got) and np.isnan(want))

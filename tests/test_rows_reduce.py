@@ -189,3 +189,41 @@ def test_footprint_reference_counts_only_the_box_columns():
     footprint = reduce.voxelise(xyz, np.eye(4), 1.0, BOX, footprint=True)
     assert cloud.index.size == footprint.index.size == 2
     assert cloud.n_reference == 7 and footprint.n_reference == 4
+
+
+def _reference_footprint_count(xyz: np.ndarray, t: np.ndarray, scale: float, box: reduce.VoxelBox) -> int:
+    """Reference count with ``footprint``: distinct voxels of the finite points over the box's
+    (x, y) extent, at the heights of the packed near block (+-256 voxels about the box's floor)."""
+    q = reduce.voxel_units(xyz, t, scale, box).reshape(-1, 3).astype(np.float64)
+    rel = np.floor(q[np.isfinite(q).all(axis=1)]) - reduce._OFFSET
+    keep = ((rel[:, :2] >= 0) & (rel[:, :2] < np.array(box.shape[:2]))).all(axis=1)
+    keep &= (rel[:, 2] >= -256) & (rel[:, 2] < 256)
+    return int(np.unique(rel[keep], axis=0).shape[0])
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_footprint_voxelise_equals_the_cloud_one_and_a_reference_count(seed, monkeypatch):
+    """``footprint`` takes its own per-point path (z-major keys): the same voxels and centroids bit
+    for bit as the whole-cloud path, and the reference count of the box's columns."""
+    if seed % 4 == 3:
+        monkeypatch.setattr(reduce, "_CHUNK", 64)
+    xyz, t, scale = _random_cloud(seed)
+    if seed % 3 == 0:  # dense ground under the box: the bitmap count of the outside voxels
+        rng = np.random.default_rng(seed)
+        ground = rng.uniform([0.0, -3.0, -0.6], [5.0, 3.0, 0.15], (20000, 3)).astype(np.float32)
+        xyz = np.vstack([xyz, ground / np.float32(scale)])
+        xyz = xyz[rng.permutation(len(xyz))]
+    cloud = reduce.voxelise(xyz, t, scale, BOX, with_z=True)
+    foot = reduce.voxelise(xyz, t, scale, BOX, with_z=True, footprint=True)
+    assert foot.index.tobytes() == cloud.index.tobytes() and foot.index.dtype == np.int64
+    assert foot.xy.tobytes() == cloud.xy.tobytes() and foot.z.tobytes() == cloud.z.tobytes()
+    assert foot.n_reference == _reference_footprint_count(xyz, t, scale, BOX)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_distinct_count_bitmap_and_sort_agree(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4096, 40000))
+    spread = [100, n, 4 * n, 9 * n, 2**30][seed % 5]  # dense (bitmap) and sparse (sort) key ranges
+    keys = (rng.integers(0, spread, n) + int(rng.integers(-(2**30), 2**30 - spread))).astype(np.int32)
+    assert reduce._distinct(keys.copy()) == np.unique(keys).size
