@@ -16,6 +16,12 @@ difference (issue 15's budget: at most 1 ms). ``vegetation_mask_ms``: the excess
 
 ``border_bias_mm``: mean signed error of the detected borders at x = 2.5 m (positive: into the
 lane) on rows of known wall position, without and with 1 cm range noise (three poses each).
+
+``library_vs_ours_ms``: the evidence for the hand-written paths row detection takes instead of a
+library call (issue 19), median ms of each on the D435 frame's data, same results: row selection
+of (N, 2) arrays (boolean / fancy index vs ``np.compress`` / ``np.take``), ``np.median`` vs
+``lines.median``, ``connectedComponentsWithStats`` vs ``solid_bodies``, a sort vs the bitmap for
+the distinct outside voxels, and the x, y column gathers vs 12-byte items.
 """
 
 from __future__ import annotations
@@ -175,6 +181,49 @@ def border_bias(sensor: str, noise: float) -> dict[str, float]:
     return {side: round(1e3 * float(np.mean(v)), 2) + 0.0 for side, v in errors.items()}  # no -0.0
 
 
+def _median_ms(f, frames: int) -> float:
+    f()
+    ms = []
+    for _ in range(frames):
+        t0 = time.perf_counter()
+        f()
+        ms.append((time.perf_counter() - t0) * 1e3)
+    return round(float(np.median(ms)), 4)
+
+
+def library_vs_ours(xyz: np.ndarray, t: np.ndarray, frames: int) -> dict[str, dict[str, float]]:
+    """Median ms of a library call and of the path row detection takes instead, same data."""
+    from rowbag.perceive import lines, obstacles, reduce
+    from rowbag.perceive.grid import occupancy_grid
+
+    cfg = RowsConfig()
+    det = RowDetector(cfg)
+    box = det.box
+    reduced = det.reduce_cloud(xyz, t)
+    index, xy = reduced.index, reduced.xy
+    mask = det._crop_mask(index)
+    idx = np.flatnonzero(mask)
+    dist = np.abs(xy[:, 1] - 1.2).astype(np.float32)
+    extent, rise = obstacles.cells_for(cfg.obstacle_min_extent, box.resolution), obstacles.cells_for(cfg.obstacle_min_rise, box.resolution)
+
+    def with_stats() -> None:
+        cv2.connectedComponentsWithStats(occupancy_grid(index, box.shape), connectivity=8, ltype=cv2.CV_32S)
+
+    units = reduce.voxel_units(xyz, t, 1.0, box)
+    keys = reduce._split_footprint(units, box, reduce._footprint_key(box)).outside_key  # the ground under the box
+    q = units.reshape(-1, 3)
+    inside = cv2.inRange(units.astype(np.int32), (reduce._OFFSET,) * 3, tuple(reduce._OFFSET + n - 1 for n in box.shape)).ravel() != 0
+    pairs = {
+        "rows_by_mask": (lambda: xy[mask], lambda: np.compress(mask, xy, axis=0)),
+        "rows_by_index": (lambda: xy[idx], lambda: np.take(xy, idx, axis=0)),
+        "median": (lambda: np.median(dist), lambda: lines.median(dist)),
+        "solid_bodies": (with_stats, lambda: obstacles.solid_bodies(index, box.shape, extent, rise)),
+        "distinct_outside": (lambda: np.sort(keys), lambda: reduce._distinct(keys.copy())),
+        "inside_points": (lambda: [q[:, k][inside] for k in range(2)], lambda: reduce._points(q, inside)),
+    }
+    return {name: {"library": _median_ms(a, frames), "ours": _median_ms(b, frames)} for name, (a, b) in pairs.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=60)
@@ -195,6 +244,7 @@ def main() -> None:
         "low_obstacles": {"d435": low_obstacle_cost(d435, cam, args.frames),
                           "vlp16": low_obstacle_cost(vlp, lidar, args.frames)},
         "vegetation_mask_ms": {"exg_640x480": vegetation_mask_ms(args.frames), "target": 2.0},
+        "library_vs_ours_ms": library_vs_ours(d435, cam, args.frames),
         "border_bias_mm": {
             sensor: {f"noise_{noise:g}m": border_bias(sensor, noise) for noise in (0.0, 0.01)}
             for sensor in ("d435", "vlp16")
