@@ -46,8 +46,11 @@ def facing_border(xy: np.ndarray, row: np.ndarray, idx: np.ndarray, side: str) -
     if idx.size == 0:
         return idx
     r = row[idx]
-    order = np.argsort(r, kind="stable")  # the pipeline's clusters come sorted: a linear pass
-    r, members = r[order], idx[order]
+    if r.size > 1 and not bool((r[1:] >= r[:-1]).all()):  # the pipeline's clusters come sorted
+        order = np.argsort(r, kind="stable")
+        r, members = r[order], idx[order]
+    else:
+        members = idx
     key = xy[members, 1] if side == LEFT else -xy[members, 1]
     starts = np.flatnonzero(np.concatenate(([True], r[1:] != r[:-1])))  # np.r_: ~10 us a call
     best = np.minimum.reduceat(key, starts)

@@ -348,7 +348,7 @@ class RowDetector:
         idx = np.flatnonzero(seen)
         centres = np.column_stack([x0 + (idx // ny + 0.5) * cell, y0 + (idx % ny + 0.5) * cell])
         out = (centres[:, 0] >= cfg.obstacle_min_x) & ~self._in_footprint(centres)
-        out[out] = in_lane(centres[out])
+        out[out] = in_lane(np.compress(out, centres, axis=0))
         seen[idx[~out]] = False
         free &= seen
         return ObstacleView(x0, y0, cell, seen.reshape(nx, ny), free.reshape(nx, ny))
