@@ -150,8 +150,11 @@ def test_median_is_numpy_median_bit_for_bit(dtype):
             v = rng.normal(size=n).astype(dtype)
             if rng.random() < 0.3:
                 v = np.round(v, 1)  # ties
+            if rng.random() < 0.3:
+                v[rng.random(n) < 0.5] = -0.0  # signed zeros: np.median gives +0.0
             if rng.random() < 0.1:
                 v[rng.integers(n)] = np.nan
             want, got = np.median(v), lines.median(v)
             assert type(got) is type(want)
             assert got == want or (np.isnan(got) and np.isnan(want))
+            assert np.signbit(got) == np.signbit(want)

@@ -217,7 +217,8 @@ def median(v: np.ndarray) -> np.floating:
     p = np.partition(v, (k - 1, k, n - 1) if n % 2 == 0 else (k, n - 1))
     if np.isnan(p[-1]):
         return p[-1]
-    return p[k] if n % 2 else (p[k - 1] + p[k]) / 2
+    # + 0.0 as np.median's mean (a sum from 0): -0.0 becomes 0.0, every other value stays
+    return p[k] + 0.0 if n % 2 else (p[k - 1] + p[k] + 0.0) / 2
 
 
 def _median(v: np.ndarray) -> float:
