@@ -227,3 +227,15 @@ def test_distinct_count_bitmap_and_sort_agree(seed):
     spread = [100, n, 4 * n, 9 * n, 2**30][seed % 5]  # dense (bitmap) and sparse (sort) key ranges
     keys = (rng.integers(0, spread, n) + int(rng.integers(-(2**30), 2**30 - spread))).astype(np.int32)
     assert reduce._distinct(keys.copy()) == np.unique(keys).size
+
+
+@pytest.mark.parametrize("n", [1, 50, 3000, 40000])
+def test_compact_sort_and_bitmap_paths_agree(n):
+    rng = np.random.default_rng(n)
+    cells = BOX.cells
+    lin = rng.integers(0, cells if n < 40000 else 5000, n).astype(np.int32)  # sparse: sort; dense: bitmap
+    occupied, rank = reduce._compact(lin, cells)
+    want, inverse = np.unique(lin, return_inverse=True)
+    np.testing.assert_array_equal(occupied, want)
+    np.testing.assert_array_equal(rank, inverse.ravel())
+    assert rank.dtype == np.intp

@@ -218,9 +218,13 @@ def _no_voxels(n_reference: int, with_z: bool) -> Voxels:
 def _compact(lin: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
     """Sorted distinct values of ``lin`` (in ``[0, cells)``) and each element's rank among them
     (intp: ``np.bincount`` converts any other index type first, ~2x its own time)."""
-    seen = np.zeros(cells, bool)
-    seen[lin] = True
-    occupied = np.flatnonzero(seen)
+    if lin.size * 16 < cells:  # few points (a LIDAR's): a sort beats the pass over the box's bitmap
+        s = np.sort(lin)
+        occupied = s[np.concatenate(([True], s[1:] != s[:-1]))]
+    else:
+        seen = np.zeros(cells, bool)
+        seen[lin] = True
+        occupied = np.flatnonzero(seen)
     rank = np.empty(cells, np.intp)  # only the occupied entries are written and read
     rank[occupied] = np.arange(occupied.size, dtype=np.intp)
     return occupied, np.take(rank, lin)  # np.take: ~2x faster than rank[lin]
