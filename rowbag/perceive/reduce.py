@@ -218,6 +218,7 @@ def _no_voxels(n_reference: int, with_z: bool) -> Voxels:
 def _compact(lin: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
     """Sorted distinct values of ``lin`` (in ``[0, cells)``) and each element's rank among them
     (intp: ``np.bincount`` converts any other index type first, ~2x its own time)."""
+    lin = lin.astype(np.intp, copy=False)  # an int32 index costs numpy's scatter / take more than the cast
     if lin.size * 16 < cells:  # few points (a LIDAR's): a sort beats the pass over the box's bitmap
         s = np.sort(lin)
         occupied = s[np.concatenate(([True], s[1:] != s[:-1]))]
@@ -256,7 +257,7 @@ def _distinct(keys: np.ndarray) -> int:
         lo, hi, _, _ = cv2.minMaxLoc(keys.reshape(1, -1))
         if hi - lo < 8 * keys.size:
             seen = np.zeros(int(hi - lo) + 1, bool)
-            seen[keys - np.int32(lo)] = True
+            seen[np.subtract(keys, np.intp(lo), dtype=np.intp)] = True  # intp: ~25 % faster scatter
             return int(np.count_nonzero(seen))
     keys.sort()
     return int(keys.size and 1 + np.count_nonzero(keys[1:] != keys[:-1]))
