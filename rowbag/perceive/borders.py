@@ -74,7 +74,7 @@ def assign_sides(
     """Split the kept points into the left and right clusters (labels from ``grid.contours``)."""
     ids = np.flatnonzero(np.bincount(point_label, minlength=len(contours) + 1)[1:]) + 1
     order_by_label = np.argsort(point_label, kind="stable")
-    bounds = np.searchsorted(point_label[order_by_label], np.r_[ids, ids[-1:] + 1] if ids.size else ids)
+    bounds = np.searchsorted(point_label[order_by_label], np.append(ids, ids[-1:] + 1) if ids.size else ids)
     clusters = [np.sort(order_by_label[bounds[i]:bounds[i + 1]]) for i in range(ids.size)]
     empty = np.zeros(0, np.int64)
     if not clusters:
