@@ -194,7 +194,7 @@ def voxelise(
     order = None
     if footprint:  # z-major voxels: sums per voxel as before (same points, same order), then reordered
         occupied = _z_major(occupied, box)
-        order = np.argsort(occupied)
+        order = np.argsort(occupied, kind="stable")  # distinct keys: the same order; ~2x faster on these runs
         occupied = occupied[order]
     counts = np.bincount(voxel, minlength=occupied.size)
     inside_q = np.concatenate([c.inside_q for c in parts])
