@@ -218,11 +218,12 @@ def _no_voxels(n_reference: int, with_z: bool) -> Voxels:
 def _compact(lin: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
     """Sorted distinct values of ``lin`` (in ``[0, cells)``) and each element's rank among them
     (intp: ``np.bincount`` converts any other index type first, ~2x its own time)."""
+    sparse = lin.size * 16 < cells  # few points (a LIDAR's): a sort beats the pass over the box's bitmap
+    if sparse:
+        s = np.sort(lin)  # before the cast below: int32 sorts ~2x faster than int64
+        occupied = s[np.concatenate(([True], s[1:] != s[:-1]))].astype(np.intp)
     lin = lin.astype(np.intp, copy=False)  # an int32 index costs numpy's scatter / take more than the cast
-    if lin.size * 16 < cells:  # few points (a LIDAR's): a sort beats the pass over the box's bitmap
-        s = np.sort(lin)
-        occupied = s[np.concatenate(([True], s[1:] != s[:-1]))]
-    else:
+    if not sparse:
         seen = np.zeros(cells, bool)
         seen[lin] = True
         occupied = np.flatnonzero(seen)
