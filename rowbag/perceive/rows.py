@@ -218,7 +218,8 @@ class RowDetector:
             result = RowResult(stamp, RowStatus.EMPTY, width=width, n_points=int(index.size), debug=dbg)
         else:
             crop = self._crop_mask(index) & ~self._in_footprint(xy)
-            left_pts, right_pts = self._borders(index[crop], np.compress(crop, xy, axis=0), (float(t[0, 3]), float(t[1, 3])), clock, dbg)
+            left_pts, right_pts = self._borders(index[crop], np.compress(crop, xy, axis=0),
+                                                (float(t[0, 3]), float(t[1, 3])), clock, dbg)
             if self.state.track is None:
                 result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
             else:
@@ -248,7 +249,8 @@ class RowDetector:
                 result.obstacles = obstacles.lane_obstacles(points, o_left, o_right, margin, cfg.max_obstacles, kappa,
                                                             cfg.lane_chord)
             if guard:
-                result.path_obstacles = obstacles.thin_nearest(np.compress(in_path(points), points, axis=0), cfg.max_obstacles).astype(np.float32)
+                on_path = np.compress(in_path(points), points, axis=0)
+                result.path_obstacles = obstacles.thin_nearest(on_path, cfg.max_obstacles).astype(np.float32)
         clock.lap("obstacles")
         return result
 
@@ -295,7 +297,8 @@ class RowDetector:
             keep = self._inliers(rows)
             clock.lap("input_seg")
             clock.ms = {**step_ms, "input_seg": clock.ms["input_seg"]}
-            return ReducedCloud(rows.index[keep], np.compress(keep, rows.xy, axis=0), rows.n_reference, xyz.shape[0], whole.kept_points,
+            return ReducedCloud(rows.index[keep], np.compress(keep, rows.xy, axis=0), rows.n_reference, xyz.shape[0],
+                                whole.kept_points,
                                 dict(clock.ms), whole.low_band, whole.index, whole.xy)
         vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d", units=q,
                               footprint=cfg.empty_reference == "footprint")
@@ -307,7 +310,8 @@ class RowDetector:
         keep = self._inliers(vox)
         clock.lap("outliers")
         kept = np.column_stack([vox.xy[keep], vox.z[keep]]).astype(np.float32) if debug and vox.z is not None else None
-        return ReducedCloud(vox.index[keep], np.compress(keep, vox.xy, axis=0), vox.n_reference, xyz.shape[0], kept, dict(clock.ms), band)
+        return ReducedCloud(vox.index[keep], np.compress(keep, vox.xy, axis=0), vox.n_reference, xyz.shape[0], kept,
+                            dict(clock.ms), band)
 
     def _obstacle_lines(self, left: Line, right: Line) -> tuple[Line, Line]:
         """The borders that obstacle points must lie ``obstacle_margin`` inside of: with row
