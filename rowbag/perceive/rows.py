@@ -298,8 +298,7 @@ class RowDetector:
             clock.lap("input_seg")
             clock.ms = {**step_ms, "input_seg": clock.ms["input_seg"]}
             return ReducedCloud(rows.index[keep], np.compress(keep, rows.xy, axis=0), rows.n_reference, xyz.shape[0],
-                                whole.kept_points,
-                                dict(clock.ms), whole.low_band, whole.index, whole.xy)
+                                whole.kept_points, dict(clock.ms), whole.low_band, whole.index, whole.xy)
         vox = reduce.voxelise(xyz, t, self.cloud_scale, box, with_z=debug or cfg.outlier_method == "open3d", units=q,
                               footprint=cfg.empty_reference == "footprint")
         clock.lap("voxel_crop")
