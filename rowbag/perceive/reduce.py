@@ -5,7 +5,9 @@ inside" (a voxel is either wholly inside or wholly outside the box); we crop fir
 only the inside: a bitmap over the box's lattice finds the occupied voxels and ``np.bincount``
 sums their points, no sort and no hash map (open3d's ``voxel_down_sample`` takes ~3x as long
 on 300k points). The reference count of step 4 (all voxels of the full cloud) is the inside
-voxels plus the distinct voxels of the outside points (a sort of packed 31-bit keys).
+voxels plus the distinct voxels of the outside points (a sort of packed 31-bit keys; with
+``empty_reference: footprint``, z-major keys over the box's columns, counted on a bitmap of their
+range where they are dense).
 
 Per point there are only OpenCV calls (affine map, range masks, key packing) and cheap numpy
 ones, run over cache-sized chunks of the cloud; boolean masks are applied to 1-D arrays only
@@ -98,9 +100,9 @@ _CHUNK = 32768
 class _Split:
     """One chunk's points sorted into the box, the rest of the near block, and beyond it."""
 
-    inside_key: np.ndarray  # (I,) int32 near keys of the points inside the box
+    inside_key: np.ndarray  # (I,) int32 near keys of the points inside the box (footprint: z-major box index)
     inside_q: np.ndarray  # (I, 3) float32 voxel units of those points
-    outside_key: np.ndarray  # (O,) int32 near keys of the other near points
+    outside_key: np.ndarray  # (O,) int32 near keys of the other near points (footprint: footprint keys)
     far_q: np.ndarray  # (F, 3) float32 voxel units of the other points (non-finite ones included)
 
 
@@ -293,7 +295,8 @@ def lattice_inliers(index: np.ndarray, box: VoxelBox, std_ratio: float) -> np.nd
     return spacing <= spacing.mean() + std_ratio * spacing.std()
 
 
-_INV_SQRT = np.concatenate([[np.float32(np.inf)], 1.0 / np.sqrt(np.arange(1, 28, dtype=np.float32))])  # [0]: never read
+# 1 / sqrt(n) for the 1..27 voxels a 3 x 3 x 3 neighbourhood holds ([0] is never read)
+_INV_SQRT = np.concatenate([[np.float32(np.inf)], 1.0 / np.sqrt(np.arange(1, 28, dtype=np.float32))])
 
 
 def open3d_inliers(xyz: np.ndarray, neighbours: int, std_ratio: float) -> np.ndarray:
