@@ -209,7 +209,8 @@ def weighted_median(v: np.ndarray, w: np.ndarray) -> float:
 
 def median(v: np.ndarray) -> np.floating:
     """``np.median`` of a 1-D float array, the same value and type (the mean of the two middle
-    values for even sizes, NaN if any), without its ~10 us of generic overhead a call."""
+    values for even sizes, NaN if any), without its ~10 us of generic overhead a call
+    (benchmarks/rows.py, library_vs_ours_ms)."""
     n = v.size
     if n == 0:
         return np.median(v)  # NaN, with numpy's warning

@@ -37,6 +37,7 @@ def solid_bodies(index: np.ndarray, shape: tuple[int, int, int], min_extent: int
         return np.ones(index.shape, bool)
     # labels only: connectedComponentsWithStats costs 10x as much on a 120 x 160 grid (0.13 vs
     # 0.012 ms), and the bodies' bounding boxes come from the voxels' own segment reductions
+    # (benchmarks/rows.py, library_vs_ours_ms)
     n, labels = cv2.connectedComponents(occupancy_grid(index, shape), connectivity=8, ltype=cv2.CV_32S)
     labels = labels.ravel()
     extent, bottom, top = _body_extents(index, shape, labels, n)

@@ -255,7 +255,8 @@ def _near(qi: np.ndarray) -> np.ndarray | None:
 
 def _distinct(keys: np.ndarray) -> int:
     """Number of distinct values of int32 ``keys`` (may sort them in place). Many keys over a
-    short range (a camera's ground under the box): a bitmap of the range, ~25 % faster than the sort."""
+    short range (a camera's ground under the box): a bitmap of the range, ~25 % faster than the
+    sort (benchmarks/rows.py, library_vs_ours_ms)."""
     if keys.size >= 4096:
         lo, hi, _, _ = cv2.minMaxLoc(keys.reshape(1, -1))
         if hi - lo < 8 * keys.size:
