@@ -65,6 +65,9 @@ class RowsConfig:
     min_height: float = 0.45  # Points lower than this above the ground are dropped (ground, traversable grass) (docs/defaults.md)
     crop_min_height: float = 0.55  # Only voxels at least this high are crop (grid, borders, width); lower ones are obstacles only (docs/defaults.md)
     max_height: float = 1.80  # m; "sky" crop — keeps the pergola canopy out of the grid
+    # project the crop voxels along gravity onto the base plane with the odometry's roll / pitch (docs/defaults.md)
+    level_with_attitude: bool = True
+    level_max_tilt_deg: float = 20.0  # deg; a larger roll / pitch is taken for a bad orientation: not levelled, counted
     min_x: float = -1.0  # Points behind this x are ignored (negative: behind the sensor too, as 360-degree LIDARs see the row) (docs/defaults.md)
     outlier_neighbors: int = 16  # statistical outlier removal: neighbours considered (open3d)
     outlier_std_ratio: float = 2.0  # ... and the std multiplier
@@ -116,6 +119,8 @@ class RowsConfig:
     track_delta_sigma_deg: float = 1.0  # deg; prior: the two borders of a row are near parallel
     track_width_sigma: float = 0.5  # m; prior sigma of the width at the start of a track
     track_curvature_sigma: float = 0.005  # 1/m; prior sigma of the curvature at the start of a track
+    # m; border points that left the sensor's view are kept (odometry) until this far behind base_link; 0: off (docs/defaults.md)
+    track_border_memory_behind: float = 0.5
     confidence_angle_deg: float = 3.0  # Row-direction sigma at which the confidence falls to exp(-1/2) (docs/defaults.md)
     confidence_offset: float = 0.10  # m
     min_confidence: float = 0.5
@@ -424,6 +429,9 @@ class SimConfig:
     odom_scale_error: float = 0.02  # std of the wheel-radius scale error (constant per run)
     odom_gyro_bias: float = 0.004  # rad/s std of the initial yaw-rate bias (gives curved drift)
     odom_gyro_walk: float = 0.0005  # rad/s/sqrt(s) bias random walk
+    odom_attitude: bool = True  # the odometry orientation carries roll / pitch (an IMU fused in, as robot_localization in 3-D)
+    odom_attitude_bias_deg: float = 0.3  # deg; std of the constant roll / pitch error per run (IMU mounting, levelling)
+    odom_attitude_noise_deg: float = 0.1  # deg; std of the roll / pitch noise per message
     # --- rover and driver
     physics_rate: float = 100.0  # Hz
     control_rate: float = 10.0  # Hz of the driver's commands (cmd_vel)

@@ -15,6 +15,7 @@ latest": pairing an image with a mis-timed pose is what labelled one box twice i
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -28,6 +29,7 @@ from rowbag.mission.odom_buffer import OdomBuffer
 from rowbag.mission.targets import TargetDetector
 from rowbag.mission.tracker import TargetTracker
 from rowbag.mission.tree import Mission, MissionInput, RecoveryController, RowController
+from rowbag.perceive import level
 from rowbag.perceive.tracking import Motion
 from rowbag.types import (
     CameraIntrinsics,
@@ -45,7 +47,8 @@ from rowbag.types import (
 
 class RowDetecting(Protocol):
     def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
-               motion: Motion | None = None, rgb: np.ndarray | None = None) -> RowResult: ...
+               motion: Motion | None = None, rgb: np.ndarray | None = None,
+               attitude: tuple[float, float] | None = None) -> RowResult: ...
 
     def reset(self) -> None: ...
 
@@ -158,6 +161,10 @@ class Navigator:
         kw: dict = {"motion": self._motion(cloud.stamp, pose)}
         if cloud.rgb is not None and self.cfg.rows.input_seg != "off":  # the thesis' "Input Seg"
             kw["rgb"] = cloud.rgb
+        if self.cfg.rows.level_with_attitude and pose is not None:
+            attitude = self._attitude(cloud.stamp)
+            if attitude is not None:
+                kw["attitude"] = attitude
         row = self.row_detector.detect(cloud.xyz, sensor_to_base, cloud.stamp, **kw)
         self._last_pose = pose
         t1 = time.perf_counter()
@@ -181,6 +188,18 @@ class Navigator:
             },
         )
         return self.last_frame
+
+    def _attitude(self, stamp: float) -> tuple[float, float] | None:
+        """The odometry's (roll, pitch) at ``stamp`` for levelling the crop voxels; None when it is
+        planar (both 0: nothing to level), not finite or beyond ``rows.level_max_tilt_deg``
+        (counted: a wrong orientation must not bend the rows)."""
+        att = self.odom.attitude_at(stamp, self.cfg.targets.max_pose_age)
+        if att is None or att == (0.0, 0.0):
+            return None
+        if not all(math.isfinite(a) for a in att) or level.tilt_deg(*att) > self.cfg.rows.level_max_tilt_deg:
+            self.warnings["rows: odometry roll/pitch not finite or beyond rows.level_max_tilt_deg, frame not levelled"] += 1
+            return None
+        return att
 
     def _motion(self, stamp: float, pose: Pose2D | None) -> Motion | None:
         """The rover's motion since the previous cloud: from odometry when both poses are known,

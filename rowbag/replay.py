@@ -83,12 +83,13 @@ class _ReplayRows:
         self._reduced = reduced
 
     def detect(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
-               motion: Any = None, rgb: np.ndarray | None = None) -> Any:
+               motion: Any = None, rgb: np.ndarray | None = None, attitude: tuple[float, float] | None = None) -> Any:
         debug = debug or self.debug
         reduced, self._reduced = self._reduced, None
         if reduced is None:
-            return self.inner.detect(xyz_sensor, sensor_to_base, stamp, debug=debug, motion=motion, rgb=rgb)
-        return self.inner.detect_reduced(reduced, sensor_to_base, stamp, debug=debug, motion=motion)
+            return self.inner.detect(xyz_sensor, sensor_to_base, stamp, debug=debug, motion=motion, rgb=rgb,
+                                     attitude=attitude)
+        return self.inner.detect_reduced(reduced, sensor_to_base, stamp, debug=debug, motion=motion, attitude=attitude)
 
     def reset(self) -> None:
         self._reduced = None

@@ -88,6 +88,8 @@ class Odometry:
     pose: Pose2D
     v: float  # body-frame forward velocity (twist.linear.x)
     w: float  # yaw rate (twist.angular.z)
+    roll: float = 0.0  # rad, from the orientation (0 when the odometry is planar)
+    pitch: float = 0.0  # rad (ROS: > 0 nose down)
 
 
 @dataclass(frozen=True)

@@ -117,7 +117,7 @@ class FakeRowDetector:
     def reset(self) -> None:
         pass
 
-    def detect(self, xyz_sensor, sensor_to_base, stamp, debug=False, motion=None):
+    def detect(self, xyz_sensor, sensor_to_base, stamp, debug=False, motion=None, attitude=None):
         from rowbag.types import RowResult, RowStatus
 
         forced = self.status_override(stamp) if self.status_override else None

@@ -17,7 +17,7 @@ from typing import Any, TypeVar
 import cv2
 import numpy as np
 
-from rowbag.geometry import yaw_from_quaternion
+from rowbag.geometry import roll_pitch_from_quaternion, yaw_from_quaternion
 from rowbag.types import CameraIntrinsics, Cloud, ColorImage, DepthImage, GpsFix, Odometry, Pose2D, Transform, Twist
 
 # sensor_msgs/PointField datatypes
@@ -308,12 +308,14 @@ def navsatfix_to_fix(msg: Any) -> GpsFix:
 
 @malformed_as_value_error
 def odometry_to_odom(msg: Any) -> Odometry:
-    """nav_msgs/Odometry → planar pose (x, y, yaw) and body twist (v = linear.x, w = angular.z)."""
+    """nav_msgs/Odometry → planar pose (x, y, yaw), body twist (v = linear.x, w = angular.z) and
+    the attitude (roll, pitch) of its orientation."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
     t = msg.twist.twist
+    roll, pitch = roll_pitch_from_quaternion(q.x, q.y, q.z, q.w)
     return Odometry(stamp=stamp_of(msg), frame_id=msg.header.frame_id, child_frame_id=msg.child_frame_id,
                     pose=Pose2D(float(p.x), float(p.y), yaw_from_quaternion(q.x, q.y, q.z, q.w)),
-                    v=float(t.linear.x), w=float(t.angular.z))
+                    v=float(t.linear.x), w=float(t.angular.z), roll=roll, pitch=pitch)
 
 
 @malformed_as_value_error

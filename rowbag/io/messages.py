@@ -14,7 +14,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from rowbag.geometry import yaw_quaternion
+from rowbag.geometry import rpy_quaternion, yaw_quaternion
 from rowbag.io.decode import POINTFIELD_DTYPES
 from rowbag.io.typestore import ros2_store
 from rowbag.types import CameraIntrinsics, Pose2D, Transform
@@ -259,9 +259,18 @@ def twist_stamped(stamp: float, frame_id: str, v: float, w: float) -> Any:
     return _T[TWIST_STAMPED](header=header(stamp, frame_id), twist=twist(v, w))
 
 
-def odometry(stamp: float, frame: str, child: str, pose: Pose2D, v: float, w: float) -> Any:
-    """nav_msgs/Odometry of a planar pose with body-frame twist (v forward, w yaw rate)."""
-    pwc = _T["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(pose.x, pose.y, pose.yaw), covariance=np.zeros(36))
+def attitude_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of roll-pitch-yaw; exactly ``yaw_quaternion`` when roll = pitch = 0."""
+    return yaw_quaternion(yaw) if roll == 0.0 and pitch == 0.0 else rpy_quaternion(roll, pitch, yaw)
+
+
+def odometry(stamp: float, frame: str, child: str, pose: Pose2D, v: float, w: float,
+             roll: float = 0.0, pitch: float = 0.0) -> Any:
+    """nav_msgs/Odometry of a pose (x, y, yaw; roll / pitch in the orientation when given) with
+    body-frame twist (v forward, w yaw rate)."""
+    p = _T["geometry_msgs/msg/Pose"](position=_point(pose.x, pose.y, 0.0),
+                                     orientation=_quaternion(*attitude_quaternion(roll, pitch, pose.yaw)))
+    pwc = _T["geometry_msgs/msg/PoseWithCovariance"](pose=p, covariance=np.zeros(36))
     twc = _T["geometry_msgs/msg/TwistWithCovariance"](twist=twist(v, w), covariance=np.zeros(36))
     return _T[ODOMETRY](header=header(stamp, frame), child_frame_id=child, pose=pwc, twist=twc)
 

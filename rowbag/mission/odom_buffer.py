@@ -83,3 +83,21 @@ class OdomBuffer:
         if b.stamp - a.stamp > 2.0 * max_gap:
             return None
         return interpolate_pose(a.pose, b.pose, (stamp - a.stamp) / (b.stamp - a.stamp))
+
+    def attitude_at(self, stamp: float, max_gap: float = math.inf) -> tuple[float, float] | None:
+        """(roll, pitch) at ``stamp``: interpolated between the bracketing messages, else the
+        nearest message's within ``max_gap``; None under the same conditions as ``pose_at``."""
+        if not self._msgs:
+            return None
+        i = bisect.bisect_left(self._stamps, stamp)
+        if i < len(self._stamps) and self._stamps[i] == stamp:
+            m = self._msgs[i]
+            return m.roll, m.pitch
+        if i == 0 or i == len(self._stamps):
+            m = self._msgs[0] if i == 0 else self._msgs[-1]
+            return (m.roll, m.pitch) if abs(m.stamp - stamp) <= max_gap else None
+        a, b = self._msgs[i - 1], self._msgs[i]
+        if b.stamp - a.stamp > 2.0 * max_gap:
+            return None
+        f = (stamp - a.stamp) / (b.stamp - a.stamp)
+        return a.roll + f * wrap_angle(b.roll - a.roll), a.pitch + f * (b.pitch - a.pitch)

@@ -20,7 +20,8 @@ import numpy as np
 
 from rowbag.config import RowsConfig
 from rowbag.errors import ConfigError, InputError
-from rowbag.perceive import borders, grid, lines, low_obstacles, obstacles, reduce, vegetation
+from rowbag.perceive import borders, grid, level, lines, low_obstacles, obstacles, reduce, vegetation
+from rowbag.perceive.border_memory import BorderMemory
 from rowbag.perceive.depth import depth_to_points
 from rowbag.perceive.tracking import LEFT, RIGHT, Motion, RowTrack, TrackNoise, through_footprint
 from rowbag.types import CameraIntrinsics, DepthImage, Line, ObstacleView, RowDebug, RowResult, RowStatus
@@ -37,6 +38,7 @@ class RowState:
     width: float  # tracked row width ŵ (eq. 5.1)
     memory: borders.SideMemory = field(default_factory=borders.SideMemory)
     track: RowTrack | None = None  # rows.tracking: the tracked lines (None: the thesis' pipeline)
+    border_memory: BorderMemory | None = None  # rows.track_border_memory_behind > 0: border points out of view
 
 
 class _Clock:
@@ -115,10 +117,18 @@ class RowDetector:
             delta_sigma=math.radians(c.track_delta_sigma_deg), width_sigma=c.track_width_sigma,
             curvature_sigma=c.track_curvature_sigma,
         )
-        return RowState(width=c.width_init, track=RowTrack(noise, c.width_init, c.track_gate))
+        memory = BorderMemory(c.track_border_memory_behind) if c.track_border_memory_behind > 0 else None
+        return RowState(width=c.width_init, track=RowTrack(noise, c.width_init, c.track_gate), border_memory=memory)
 
     def reset(self) -> None:
         self.state = self._new_state()
+
+    def _reset_track(self) -> None:
+        """The track ends (coasted too long, or the rows end behind): its points go with it."""
+        assert self.state.track is not None
+        self.state.track.reset()
+        if self.state.border_memory is not None:
+            self.state.border_memory.reset()
 
     # ------------------------------------------------------------------------------ inputs
     def detect_depth(
@@ -146,15 +156,17 @@ class RowDetector:
     def detect(
         self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
         rgb: np.ndarray | None = None, crop: np.ndarray | None = None, motion: Motion | None = None,
+        attitude: tuple[float, float] | None = None,
     ) -> RowResult:
         """Borders, lane lines and obstacles of one cloud given in the sensor frame. ``rgb``
         (N, 3) uint8 per point or ``crop`` (N,) bool: the crop points for ``rows.input_seg``;
         ``motion``: the rover's motion since the previous call (row tracking carries its lines
-        with it)."""
+        with it); ``attitude``: the rover's (roll, pitch), rad, to level the crop voxels
+        (``rowbag.perceive.level``; None: base_link is taken as level)."""
         xyz, t = _checked_cloud(xyz_sensor), _checked_transform(sensor_to_base)
         clock = _Clock()
         reduced = self._reduce_cloud(xyz, t, clock, debug, self._crop_points(xyz, rgb, crop))
-        return self._finish(reduced, t, float(stamp), clock, debug, motion)
+        return self._finish(reduced, t, float(stamp), clock, debug, motion, attitude)
 
     def reduce_cloud(self, xyz_sensor: np.ndarray, sensor_to_base: np.ndarray, debug: bool = False,
                      rgb: np.ndarray | None = None, crop: np.ndarray | None = None) -> ReducedCloud:
@@ -179,15 +191,15 @@ class RowDetector:
 
     def detect_reduced(
         self, reduced: ReducedCloud, sensor_to_base: np.ndarray, stamp: float, debug: bool = False,
-        motion: Motion | None = None,
+        motion: Motion | None = None, attitude: tuple[float, float] | None = None,
     ) -> RowResult:
         """``detect`` from the output of ``reduce_cloud`` (same ``sensor_to_base``): identical result."""
         clock = _Clock()
         clock.ms.update(reduced.step_ms)
-        return self._finish(reduced, _checked_transform(sensor_to_base), float(stamp), clock, debug, motion)
+        return self._finish(reduced, _checked_transform(sensor_to_base), float(stamp), clock, debug, motion, attitude)
 
     def _finish(self, reduced: ReducedCloud, t: np.ndarray, stamp: float, clock: _Clock, debug: bool,
-                motion: Motion | None = None) -> RowResult:
+                motion: Motion | None = None, attitude: tuple[float, float] | None = None) -> RowResult:
         track = self.state.track
         if track is not None:
             if motion is None:  # motion unknown: only the time since the last frame
@@ -195,16 +207,19 @@ class RowDetector:
                 motion = Motion(0.0, 0.0, 0.0, max(dt, 0.0), False)
             track.predict(motion)
             track.last_stamp = stamp
+            if self.state.border_memory is not None:
+                self.state.border_memory.move(motion)
             if track.active and track.coast_s > self.cfg.track_max_coast_s + 1e-9:
-                track.reset()
-        result = self._detect(reduced, t, stamp, clock, debug)
+                self._reset_track()
+        result = self._detect(reduced, t, stamp, clock, debug, attitude)
         self.last_step_ms = clock.ms
         if result.debug is not None:
             result.debug.step_ms = dict(clock.ms)
         return result
 
     # ------------------------------------------------------------------------------ pipeline
-    def _detect(self, reduced: ReducedCloud, t: np.ndarray, stamp: float, clock: _Clock, debug: bool) -> RowResult:
+    def _detect(self, reduced: ReducedCloud, t: np.ndarray, stamp: float, clock: _Clock, debug: bool,
+                attitude: tuple[float, float] | None = None) -> RowResult:
         cfg, box, width = self.cfg, self.box, self.state.width
         dbg = RowDebug(grid_origin=(box.origin[0], box.origin[1]), grid_resolution=box.resolution) if debug else None
         if dbg is not None and reduced.kept_points is not None:
@@ -218,7 +233,10 @@ class RowDetector:
             result = RowResult(stamp, RowStatus.EMPTY, width=width, n_points=int(index.size), debug=dbg)
         else:
             crop = self._crop_mask(index) & ~self._in_footprint(xy)
-            left_pts, right_pts = self._borders(index[crop], xy[crop], (float(t[0, 3]), float(t[1, 3])), clock, dbg)
+            c_index, c_xy = index[crop], xy[crop]
+            if attitude is not None and cfg.level_with_attitude:  # canopy walls lean with the rover
+                c_index, c_xy = level.project_voxels(c_index, c_xy, box, level.gravity_shear(*attitude))
+            left_pts, right_pts = self._borders(c_index, c_xy, (float(t[0, 3]), float(t[1, 3])), clock, dbg)
             if self.state.track is None:
                 result = self._lines(stamp, left_pts, right_pts, int(index.size), dbg)
             else:
@@ -465,12 +483,14 @@ class RowDetector:
         """Robust fits of the borders, plausibility checks, gating against the tracked lines and
         the track's update (rows.tracking: on)."""
         cfg, st = self.cfg, self.state
-        track = st.track
+        track, memory = st.track, st.border_memory
         assert track is not None
         fits: dict[str, lines.BorderFit] = {}
         reasons: list[str] = []
         behind = 0
         for side, pts in ((LEFT, left_pts), (RIGHT, right_pts)):
+            if memory is not None:
+                pts = memory.with_remembered(side, pts, cfg.min_border_points)
             fit, why, ends_behind = self._border_fit(side, pts, track if track.active else None)
             if fit is not None:
                 fits[side] = fit
@@ -478,7 +498,7 @@ class RowDetector:
                 reasons.append(why)
                 behind += ends_behind
         if not fits and behind and behind == len(reasons):  # the rows end behind the rover: nothing ahead
-            track.reset()
+            self._reset_track()
             return RowResult(stamp, RowStatus.EMPTY, width=track.width, n_points=n_kept, debug=dbg,
                              reason="; ".join(reasons))
         if not track.active:
@@ -497,6 +517,10 @@ class RowDetector:
                 track.start(fits)  # the measurements have disagreed with the track for too long
                 accepted = dict.fromkeys(fits, True)
                 reasons.append("new track")
+                if memory is not None:  # points kept along the old track are not this one's
+                    memory.reset()
+        if memory is not None:
+            memory.commit(accepted, fits)
         n_acc = sum(accepted.values())
         status = RowStatus.OK if n_acc == 2 else RowStatus.ONE_SIDE if n_acc == 1 else RowStatus.PREDICTED
         if status == RowStatus.PREDICTED:

@@ -317,6 +317,7 @@ class WheelImuOdometry:
         self.pose = Pose2D(0.0, 0.0, 0.0)
         self.v = 0.0
         self.w = 0.0
+        self._attitude_bias: np.ndarray | None = None  # (roll, pitch) error of this run, rad
 
     def step(self, v_wheel: float, w_true: float, dt: float) -> None:
         self.bias += self.cfg.odom_gyro_walk * np.sqrt(dt) * self.rng.standard_normal()
@@ -327,5 +328,15 @@ class WheelImuOdometry:
         yaw = float(np.arctan2(np.sin(p.yaw + self.w * dt), np.cos(p.yaw + self.w * dt)))
         self.pose = Pose2D(p.x + self.v * dt * float(np.cos(yaw_mid)), p.y + self.v * dt * float(np.sin(yaw_mid)), yaw)
 
-    def read(self, stamp: float) -> Odometry:
-        return Odometry(stamp, ODOM_FRAME, BASE_FRAME, self.pose, float(self.v), float(self.w))
+    def read(self, stamp: float, roll: float = 0.0, pitch: float = 0.0,
+             attitude_rng: np.random.Generator | None = None) -> Odometry:
+        """The dead-reckoned pose and twist; with ``cfg.odom_attitude``, the body's true roll /
+        pitch plus a per-run bias and per-message noise drawn from ``attitude_rng`` (an IMU's
+        gravity reference does not drift), else a planar orientation."""
+        if not self.cfg.odom_attitude or attitude_rng is None:
+            return Odometry(stamp, ODOM_FRAME, BASE_FRAME, self.pose, float(self.v), float(self.w))
+        if self._attitude_bias is None:
+            self._attitude_bias = attitude_rng.normal(0.0, math.radians(self.cfg.odom_attitude_bias_deg), 2)
+        noise = attitude_rng.normal(0.0, math.radians(self.cfg.odom_attitude_noise_deg), 2) + self._attitude_bias
+        return Odometry(stamp, ODOM_FRAME, BASE_FRAME, self.pose, float(self.v), float(self.w),
+                        roll=float(roll + noise[0]), pitch=float(pitch + noise[1]))

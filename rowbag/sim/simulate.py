@@ -292,8 +292,8 @@ def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[
     out = Path(out)
     truth_path = out.with_suffix(".truth.json")
     world = world if world is not None else world_for(opts, cfg)
-    seeds = np.random.SeedSequence(opts.seed).spawn(6)
-    rng_rover, rng_cam, rng_gps, rng_odom, rng_drv, rng_lidar = (np.random.default_rng(s) for s in seeds)
+    seeds = np.random.SeedSequence(opts.seed).spawn(7)  # spawn keys by index: the first six as before
+    rng_rover, rng_cam, rng_gps, rng_odom, rng_drv, rng_lidar, rng_att = (np.random.default_rng(s) for s in seeds)
     spec = ROVERS[opts.rover]
     start = world.start_pose(sc.start_backoff, sc.start_lateral, math.radians(sc.start_yaw_deg))
     rover = Rover(spec, start, world.terrain, rng_rover, sc.slip_sigma)
@@ -331,10 +331,10 @@ def simulate(opts: SimOptions, cfg: Config, out: str | Path, progress: Callable[
             base_world = pose_matrix(state.x, state.y, z, roll, pitch, state.yaw)
             frames: list[SensorFrame] = []
             if sched.due("odom", t_ns):
-                o = odom.read(t)
-                put(TOPIC_ODOM, M.ODOMETRY, M.odometry(t, ODOM_FRAME, BASE_FRAME, o.pose, o.v, o.w), t)
+                o = odom.read(t, roll, pitch, rng_att)
+                put(TOPIC_ODOM, M.ODOMETRY, M.odometry(t, ODOM_FRAME, BASE_FRAME, o.pose, o.v, o.w, o.roll, o.pitch), t)
                 put("/tf", M.TF_MESSAGE, M.tf_message([Transform(ODOM_FRAME, BASE_FRAME, (o.pose.x, o.pose.y, 0.0),
-                                                                 M.yaw_quaternion(o.pose.yaw), t)]), t)
+                                                                 M.attitude_quaternion(o.roll, o.pitch, o.pose.yaw), t)]), t)
                 frames.append(OdomFrame(o))
             if sched.due("gps", t_ns):
                 g = gps.sample(t, base_world)
