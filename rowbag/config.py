@@ -135,6 +135,7 @@ class RowsConfig:
     obstacle_ground_tile: float = 0.30  # m; tile of the local ground estimate
     obstacle_ground_step: float = 0.08  # m; a tile this much above a neighbour is a body's top
     obstacle_ground_clearance: float = 0.06  # m above the local ground: candidate points
+    obstacle_ground_blind_grade: float = 0.08  # Ground in the blind zone by the footprint: at most base_link z = 0 + this per m ahead (< 0 = off) (docs/defaults.md)
     obstacle_face_bin_deg: float = 0.25  # Azimuth / elevation bin of the sensor view for face continuity (docs/defaults.md)
     obstacle_face_max_gap: int = 2  # empty bins a run may bridge (cameras sparser than the bins)
     obstacle_face_step: float = 0.04  # m; neighbouring fronts of one face differ by less than this

@@ -280,6 +280,7 @@ HELP: dict[str, tuple[str, str, str]] = {
     'rows.obstacle_ground_tile': ('Tile of the local ground estimate', 'm', ROWBAG),
     'rows.obstacle_ground_step': ('A tile this much above a neighbour is a body\'s top, not ground', 'm', ROWBAG),
     'rows.obstacle_ground_clearance': ('Points at least this high above the local ground are candidates', 'm', ROWBAG),
+    'rows.obstacle_ground_blind_grade': ('Ground in the blind zone by the footprint (tiles without data) is at most base_link z = 0 plus this per m ahead; < 0 = off', 'm/m', ROWBAG),
     'rows.obstacle_face_bin_deg': ('Azimuth / elevation bin of the sensor view for face continuity', 'deg', ROWBAG),
     'rows.obstacle_face_max_gap': ('Empty bins a face may bridge', 'bins', ROWBAG),
     'rows.obstacle_face_step': ('Neighbouring fronts of one face differ by less than this', 'm', ROWBAG),

@@ -55,6 +55,7 @@ RANGES: dict[str, str] = {
     "rows.obstacle_min_extent": "[0, 100]",
     "rows.obstacle_min_rise": "[0, 100]",
     "rows.obstacle_open": "[1, 101]",
+    "rows.obstacle_ground_blind_grade": "[-1, 1]",
     # nmpc (horizon x obstacle slots sizes the NLP that is built before the first frame)
     "nmpc.horizon": "[2, 200]",
     "nmpc.dt": "(0, 10]",

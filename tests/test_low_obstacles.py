@@ -210,3 +210,40 @@ def test_far_stereo_faces_are_obstacles():
                 hits_on += score(scene, f, det_on.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).hit
                 hits_off += score(scene, f, det_off.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles).hit
     assert hits_on >= hits_off + 4 and hits_on >= 32, (hits_on, hits_off)
+
+
+def test_blind_zone_ground_is_not_a_box_top():
+    """A LIDAR's lowest beam lands on a 0.4 m box's top 1.5-1.9 m ahead and reaches the ground
+    only from 3 m: the tiles around the box have no data. The ground between it and the footprint
+    is bounded from base_link z = 0 (``obstacle_ground_blind_grade``), so the box's top is
+    clipped like any tile above its neighbour; without the bound it was the ground."""
+    rng = np.random.default_rng(0)
+    xy = np.column_stack([rng.uniform(3.0, 4.4, 8000), rng.uniform(-1.1, 1.1, 8000)])
+    ground = np.column_stack([xy, rng.normal(0.0, 0.005, len(xy))])
+    top = np.column_stack([rng.uniform(1.5, 1.9, 800), rng.uniform(-0.2, 0.2, 800), np.full(800, 0.40)])
+    face = np.column_stack([np.full(200, 1.5), rng.uniform(-0.2, 0.2, 200), rng.uniform(0.30, 0.40, 200)])
+    pts = np.concatenate([ground, top, face]).astype(np.float32)
+    body = slice(len(ground), len(pts))
+    h = {}
+    for grade in (0.08, -1.0):
+        cfg = RowsConfig(obstacle_ground_blind_grade=grade)
+        g = low_obstacles.local_ground(pts, cfg, 0.0, -1.2, 4.5, 1.2)
+        h[grade] = pts[body, 2] - g.at(pts[body])
+        assert np.percentile(np.abs(pts[: len(ground), 2] - g.at(pts[: len(ground)])), 95) < 0.03
+    assert np.median(h[0.08]) > 0.15  # the body stands out
+    assert np.median(h[-1.0]) < RowsConfig().obstacle_min_body_height  # off: the ground was about its top
+
+
+@pytest.mark.parametrize("sensor,body,seed,near,far", [("vlp16", "box_0.40", 0, 1.2, 1.6),
+                                                         ("vlp16", "box_0.30", 0, 1.6, 1.7)])
+def test_a_body_in_the_lidar_blind_zone_is_an_obstacle(sensor, body, seed, near, far):
+    """Close in, a VLP-16 on its mast sees no ground beside a box (its lowest beam lands on the
+    box): with the blind-zone bound every frame that sees the box finds it, without none did."""
+    scene = build_scene(body, "none", seed=seed)
+    fs = list(approach_frames(scene, sensor, start=BODY_AT - far, stop=BODY_AT - near, step=0.1, seed=seed))
+    hits = {}
+    for grade in (0.08, -1.0):
+        det = RowDetector(RowsConfig(obstacle_ground_blind_grade=grade))
+        s = [score(scene, f, det.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles) for f in fs]
+        hits[grade] = [x.hit for x in s if x.body_points >= 3]
+    assert hits[0.08] and all(hits[0.08]) and not any(hits[-1.0]), hits

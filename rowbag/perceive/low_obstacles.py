@@ -9,7 +9,11 @@ looks at the band below it, in front of the rover, from the same per-point pass:
 2. ``local_ground``: the ground height per grid cell, not a plane: the lowest point of each
    cell, the second-lowest of those per tile (``obstacle_ground_tile``), tiles higher than a
    neighbour by more than ``obstacle_ground_step`` (a body's top) clipped to it, bilinear
-   between tiles. Points ``obstacle_ground_clearance`` above it are candidates.
+   between tiles. Tiles without data that connect to the rover's footprint (a LIDAR's blind
+   zone: its lowest beam may land on a body's top, not on the ground beside it) are at most
+   base_link z = 0 plus ``obstacle_ground_blind_grade`` per metre ahead, so the body's top is
+   clipped like any tile above its neighbour. Points ``obstacle_ground_clearance`` above the
+   ground are candidates.
 3. ``solid_faces``: surface continuity as the sensor sees it. Candidates are binned by azimuth
    and elevation from the sensor (``obstacle_face_bin_deg``); the nearest per bin is the visible
    front. A solid face is a run of bins along one elevation row whose fronts change by less than
@@ -136,12 +140,39 @@ def local_ground(points: np.ndarray, cfg: RowsConfig, x0: float, y0: float, x1: 
     g[n_seen < 2] = np.nan
     if not np.isfinite(g).any():
         return None
+    blind = _blind_bound(g, cfg, x0, y0, cell * tile)
     g = _fill(g)
+    if blind is not None:  # the blind zone is not raised onto a body's top beyond it
+        g = np.minimum(g, blind)
     # a tile higher than a neighbour by more than the step is a body's top, not ground
     lower = cv2.erode(g, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
     g = np.minimum(g, lower + np.float32(cfg.obstacle_ground_step))
     height = cv2.resize(g, (ny, nx), interpolation=cv2.INTER_LINEAR)
     return Ground(height, x0, y0, cell)
+
+
+def _blind_bound(g: np.ndarray, cfg: RowsConfig, x0: float, y0: float, size: float) -> np.ndarray | None:
+    """(nx, ny) upper bound of the ground on the tiles without data (NaN in ``g``) that connect
+    to the rover's footprint, the sensor's blind zone around it: base_link z = 0 at the
+    footprint (the rover stands there), rising by ``obstacle_ground_blind_grade`` per metre
+    ahead of it; +inf elsewhere. None: off, or no such tile."""
+    grade = cfg.obstacle_ground_blind_grade
+    if grade < 0.0:
+        return None
+    nx, ny = g.shape
+    edge_x = x0 + np.arange(nx + 1) * size
+    edge_y = y0 + np.arange(ny + 1) * size
+    empty = ~np.isfinite(g)
+    seeds = np.zeros_like(empty)
+    seeds[np.ix_(edge_x[:-1] < cfg.footprint_half_length,
+                 (edge_y[1:] > -cfg.footprint_half_width) & (edge_y[:-1] < cfg.footprint_half_width))] = True
+    seeds &= empty
+    if not seeds.any():
+        return None
+    _, label = cv2.connectedComponents(empty.astype(np.uint8), connectivity=4)
+    zone = np.isin(label, np.unique(label[seeds])) & empty
+    ahead = np.maximum(0.5 * (edge_x[:-1] + edge_x[1:]) - cfg.footprint_half_length, 0.0)
+    return np.where(zone, np.float32(grade) * ahead[:, None].astype(np.float32), np.float32(np.inf))
 
 
 def _fill(g: np.ndarray) -> np.ndarray:
