@@ -160,19 +160,19 @@ def _blind_bound(g: np.ndarray, cfg: RowsConfig, x0: float, y0: float, size: flo
     if grade < 0.0:
         return None
     nx, ny = g.shape
-    edge_x = x0 + np.arange(nx + 1) * size
-    edge_y = y0 + np.arange(ny + 1) * size
-    empty = ~np.isfinite(g)
-    seeds = np.zeros_like(empty)
-    seeds[np.ix_(edge_x[:-1] < cfg.footprint_half_length,
-                 (edge_y[1:] > -cfg.footprint_half_width) & (edge_y[:-1] < cfg.footprint_half_width))] = True
-    seeds &= empty
-    if not seeds.any():
+    # the tiles overlapping the footprint (x from x0, |y| < footprint_half_width)
+    i1 = min(nx, max(1, int(math.ceil((cfg.footprint_half_length - x0) / size))))
+    j0 = max(0, int(math.floor((-cfg.footprint_half_width - y0) / size)))
+    j1 = min(ny, int(math.ceil((cfg.footprint_half_width - y0) / size)))
+    empty = np.isnan(g)
+    if not empty[:i1, j0:j1].any():
         return None
-    _, label = cv2.connectedComponents(empty.astype(np.uint8), connectivity=4)
-    zone = np.isin(label, np.unique(label[seeds])) & empty
-    ahead = np.maximum(0.5 * (edge_x[:-1] + edge_x[1:]) - cfg.footprint_half_length, 0.0)
-    return np.where(zone, np.float32(grade) * ahead[:, None].astype(np.float32), np.float32(np.inf))
+    n, label = cv2.connectedComponents(empty.view(np.uint8), connectivity=4)
+    linked = np.zeros(n, bool)
+    linked[label[:i1, j0:j1][empty[:i1, j0:j1]]] = True
+    zone = linked[label] & empty
+    ahead = np.maximum(x0 + (np.arange(nx, dtype=np.float32) + 0.5) * size - cfg.footprint_half_length, 0.0)
+    return np.where(zone, np.float32(grade) * ahead[:, None], np.float32(np.inf)).astype(np.float32)
 
 
 def _fill(g: np.ndarray) -> np.ndarray:
