@@ -157,7 +157,7 @@ def _blind_bound(g: np.ndarray, cfg: RowsConfig, x0: float, y0: float, size: flo
     footprint (the rover stands there), rising by ``obstacle_ground_blind_grade`` per metre
     ahead of it; +inf elsewhere. None: off, or no such tile."""
     grade = cfg.obstacle_ground_blind_grade
-    if grade < 0.0:
+    if grade < 0.0 or x0 >= cfg.footprint_half_length:  # off, or the grid starts beyond the footprint
         return None
     nx, ny = g.shape
     # the tiles overlapping the footprint (x from x0, |y| < footprint_half_width)
