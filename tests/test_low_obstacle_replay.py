@@ -1,6 +1,7 @@
 """Replay (issue 15): a 0.25 m box on the lane among tall grass blades, approached by a scripted
 driver and recorded by the simulator, replayed by rowbag: obstacle points in >= 90 % of the
-frames that see the box within 4 m, and the command slows or steers away from it."""
+frames that see the box within 4 m, and the command slows or steers away from it once it is in
+the NMPC's reach (compared with the same replay with the NMPC blind to obstacles)."""
 
 from __future__ import annotations
 
@@ -36,6 +37,18 @@ def test_replayed_low_box_among_grass_gives_obstacles_and_a_reaction(tmp_path):
     seen = (gap <= 4.0) & (gap >= 2.3)  # the VLP-16's lowest beam sees the box's top from ~2.2 m
     assert seen.sum() >= 20
     assert np.mean(n_obs[seen] > 0) >= 0.9
-    far = gap > 5.0  # before the box is in reach: cruise
-    react = (v[seen] < np.median(v[far]) - 0.05) | (np.abs(w[seen]) > np.abs(w[far]).max() + 0.05)
-    assert react.any()
+    # the reaction, against the same replay with the NMPC blind to obstacles: while the box is
+    # within the NMPC's reach (1.2-2.3 m; the obstacle memory holds it once the lowest beam
+    # passes over it) the command slows or steers differently, and only then
+    blind_cfg = cfg.replace(nmpc={"max_obstacles": 0})
+    replay_bag(res.mcap, tmp_path / "blind", blind_cfg, timings=False, progress=False, mcap=False)
+    with open(tmp_path / "blind" / "frames.csv") as f:
+        blind = list(csv.DictReader(f))
+    assert [r["t"] for r in blind] == [r["t"] for r in rows]
+    vb = np.array([float(r["v_cmd"]) for r in blind])
+    wb = np.array([float(r["w_cmd"]) for r in blind])
+    react = (v < vb - 0.05) | (np.abs(w - wb) > 0.05)
+    near = gap < 2.3
+    assert near.sum() >= 10
+    assert react[near].mean() >= 0.3
+    assert not react[gap > 5.0].any()  # before the box is in reach the two agree
