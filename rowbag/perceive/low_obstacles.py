@@ -50,6 +50,7 @@ import cv2
 import numpy as np
 
 from rowbag.config import RowsConfig
+from rowbag.perceive import lines
 
 
 @dataclass(frozen=True)
@@ -87,10 +88,12 @@ def band_points(q: np.ndarray, band: Band, max_points: int = 0) -> np.ndarray:
     units = items.view(np.float32).reshape(-1, 1, 3)
     # inRange is inclusive at both ends; the top face belongs to the voxels above
     hi = (band.hi[0], band.hi[1], float(np.nextafter(np.float32(band.hi[2]), np.float32(-np.inf))))
-    inside = np.flatnonzero(cv2.inRange(units, band.lo, hi).ravel())
+    # != 0 first: np.flatnonzero on bool is ~4x faster than on inRange's uint8; np.take with an
+    # intp index ~2x faster than items[inside]
+    inside = np.flatnonzero(cv2.inRange(units, band.lo, hi).ravel() != 0)
     if inside.size == 0:
         return np.zeros((0, 3), np.float32)
-    picked = items[inside].view(np.float32).reshape(-1, 1, 3)
+    picked = np.take(items, inside).view(np.float32).reshape(-1, 1, 3)
     r = band.resolution
     shift = np.asarray(band.origin) - band.offset * r
     affine = np.array([[r, 0, 0, shift[0]], [0, r, 0, shift[1]], [0, 0, r, shift[2]]], np.float32)
@@ -110,7 +113,9 @@ class Ground:
         nx, ny = self.height.shape
         i = np.clip(((xy[:, 0] - self.x0) / self.cell).astype(np.int32), 0, nx - 1)
         j = np.clip(((xy[:, 1] - self.y0) / self.cell).astype(np.int32), 0, ny - 1)
-        return self.height[i, j]
+        i *= ny
+        i += j
+        return self.height.ravel()[i]  # a flat int32 index: ~3x cheaper than height[i, j]
 
 
 def local_ground(points: np.ndarray, cfg: RowsConfig, x0: float, y0: float, x1: float, y1: float,
@@ -125,14 +130,15 @@ def local_ground(points: np.ndarray, cfg: RowsConfig, x0: float, y0: float, x1: 
     ny = int(math.ceil((y1 - y0) / (cell * tile))) * tile
     z0 = float(cfg.obstacle_low_floor)
     nz = max(2, int(math.ceil((top - z0) / layer)))
-    low = points[points[:, 2] < top]
+    low = np.compress(points[:, 2] < top, points, axis=0)
     i = np.clip(((low[:, 0] - x0) / cell).astype(np.int32), 0, nx - 1)
     j = np.clip(((low[:, 1] - y0) / cell).astype(np.int32), 0, ny - 1)
     k = np.clip(((low[:, 2] - z0) / layer).astype(np.int32), 0, nz - 1)
-    occ = np.zeros((nx * ny, nz), bool)
-    occ[i * ny + j, k] = True
-    seen = occ.any(axis=1)
-    bottom = np.where(seen, occ.argmax(axis=1) * layer + z0 + layer / 2, np.nan).astype(np.float32)
+    # each cell's lowest layer (nz: none), a minimum per cell: ~15x cheaper than an occupancy
+    # array of (cells, layers) and its any / argmax
+    lowest = np.full(nx * ny, nz, np.int32)
+    np.minimum.at(lowest, (i * ny + j).astype(np.intp), k)
+    bottom = np.where(lowest < nz, lowest * layer + z0 + layer / 2, np.nan).astype(np.float32)
     # per tile: the second-lowest cell bottom (one noisy low cell does not sink the ground)
     tiles = bottom.reshape(nx // tile, tile, ny // tile, tile).transpose(0, 2, 1, 3).reshape(nx // tile, ny // tile, -1)
     n_seen = np.isfinite(tiles).sum(axis=2)
@@ -186,18 +192,20 @@ def _fill(g: np.ndarray) -> np.ndarray:
         low = cv2.erode(big, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
         fill = missing & (low < 1e5)
         g[fill] = low[fill]
-    g[~np.isfinite(g)] = np.float32(np.nanmedian(g))
+    g[~np.isfinite(g)] = np.float32(lines.median(g[~np.isnan(g)]))  # np.nanmedian's value, ~4x cheaper
     return g
 
 
 def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg: RowsConfig,
                 behind: np.ndarray | None = None, behind_keep: np.ndarray | None = None,
-                smooth_rows: int = 0, noise_m2: float = 0.0) -> np.ndarray:
+                smooth_rows: int = 0, noise_m2: float = 0.0,
+                behind_xy: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Mask of the candidate ``points`` (K, 3) on a continuous front face of a body reaching
     ``obstacle_min_body_height`` (``height``: above the local ground); see the module doc.
     ``behind``: (G, 3) further band points that may show through a face (those of
     ``behind_keep``, a (G,) mask, if given: the ground). ``noise_m2``: the frame's
-    ``range_noise``; > 0 with ``smooth_rows``: fronts where it matters take ``_column_median``."""
+    ``range_noise``; > 0 with ``smooth_rows``: fronts where it matters take ``_column_median``.
+    ``behind_xy``: ``behind``'s x and y less the sensor's, float32, if the caller has them."""
     if points.shape[0] < 2:
         return np.zeros(points.shape[0], bool)
     d = points.astype(np.float64) - sensor
@@ -210,12 +218,15 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
     el -= origin[1]
     na = int(az.max()) + 3
     key = el * na + az
-    order = np.lexsort((r, key))
-    ks = key[order]
-    first = order[np.r_[True, ks[1:] != ks[:-1]]]  # nearest point of each bin: the visible front
     ne = int(el.max()) + 1
+    # the nearest point of each bin is its visible front (of equal ranges the first point, as a
+    # stable sort by bin and range would take): minima per bin instead of that sort
     front = np.full(ne * na, _EMPTY)
-    front[key[first]] = r[first]
+    np.minimum.at(front, key, r)
+    tied = np.flatnonzero(r == front[key])
+    first_of = np.full(ne * na, points.shape[0], np.intp)
+    np.minimum.at(first_of, key[tied], tied)
+    first = first_of[first_of < points.shape[0]]
     top = np.full(ne * na, -np.inf)  # height of each bin's front above the ground
     top[key[first]] = height[first]
     front = front.reshape(ne, na)
@@ -228,15 +239,30 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
         inside = np.flatnonzero((az >= lo) & (az <= hi))
         ce, cr, ca = el[inside], r[inside], az[inside] - lo
         if behind is not None and behind.shape[0]:
-            gx = behind[:, 0] - np.float32(sensor[0])
-            gy = behind[:, 1] - np.float32(sensor[1])
-            m = np.abs(gx) + np.abs(gy) > np.float32(near)  # >= the range: a cheap first cut
+            if behind_xy is None:
+                gx = behind[:, 0] - np.float32(sensor[0])
+                gy = behind[:, 1] - np.float32(sensor[1])
+            else:
+                gx, gy = behind_xy
             a0, a1 = (lo + origin[0]) * step - 1e-4, (hi + 1 + origin[0]) * step + 1e-4
             if -math.pi / 2 < a0 and a1 < math.pi / 2:  # the columns' wedge: no angles for the rest
-                m &= (gx > 0) & (gy >= np.float32(math.tan(a0)) * gx) & (gy <= np.float32(math.tan(a1)) * gx)
-            if behind_keep is not None:
-                m &= behind_keep
-            g = behind[np.flatnonzero(m)].astype(np.float64) - sensor
+                # the wedge first (it keeps few points), the other tests on those: the same set
+                t = np.multiply(gx, np.float32(math.tan(a0)))
+                m = gy >= t
+                np.multiply(gx, np.float32(math.tan(a1)), out=t)
+                m &= gy <= t
+                m &= gx > 0
+                if behind_keep is not None:
+                    m &= behind_keep
+                sub = np.flatnonzero(m)
+                sx, sy = np.take(gx, sub), np.take(gy, sub)
+                sub = np.compress(np.abs(sx) + np.abs(sy) > np.float32(near), sub)  # >= the range: a cheap first cut
+            else:
+                m = np.abs(gx) + np.abs(gy) > np.float32(near)  # >= the range: a cheap first cut
+                if behind_keep is not None:
+                    m &= behind_keep
+                sub = np.flatnonzero(m)
+            g = np.take(behind, sub, axis=0).astype(np.float64) - sensor
             gr = np.hypot(g[:, 0], g[:, 1])
             ga = np.floor(np.arctan2(g[:, 1], g[:, 0]) / step).astype(np.int64) - origin[0]
             ge = np.floor(np.arctan2(g[:, 2], gr) / step).astype(np.int64) - origin[1]
@@ -318,12 +344,14 @@ def _runs(front: np.ndarray, top: np.ndarray, step: float, cfg: RowsConfig,
                 & (np.abs(r[1:] - r[:-1]) <= tol[:-1]))
     run = np.cumsum(~cont) - 1
     starts = np.flatnonzero(~cont)
-    n_bins = np.diff(np.r_[starts, e.size])
+    n_bins = np.empty(starts.size, starts.dtype)
+    n_bins[:-1] = starts[1:] - starts[:-1]
+    n_bins[-1] = e.size - starts[-1]
     width = (np.maximum.reduceat(a, starts) - np.minimum.reduceat(a, starts) + 1).astype(np.float64)
     r_mean = np.add.reduceat(r, starts) / n_bins
     # roughness: mean |step| between linked fronts (a box face: depth noise; a weed clump or
     # grass: leaves at random depths within the step tolerance)
-    step_abs = np.where(cont, np.abs(r - np.r_[r[:1], r[:-1]]), 0.0)
+    step_abs = np.where(cont, np.abs(r - np.concatenate((r[:1], r[:-1]))), 0.0)
     rough = np.add.reduceat(step_abs, starts) / np.maximum(n_bins - 1, 1)
     # jumps: links that step more than sensor noise does on a face (grass: blade to blade)
     jump_tol = cfg.obstacle_face_jump + 0.5 * cfg.obstacle_face_step_per_m2 * r * r
@@ -377,7 +405,8 @@ NOISE_MIN_LINKS = 12  # links each range needs for an estimate
 NOISE_GROWTH = 2.0  # the far scatter must be at least this times the near one (stereo: ~3)
 
 
-def range_noise(band: np.ndarray, ground: np.ndarray, sensor: np.ndarray, cfg: RowsConfig) -> float:
+def range_noise(band: np.ndarray, ground: np.ndarray, sensor: np.ndarray, cfg: RowsConfig,
+                band_xy: tuple[np.ndarray, np.ndarray] | None = None) -> float:
     """Coefficient (m per m^2 of range, >= 0, at most ``obstacle_face_noise_max``) of the part of
     the ground points' (``band`` (K, 3) where ``ground``) range scatter that grows with range
     squared: the median |range step| between neighbouring points of one elevation bin row
@@ -385,15 +414,19 @@ def range_noise(band: np.ndarray, ground: np.ndarray, sensor: np.ndarray, cfg: R
     1.5-2.5 m, over the difference of their squared ranges, if it is at least ``NOISE_GROWTH``
     times that. A stereo camera's depth noise grows with range squared (D435: ~0.005); a LIDAR's
     does not, and grass on the ground scatters it about as much near as far: both give 0. 0
-    without enough links in either range."""
-    x = band[:, 0] - np.float32(sensor[0])
-    ay = np.abs(band[:, 1] - np.float32(sensor[1]))
+    without enough links in either range. ``band_xy``: ``band``'s x and y less the sensor's,
+    float32, if the caller has them."""
+    if band_xy is None:
+        x = band[:, 0] - np.float32(sensor[0])
+        ay = np.abs(band[:, 1] - np.float32(sensor[1]))
+    else:
+        x, ay = band_xy[0], np.abs(band_xy[1])
     # a wedge ahead; near, where the ground is dense, a narrower one (time)
     sel = np.flatnonzero((((x >= NOISE_FAR[0] - 0.1) & (x < NOISE_FAR[1]) & (ay < 0.5 * x))
                           | ((x >= NOISE_NEAR[0] - 0.1) & (x < NOISE_NEAR[1]) & (ay < 0.15 * x))) & ground)
     if sel.size < 2 * NOISE_MIN_LINKS:
         return 0.0
-    d = band[sel].astype(np.float64) - sensor
+    d = np.take(band, sel, axis=0).astype(np.float64) - sensor
     r = np.hypot(d[:, 0], d[:, 1])
     step = math.radians(cfg.obstacle_face_bin_deg)
     az = np.arctan2(d[:, 1], d[:, 0]) / step  # in bins, within +-90 deg
@@ -407,10 +440,10 @@ def range_noise(band: np.ndarray, ground: np.ndarray, sensor: np.ndarray, cfg: R
     far = (rl >= NOISE_FAR[0]) & (rl < NOISE_FAR[1])
     if near.sum() < NOISE_MIN_LINKS or far.sum() < NOISE_MIN_LINKS:
         return 0.0
-    s_near, s_far = float(np.median(dr[near])), float(np.median(dr[far]))
+    s_near, s_far = float(lines.median(dr[near])), float(lines.median(dr[far]))  # np.median's values
     if s_far < NOISE_GROWTH * s_near:  # not growing with range (a LIDAR; grass)
         return 0.0
-    r2n, r2f = np.median(rl[near]) ** 2, np.median(rl[far]) ** 2
+    r2n, r2f = lines.median(rl[near]) ** 2, lines.median(rl[far]) ** 2
     k = (s_far - s_near) / (r2f - r2n)
     return float(min(max(k, 0.0), cfg.obstacle_face_noise_max))
 
@@ -436,16 +469,21 @@ def low_obstacles(band: np.ndarray, h: np.ndarray | None, sensor_xyz: np.ndarray
     if band.shape[0] == 0 or h is None:
         return np.zeros((0, 2), np.float32)
     cand = np.flatnonzero(h >= cfg.obstacle_ground_clearance)
+    # rows of (K, 3) arrays by np.take / np.compress: the same rows, several times faster
+    pts = np.take(band, cand, axis=0)
     if lane is not None and cand.size:
-        cand = cand[lane(band[cand, :2])]
+        keep = lane(pts[:, :2])
+        cand, pts = cand[keep], np.compress(keep, pts, axis=0)
     ground = h < cfg.obstacle_ground_clearance
     sensor = np.asarray(sensor_xyz, np.float64)
+    # the band's x, y from the sensor, once for range_noise and the see-through test
+    rel = (band[:, 0] - np.float32(sensor[0]), band[:, 1] - np.float32(sensor[1]))
     k2 = 0.0
     if (cfg.obstacle_face_noise_scale > 0.0 or cfg.obstacle_face_smooth_rows > 0) and cand.size:
-        k2 = range_noise(band, ground, sensor, cfg)
+        k2 = range_noise(band, ground, sensor, cfg, rel)
         extra = cfg.obstacle_face_noise_scale * k2
         if extra > 0.0:  # the frame's own stereo-like noise widens the face tolerances
             cfg = dataclasses.replace(cfg, obstacle_face_step_per_m2=cfg.obstacle_face_step_per_m2 + extra)
-    face = solid_faces(band[cand], h[cand], sensor, cfg, band, ground,
-                       cfg.obstacle_face_smooth_rows, k2)
-    return band[cand[face], :2].astype(np.float32)
+    face = solid_faces(pts, np.take(h, cand), sensor, cfg, band, ground,
+                       cfg.obstacle_face_smooth_rows, k2, rel)
+    return np.compress(face, pts, axis=0)[:, :2].astype(np.float32)
