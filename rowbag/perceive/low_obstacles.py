@@ -100,6 +100,9 @@ def band_points(q: np.ndarray, band: Band, max_points: int = 0) -> np.ndarray:
     return cv2.transform(picked, affine).reshape(-1, 3)
 
 
+_K3 = np.ones((3, 3), np.uint8)
+
+
 @dataclass
 class Ground:
     """Local ground height on the band's (x, y) cell lattice."""
@@ -151,7 +154,7 @@ def local_ground(points: np.ndarray, cfg: RowsConfig, x0: float, y0: float, x1: 
     if blind is not None:  # the blind zone is not raised onto a body's top beyond it
         g = np.minimum(g, blind)
     # a tile higher than a neighbour by more than the step is a body's top, not ground
-    lower = cv2.erode(g, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    lower = cv2.erode(g, _K3, borderType=cv2.BORDER_REPLICATE)
     g = np.minimum(g, lower + np.float32(cfg.obstacle_ground_step))
     height = cv2.resize(g, (ny, nx), interpolation=cv2.INTER_LINEAR)
     return Ground(height, x0, y0, cell)
@@ -184,14 +187,15 @@ def _blind_bound(g: np.ndarray, cfg: RowsConfig, x0: float, y0: float, size: flo
 def _fill(g: np.ndarray) -> np.ndarray:
     """Tiles without data take the lowest of their known neighbours (repeated), else the median."""
     g = g.copy()
+    missing = ~np.isfinite(g)
     for _ in range(4):
-        missing = ~np.isfinite(g)
         if not missing.any():
             return g
         big = np.where(missing, np.float32(1e6), g)
-        low = cv2.erode(big, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+        low = cv2.erode(big, _K3, borderType=cv2.BORDER_REPLICATE)
         fill = missing & (low < 1e5)
         g[fill] = low[fill]
+        missing &= ~fill  # the filled tiles are finite now
     g[~np.isfinite(g)] = np.float32(lines.median(g[~np.isnan(g)]))  # np.nanmedian's value, ~4x cheaper
     return g
 
@@ -422,8 +426,18 @@ def range_noise(band: np.ndarray, ground: np.ndarray, sensor: np.ndarray, cfg: R
     else:
         x, ay = band_xy[0], np.abs(band_xy[1])
     # a wedge ahead; near, where the ground is dense, a narrower one (time)
-    sel = np.flatnonzero((((x >= NOISE_FAR[0] - 0.1) & (x < NOISE_FAR[1]) & (ay < 0.5 * x))
-                          | ((x >= NOISE_NEAR[0] - 0.1) & (x < NOISE_NEAR[1]) & (ay < 0.15 * x))) & ground)
+    # in place: two float32 and a few bool temporaries over the whole band instead of a dozen
+    t = np.multiply(x, 0.5, dtype=np.float32)
+    wedge = ay < t
+    wedge &= x >= NOISE_FAR[0] - 0.1
+    wedge &= x < NOISE_FAR[1]
+    np.multiply(x, 0.15, out=t)
+    near = ay < t
+    near &= x >= NOISE_NEAR[0] - 0.1
+    near &= x < NOISE_NEAR[1]
+    wedge |= near
+    wedge &= ground
+    sel = np.flatnonzero(wedge)
     if sel.size < 2 * NOISE_MIN_LINKS:
         return 0.0
     d = np.take(band, sel, axis=0).astype(np.float64) - sensor

@@ -358,12 +358,21 @@ class RowDetector:
         ny = int(math.ceil(2 * cfg.obstacle_low_lateral / cell))
         k = max(1, band.shape[0] // VIEW_POINTS)  # a regular sample: many points per cell remain
         band, h = band[::k], h[::k]
-        flat = (np.clip(((band[:, 0] - x0) / cell).astype(np.int64), 0, nx - 1) * ny
-                + np.clip(((band[:, 1] - y0) / cell).astype(np.int64), 0, ny - 1))
+        flat = np.minimum(np.maximum(((band[:, 0] - x0) / cell).astype(np.intp), 0), nx - 1)
+        flat *= ny
+        flat += np.minimum(np.maximum(((band[:, 1] - y0) / cell).astype(np.intp), 0), ny - 1)
         above = h >= cfg.obstacle_ground_clearance
-        seen = np.bincount(flat, minlength=nx * ny) > 0
-        ground = np.bincount(flat[~above & (band[:, 2] <= cfg.obstacle_free_max_z)], minlength=nx * ny) > 0
-        free = ground if cfg.obstacle_free_with_standing else ground & ~(np.bincount(flat[above], minlength=nx * ny) > 0)
+        # cells hit, as bool scatters (the same cells as np.bincount(...) > 0, cheaper)
+        seen = np.zeros(nx * ny, bool)
+        seen[flat] = True
+        ground = np.zeros(nx * ny, bool)
+        ground[flat[~above & (band[:, 2] <= cfg.obstacle_free_max_z)]] = True
+        if cfg.obstacle_free_with_standing:
+            free = ground
+        else:
+            standing = np.zeros(nx * ny, bool)
+            standing[flat[above]] = True
+            free = ground & ~standing
         # only cells the obstacle test covers (their centres)
         idx = np.flatnonzero(seen)
         centres = np.column_stack([x0 + (idx // ny + 0.5) * cell, y0 + (idx % ny + 0.5) * cell])
