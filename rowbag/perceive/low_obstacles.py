@@ -88,12 +88,12 @@ def band_points(q: np.ndarray, band: Band, max_points: int = 0) -> np.ndarray:
     units = items.view(np.float32).reshape(-1, 1, 3)
     # inRange is inclusive at both ends; the top face belongs to the voxels above
     hi = (band.hi[0], band.hi[1], float(np.nextafter(np.float32(band.hi[2]), np.float32(-np.inf))))
-    # != 0 first: np.flatnonzero on bool is ~4x faster than on inRange's uint8; np.take with an
-    # intp index ~2x faster than items[inside]
-    inside = np.flatnonzero(cv2.inRange(units, band.lo, hi).ravel() != 0)
-    if inside.size == 0:
+    # a bool mask of whole 12-byte items: the band's points come in runs (image rows), which a
+    # boolean index copies ~4x faster than np.flatnonzero + np.take, and ~10x faster than items[index]
+    picked = items[cv2.inRange(units, band.lo, hi).ravel() != 0]
+    if picked.size == 0:
         return np.zeros((0, 3), np.float32)
-    picked = np.take(items, inside).view(np.float32).reshape(-1, 1, 3)
+    picked = picked.view(np.float32).reshape(-1, 1, 3)
     r = band.resolution
     shift = np.asarray(band.origin) - band.offset * r
     affine = np.array([[r, 0, 0, shift[0]], [0, r, 0, shift[1]], [0, 0, r, shift[2]]], np.float32)
@@ -101,6 +101,14 @@ def band_points(q: np.ndarray, band: Band, max_points: int = 0) -> np.ndarray:
 
 
 _K3 = np.ones((3, 3), np.uint8)
+
+
+def _cell_index(v: np.ndarray, n: int) -> np.ndarray:
+    """``v`` truncated to int32 and clipped to 0..n-1: np.clip's values without its wrapper's cost."""
+    i = v.astype(np.int32)
+    np.maximum(i, 0, out=i)
+    np.minimum(i, n - 1, out=i)
+    return i
 
 
 @dataclass
@@ -114,8 +122,8 @@ class Ground:
 
     def at(self, xy: np.ndarray) -> np.ndarray:
         nx, ny = self.height.shape
-        i = np.clip(((xy[:, 0] - self.x0) / self.cell).astype(np.int32), 0, nx - 1)
-        j = np.clip(((xy[:, 1] - self.y0) / self.cell).astype(np.int32), 0, ny - 1)
+        i = _cell_index((xy[:, 0] - self.x0) / self.cell, nx)
+        j = _cell_index((xy[:, 1] - self.y0) / self.cell, ny)
         i *= ny
         i += j
         return self.height.ravel()[i]  # a flat int32 index: ~3x cheaper than height[i, j]
@@ -134,9 +142,9 @@ def local_ground(points: np.ndarray, cfg: RowsConfig, x0: float, y0: float, x1: 
     z0 = float(cfg.obstacle_low_floor)
     nz = max(2, int(math.ceil((top - z0) / layer)))
     low = np.compress(points[:, 2] < top, points, axis=0)
-    i = np.clip(((low[:, 0] - x0) / cell).astype(np.int32), 0, nx - 1)
-    j = np.clip(((low[:, 1] - y0) / cell).astype(np.int32), 0, ny - 1)
-    k = np.clip(((low[:, 2] - z0) / layer).astype(np.int32), 0, nz - 1)
+    i = _cell_index((low[:, 0] - x0) / cell, nx)
+    j = _cell_index((low[:, 1] - y0) / cell, ny)
+    k = _cell_index((low[:, 2] - z0) / layer, nz)
     # each cell's lowest layer (nz: none), a minimum per cell: ~15x cheaper than an occupancy
     # array of (cells, layers) and its any / argmax
     lowest = np.full(nx * ny, nz, np.int32)
