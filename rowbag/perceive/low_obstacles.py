@@ -282,9 +282,10 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
             ce = np.concatenate([ce, np.maximum(ge[ok], 0)])
             cr = np.concatenate([cr, gr[ok]])
             ca = np.concatenate([ca, ga[ok] - lo])
-        far = np.zeros((ne, hi - lo + 1))
-        np.maximum.at(far, (ce, ca), cr)
-        return np.maximum.accumulate(far, axis=0)
+        w = hi - lo + 1
+        far = np.zeros(ne * w)
+        np.maximum.at(far, ce * w + ca, cr)  # flat: numpy's fast path for ufunc.at (~3x the 2-D index)
+        return np.maximum.accumulate(far.reshape(ne, w), axis=0)
 
     fronts = _without_occluders(front, cfg)
     if smooth_rows > 0 and noise_m2 > 0.0:
