@@ -141,10 +141,10 @@ def local_ground(points: np.ndarray, cfg: RowsConfig, x0: float, y0: float, x1: 
     ny = int(math.ceil((y1 - y0) / (cell * tile))) * tile
     z0 = float(cfg.obstacle_low_floor)
     nz = max(2, int(math.ceil((top - z0) / layer)))
-    low = np.compress(points[:, 2] < top, points, axis=0)
-    i = _cell_index((low[:, 0] - x0) / cell, nx)
-    j = _cell_index((low[:, 1] - y0) / cell, ny)
-    k = _cell_index((low[:, 2] - z0) / layer, nz)
+    i = _cell_index((points[:, 0] - x0) / cell, nx)
+    j = _cell_index((points[:, 1] - y0) / cell, ny)
+    k = _cell_index((points[:, 2] - z0) / layer, nz)
+    k[~(points[:, 2] < top)] = nz  # never ground: layer nz leaves the minimum below as it is
     # each cell's lowest layer (nz: none), a minimum per cell: ~15x cheaper than an occupancy
     # array of (cells, layers) and its any / argmax
     lowest = np.full(nx * ny, nz, np.int32)
