@@ -88,6 +88,39 @@ def test_a_smooth_face_is_solid_and_scattered_blades_are_not():
     assert not low_obstacles.solid_faces(blades, blades[:, 2], sensor, cfg).any()
 
 
+def test_a_bins_front_is_its_first_point_of_equal_range():
+    """Of two points at the same range in one bin, the first in the input is the front whose
+    height counts (what a stable sort by bin and range gives; the fast path must keep it)."""
+    cfg = RowsConfig()
+    sensor = np.array([0.1, 0.0, 0.75])
+    az = np.radians(np.arange(-2.8, 2.8, 0.2))
+    ring = np.column_stack([np.full(az.size, 3.0), 2.9 * np.tan(az), np.full(az.size, 0.2)])
+    pts = np.repeat(ring, 2, axis=0)  # each point twice: same bin, same range
+    low, high = 0.5 * cfg.obstacle_min_body_height, 2.0 * cfg.obstacle_min_body_height
+    assert not low_obstacles.solid_faces(pts, np.tile([low, high], az.size), sensor, cfg).any()
+    assert low_obstacles.solid_faces(pts, np.tile([high, low], az.size), sensor, cfg).mean() > 0.9
+
+
+def test_local_ground_cells_take_their_lowest_point_below_the_top():
+    """Each cell's bottom is its lowest point's layer; points above ``top`` never count: a tile
+    with one cell of ground and others holding only points above top has no ground estimate."""
+    cfg = RowsConfig()
+    rng = np.random.default_rng(3)
+    xy = rng.uniform([0.0, -1.2], [4.5, 1.2], (6000, 2))
+    pts = np.column_stack([xy, rng.uniform(0.0, 0.02, len(xy))]).astype(np.float32)
+    high = np.column_stack([rng.uniform([0.0, -1.2], [4.5, 1.2], (3000, 2)), np.full(3000, 0.6)]).astype(np.float32)
+    g = low_obstacles.local_ground(np.vstack([pts, high]), cfg, 0.0, -1.2, 4.5, 1.2)
+    ref = low_obstacles.local_ground(pts, cfg, 0.0, -1.2, 4.5, 1.2)
+    assert g is not None and ref is not None
+    assert np.array_equal(g.height, ref.height)  # the points above top change nothing
+    assert np.all(np.abs(g.height - 0.0125) < 0.02)  # the lowest layer of flat ground at z 0-0.02
+    # one ground cell per 0.3 m tile (its corner), the tile's other cells only above top
+    tx, ty = np.meshgrid(np.arange(15) * 0.3, np.arange(8) * 0.3 - 1.2, indexing="ij")
+    corners = np.column_stack([tx.ravel() + 0.025, ty.ravel() + 0.025, np.full(tx.size, 0.01)])
+    above = np.column_stack([tx.ravel() + 0.175, ty.ravel() + 0.175, np.full(tx.size, 0.6)])
+    assert low_obstacles.local_ground(np.vstack([corners, above]).astype(np.float32), cfg, 0.0, -1.2, 4.5, 1.2) is None
+
+
 @pytest.mark.parametrize("sensor", ["vlp16", "d435"])
 def test_view_sees_the_ground_free_and_not_the_box_or_what_is_out_of_view(sensor):
     """The per-frame ``ObstacleView`` (negative evidence for the obstacle memory): the open lane
