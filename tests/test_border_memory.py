@@ -112,3 +112,24 @@ def test_remembered_points_hold_the_line_at_the_rover():
     with_memory, without = run(0.5), run(0.0)
     assert with_memory < 0.5 * without, (with_memory, without)
     assert with_memory < 0.05
+
+
+def test_reversing_drops_what_comes_back_into_view():
+    """After the rover backs up, kept points lie in the view again: the frame's own points stand
+    for those places, so driving forward again does not count them twice."""
+    mem = BorderMemory(behind=0.5)
+    step = Motion(0.1, 0.0, 0.0, 0.25, True)
+    for k in range(20):
+        if k:
+            mem.move(step)
+        mem.with_remembered(LEFT, _wall_view(0.1 * k), min_points=5)
+        mem.commit({LEFT: True}, {LEFT: _fit()})
+    mem.move(Motion(-1.02, 0.0, 0.0, 2.5, True))  # 1.02 m back (off the 5 cm sampling grid)
+    mem.with_remembered(LEFT, _wall_view(0.88), min_points=5)
+    mem.commit({LEFT: True}, {LEFT: _fit()})
+    assert (mem.kept[LEFT][:, 0] < 1.5).all()
+    for k in range(1, 16):  # forward again over the same places
+        mem.move(step)
+        out = mem.with_remembered(LEFT, _wall_view(0.88 + 0.1 * k), min_points=5)
+        mem.commit({LEFT: True}, {LEFT: _fit()})
+    assert np.diff(np.sort(out[:, 0])).min() > 0.04  # still each place once

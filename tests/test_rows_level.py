@@ -21,6 +21,8 @@ from rowbag.types import Cloud, Odometry, Pose2D, RowStatus
 
 from tests.synthetic_rows import camera_to_base, d435_cloud, vineyard, vlp16_cloud
 
+LEVEL = RowsConfig(level_with_attitude=True)  # off by default (docs/defaults.md)
+
 
 def test_gravity_shear_signs():
     # ROS: roll > 0 lifts the left side, so gravity's up leans to +y in base_link
@@ -62,8 +64,8 @@ def test_levelled_borders_do_not_lean_with_the_rover(sensor):
     scene = vineyard(width=2.5)
     roll = math.radians(6.0)
     xyz, t = _rolled(scene, 6.0, sensor)
-    plain = RowDetector(RowsConfig()).detect(xyz, t, 0.0)
-    levelled = RowDetector(RowsConfig()).detect(xyz, t, 0.0, attitude=(roll, 0.0))
+    plain = RowDetector(LEVEL).detect(xyz, t, 0.0)
+    levelled = RowDetector(LEVEL).detect(xyz, t, 0.0, attitude=(roll, 0.0))
     want = 1.25 / math.cos(roll)
     assert levelled.status is RowStatus.OK and plain.status is RowStatus.OK
     assert abs(levelled.left.y(2.5) - want) < 0.03 and abs(levelled.right.y(2.5) + want) < 0.03
@@ -73,9 +75,9 @@ def test_levelled_borders_do_not_lean_with_the_rover(sensor):
     assert abs(mid_levelled) < 0.02
 
 
-def test_levelling_can_be_switched_off():
+def test_levelling_is_off_by_default():
     xyz, t = _rolled(vineyard(width=2.5), 6.0, "d435")
-    cfg = RowsConfig(level_with_attitude=False)
+    cfg = RowsConfig()
     a = RowDetector(cfg).detect(xyz, t, 0.0, attitude=(math.radians(6.0), 0.0))
     b = RowDetector(cfg).detect(xyz, t, 0.0)
     assert a.left == b.left and a.right == b.right
@@ -115,7 +117,7 @@ class _Recorder:
                                            (math.nan, None)])
 def test_navigator_hands_the_odometry_attitude_to_the_rows(roll, expected):
     rec = _Recorder()
-    nav = Navigator(Config(), row_detector=rec, wait_for_start=False)
+    nav = Navigator(Config().replace(rows={"level_with_attitude": True}), row_detector=rec, wait_for_start=False)
     for t in (0.0, 0.2):
         nav.on_odometry(Odometry(t, "odom", "base_link", Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, roll=roll))
     nav.on_cloud(Cloud(0.1, "lidar", np.zeros((0, 3), np.float32)), np.eye(4))
@@ -125,3 +127,12 @@ def test_navigator_hands_the_odometry_attitude_to_the_rows(roll, expected):
         assert rec.attitudes[0] == pytest.approx(expected)
     bad = [k for k in nav.warnings if "level_max_tilt_deg" in k]
     assert bool(bad) == (roll != 0.0 and expected is None)
+
+
+def test_navigator_hands_no_attitude_when_levelling_is_off():
+    rec = _Recorder()
+    nav = Navigator(Config(), row_detector=rec, wait_for_start=False)
+    for t in (0.0, 0.2):
+        nav.on_odometry(Odometry(t, "odom", "base_link", Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, roll=0.05))
+    nav.on_cloud(Cloud(0.1, "lidar", np.zeros((0, 3), np.float32)), np.eye(4))
+    assert rec.attitudes == [None]

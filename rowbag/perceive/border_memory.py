@@ -5,7 +5,8 @@ lane line at the rover is an extrapolation of a 2-3 m fit, and one canopy bulge 
 of the view tilts it by several degrees: a 5° slope error is 0.13 m at the rover. The border
 points the previous frames saw just before they left the view are where the rover now is; with
 them the fit interpolates. Each place is kept once, from the last frame that saw it: a frame
-adds the previous frame's points that now lie nearer than its own nearest border point.
+adds the previous frame's points that now lie nearer than its own nearest border point, and
+drops kept points that are back in its view (after reversing or turning).
 """
 
 from __future__ import annotations
@@ -36,15 +37,16 @@ def moved(points: np.ndarray, m: Motion) -> np.ndarray:
 class BorderMemory:
     """Per side: the remembered points (out of view, rover frame) and the last frame's points."""
 
-    def __init__(self, behind: float) -> None:
+    def __init__(self, behind: float, cell: float = 0.05) -> None:
         self.behind = behind  # m behind base_link beyond which remembered points are dropped
+        self.cell = cell  # m, the grid row a border point stands for (rows.voxel_size)
         self.kept: dict[str, np.ndarray] = {s: _empty() for s in _SIDES}
         self.last: dict[str, np.ndarray] = {s: _empty() for s in _SIDES}
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, BorderMemory):
             return NotImplemented
-        return self.behind == other.behind and all(
+        return self.behind == other.behind and self.cell == other.cell and all(
             np.array_equal(self.kept[s], other.kept[s]) and np.array_equal(self.last[s], other.last[s]) for s in _SIDES)
 
     __hash__ = None  # type: ignore[assignment]  # mutable state
@@ -68,13 +70,14 @@ class BorderMemory:
         itself); the last frame's points that now lie there join the memory. Call once per side
         and frame, after ``move``; ``commit`` then says which sides this frame may hand on."""
         last, kept = self.last[side], self.kept[side]
-        lo = float(points[:, 0].min()) if points.shape[0] else math.inf
+        # the frame's nearest point stands for its grid row: memory only below that row
+        edge = float(points[:, 0].min()) - 0.5 * self.cell if points.shape[0] else math.inf
         if last.shape[0]:
-            kept = np.concatenate([kept, last[last[:, 0] < lo]])
-        kept = kept[kept[:, 0] >= -self.behind]
+            kept = np.concatenate([kept, last[last[:, 0] < edge]])
+        # kept points back in the view (the rover reversed or turned) are this frame's to stand for
+        kept = kept[(kept[:, 0] >= -self.behind) & (kept[:, 0] < edge)]
         self.kept[side], self.last[side] = kept, points.astype(np.float32, copy=False)
-        use = kept[kept[:, 0] < lo]
-        return np.concatenate([points, use]) if use.shape[0] and points.shape[0] > min_points else points
+        return np.concatenate([points, kept]) if kept.shape[0] and points.shape[0] > min_points else points
 
     def commit(self, accepted: dict[str, bool], fits: dict[str, BorderFit]) -> None:
         """A side whose border the track did not accept this frame hands on no points; an

@@ -117,7 +117,7 @@ class RowDetector:
             delta_sigma=math.radians(c.track_delta_sigma_deg), width_sigma=c.track_width_sigma,
             curvature_sigma=c.track_curvature_sigma,
         )
-        memory = BorderMemory(c.track_border_memory_behind) if c.track_border_memory_behind > 0 else None
+        memory = BorderMemory(c.track_border_memory_behind, c.voxel_size) if c.track_border_memory_behind > 0 else None
         return RowState(width=c.width_init, track=RowTrack(noise, c.width_init, c.track_gate), border_memory=memory)
 
     def reset(self) -> None:
