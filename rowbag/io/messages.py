@@ -70,8 +70,14 @@ def _quaternion(x: float = 0.0, y: float = 0.0, z: float = 0.0, w: float = 1.0) 
     return _T["geometry_msgs/msg/Quaternion"](x=float(x), y=float(y), z=float(z), w=float(w))
 
 
-def _pose(x: float, y: float, yaw: float, z: float = 0.0) -> Any:
-    return _T["geometry_msgs/msg/Pose"](position=_point(x, y, z), orientation=_quaternion(*yaw_quaternion(yaw)))
+def attitude_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of roll-pitch-yaw; exactly ``yaw_quaternion`` when roll = pitch = 0."""
+    return yaw_quaternion(yaw) if roll == 0.0 and pitch == 0.0 else rpy_quaternion(roll, pitch, yaw)
+
+
+def _pose(x: float, y: float, yaw: float, z: float = 0.0, roll: float = 0.0, pitch: float = 0.0) -> Any:
+    return _T["geometry_msgs/msg/Pose"](position=_point(x, y, z),
+                                        orientation=_quaternion(*attitude_quaternion(roll, pitch, yaw)))
 
 
 def _u8(data: bytes | np.ndarray) -> np.ndarray:
@@ -259,18 +265,12 @@ def twist_stamped(stamp: float, frame_id: str, v: float, w: float) -> Any:
     return _T[TWIST_STAMPED](header=header(stamp, frame_id), twist=twist(v, w))
 
 
-def attitude_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of roll-pitch-yaw; exactly ``yaw_quaternion`` when roll = pitch = 0."""
-    return yaw_quaternion(yaw) if roll == 0.0 and pitch == 0.0 else rpy_quaternion(roll, pitch, yaw)
-
-
 def odometry(stamp: float, frame: str, child: str, pose: Pose2D, v: float, w: float,
              roll: float = 0.0, pitch: float = 0.0) -> Any:
     """nav_msgs/Odometry of a pose (x, y, yaw; roll / pitch in the orientation when given) with
     body-frame twist (v forward, w yaw rate)."""
-    p = _T["geometry_msgs/msg/Pose"](position=_point(pose.x, pose.y, 0.0),
-                                     orientation=_quaternion(*attitude_quaternion(roll, pitch, pose.yaw)))
-    pwc = _T["geometry_msgs/msg/PoseWithCovariance"](pose=p, covariance=np.zeros(36))
+    pwc = _T["geometry_msgs/msg/PoseWithCovariance"](pose=_pose(pose.x, pose.y, pose.yaw, roll=roll, pitch=pitch),
+                                                     covariance=np.zeros(36))
     twc = _T["geometry_msgs/msg/TwistWithCovariance"](twist=twist(v, w), covariance=np.zeros(36))
     return _T[ODOMETRY](header=header(stamp, frame), child_frame_id=child, pose=pwc, twist=twc)
 

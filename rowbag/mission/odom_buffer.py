@@ -63,41 +63,43 @@ class OdomBuffer:
     def latest(self) -> Odometry | None:
         return self._msgs[-1] if self._msgs else None
 
-    def pose_at(self, stamp: float, max_gap: float = math.inf) -> Pose2D | None:
-        """The pose at ``stamp``: interpolated between the bracketing messages; within ``max_gap``
-        after the newest message, extrapolated with its velocities; within ``max_gap`` before the
-        oldest, the oldest pose. None when the buffer is empty, the stamp is further than ``max_gap`` from any message, or the
+    def _around(self, stamp: float, max_gap: float) -> tuple[Odometry, Odometry | None, float] | None:
+        """``(a, b, f)``: the messages bracketing ``stamp`` and its fraction from ``a`` to ``b``;
+        ``(a, None, 0)`` for a message at ``stamp`` or an end message within ``max_gap``; None
+        when the buffer is empty, the stamp is further than ``max_gap`` from the ends, or the
         bracketing messages are more than ``2 * max_gap`` apart."""
         if not self._msgs:
             return None
         i = bisect.bisect_left(self._stamps, stamp)
         if i < len(self._stamps) and self._stamps[i] == stamp:
-            return self._msgs[i].pose
-        if i == 0:
-            first = self._msgs[0]
-            return first.pose if first.stamp - stamp <= max_gap else None
-        if i == len(self._stamps):
-            last = self._msgs[-1]
-            return extrapolate_pose(last, stamp - last.stamp) if stamp - last.stamp <= max_gap else None
+            return self._msgs[i], None, 0.0
+        if i == 0 or i == len(self._stamps):
+            end = self._msgs[0] if i == 0 else self._msgs[-1]
+            return (end, None, 0.0) if abs(end.stamp - stamp) <= max_gap else None
         a, b = self._msgs[i - 1], self._msgs[i]
         if b.stamp - a.stamp > 2.0 * max_gap:
             return None
-        return interpolate_pose(a.pose, b.pose, (stamp - a.stamp) / (b.stamp - a.stamp))
+        return a, b, (stamp - a.stamp) / (b.stamp - a.stamp)
+
+    def pose_at(self, stamp: float, max_gap: float = math.inf) -> Pose2D | None:
+        """The pose at ``stamp``: interpolated between the bracketing messages; within ``max_gap``
+        after the newest message, extrapolated with its velocities; within ``max_gap`` before the
+        oldest, the oldest pose. None as ``_around`` says."""
+        around = self._around(stamp, max_gap)
+        if around is None:
+            return None
+        a, b, f = around
+        if b is not None:
+            return interpolate_pose(a.pose, b.pose, f)
+        return extrapolate_pose(a, stamp - a.stamp) if stamp > a.stamp else a.pose
 
     def attitude_at(self, stamp: float, max_gap: float = math.inf) -> tuple[float, float] | None:
         """(roll, pitch) at ``stamp``: interpolated between the bracketing messages, else the
-        nearest message's within ``max_gap``; None under the same conditions as ``pose_at``."""
-        if not self._msgs:
+        nearest message's within ``max_gap``; None as ``_around`` says."""
+        around = self._around(stamp, max_gap)
+        if around is None:
             return None
-        i = bisect.bisect_left(self._stamps, stamp)
-        if i < len(self._stamps) and self._stamps[i] == stamp:
-            m = self._msgs[i]
-            return m.roll, m.pitch
-        if i == 0 or i == len(self._stamps):
-            m = self._msgs[0] if i == 0 else self._msgs[-1]
-            return (m.roll, m.pitch) if abs(m.stamp - stamp) <= max_gap else None
-        a, b = self._msgs[i - 1], self._msgs[i]
-        if b.stamp - a.stamp > 2.0 * max_gap:
-            return None
-        f = (stamp - a.stamp) / (b.stamp - a.stamp)
+        a, b, f = around
+        if b is None:
+            return a.roll, a.pitch
         return a.roll + f * wrap_angle(b.roll - a.roll), a.pitch + f * (b.pitch - a.pitch)
