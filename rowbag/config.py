@@ -158,6 +158,9 @@ class RowsConfig:
     obstacle_face_max_jumps: float = 1.0  # Largest fraction of a face's links that may jump (grass: blade to blade) (docs/defaults.md)
     obstacle_face_max_see_through: float = 0.0  # Largest fraction of a face's inner bins through which farther points show (weeds; 1 = off) (docs/defaults.md)
     obstacle_see_through_margin: float = 0.05  # m per m of range beyond the front (+ the step tolerance) a point must lie to show through
+    obstacle_body_grow: float = 0.15  # m; solid faces extended to connected candidates this far: the whole body, not one face run (docs/defaults.md)
+    obstacle_body_grow_cell: float = 0.05  # m; cell of that growth (candidates connect through cells that hold one)
+    obstacle_body_grow_range: float = 3.0  # m from the sensor; only faces this near grow (the NMPC reaches ~2.1 m; far stereo faces are spread by noise)
     obstacle_view_cell: float = 0.10  # m; cell of the grid of places the low-obstacle test saw (negative evidence)
     obstacle_free_with_standing: bool = True  # A place whose ground is seen is free even with points above it (grass) unless they are obstacles
     obstacle_free_max_z: float = 0.08  # m above base_link; ground seen higher gives no negative evidence (a body's top)

@@ -58,6 +58,9 @@ RANGES: dict[str, str] = {
     "rows.obstacle_min_rise": "[0, 100]",
     "rows.obstacle_open": "[1, 101]",
     "rows.obstacle_ground_blind_grade": "[-1, 1]",
+    "rows.obstacle_body_grow": "[0, 2]",
+    "rows.obstacle_body_grow_cell": "(0, 1]",
+    "rows.obstacle_body_grow_range": "(0, 1000]",
     # nmpc (horizon x obstacle slots sizes the NLP that is built before the first frame)
     "nmpc.horizon": "[2, 200]",
     "nmpc.dt": "(0, 10]",

@@ -280,3 +280,52 @@ def test_a_body_in_the_lidar_blind_zone_is_an_obstacle(sensor, body, seed, near,
         s = [score(scene, f, det.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles) for f in fs]
         hits[grade] = [x.hit for x in s if x.body_points >= 3]
     assert hits[0.08] and all(hits[0.08]) and not any(hits[-1.0]), hits
+
+
+def test_grow_bodies_fills_the_body_and_stops_at_the_grow_distance():
+    """A face test that passed only part of a box (a blade in front of it split the run): the
+    growth takes the box's other candidates, and along a strip of candidates (grass touching
+    the box) it stops ``obstacle_body_grow`` (+ one cell) beyond the face."""
+    rng = np.random.default_rng(0)
+    box = np.column_stack([rng.uniform(3.0, 3.4, 600), rng.uniform(-0.2, 0.2, 600)])
+    strip = np.column_stack([np.linspace(3.4, 4.4, 200), rng.uniform(-0.02, 0.02, 200)])  # touches the box
+    alone = np.array([[3.2, 0.6], [3.25, 0.62]])  # candidates 0.4 m off the box: not connected
+    xy = np.vstack([box, strip, alone])
+    face = np.zeros(len(xy), bool)
+    face[: len(box)] = (box[:, 0] < 3.05) & (box[:, 1] < 0.08)  # the piece of front face that passed
+    height = np.full(len(xy), 0.2)
+    grown = low_obstacles.grow_bodies(xy, height, face, 0.15, 0.05, 0.1)
+    assert grown[: len(box)][box[:, 0] < 3.15].all()  # the box's front 0.15 m, across the split
+    assert not grown[: len(box)][box[:, 0] > 3.35].any()  # not its back: beyond the grow distance
+    along = xy[len(box) : len(box) + len(strip)][grown[len(box) : len(box) + len(strip)], 0]
+    assert along.size == 0 or along.max() <= 3.05 + 0.15 + 0.05 * np.sqrt(2) + 0.05 + 1e-9
+    assert not grown[-2:].any()
+    assert (low_obstacles.grow_bodies(xy, height, face, 0.0, 0.05, 0.1) == face).all()  # 0: off
+    assert not low_obstacles.grow_bodies(xy, height, np.zeros(len(xy), bool), 0.15, 0.05, 0.1).any()  # no face
+    low = np.where(np.arange(len(xy)) < len(box), 0.08, 0.2)  # the box's other points: ground noise height
+    assert (low_obstacles.grow_bodies(xy, low, face, 0.15, 0.05, 0.1)[: len(box)] == face[: len(box)]).all()
+
+
+def test_obstacle_points_cover_a_box_behind_a_blade():
+    """A 0.20 m box among grass patches seen by a D435 from 0.9-2.5 m (seed 1: a blade stands
+    in front of its left half): the obstacle points span most of its width, not only the face run
+    left of the blade. Without the growth they cover ~60 % (the closed-loop rover then passed
+    0.19 m from the box with the NMPC's R = 0.35 m kept to the points it had)."""
+    scene = build_scene("box_0.20", "grass_patches", seed=1)
+    b = scene.body
+    half, centre = np.asarray(b.size[:2]) / 2, np.asarray(b.centre[:2])
+
+    def cover(grow: float) -> float:
+        det = RowDetector(RowsConfig(obstacle_body_grow=grow))
+        out = []
+        for f in frames(scene, "d435", start=BODY_AT - 2.5, stop=BODY_AT - 0.9, step=0.4):
+            o = det.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles
+            w = np.column_stack([o, np.zeros(len(o))]) @ f.base_to_world[:3, :3].T + f.base_to_world[:3, 3]
+            d = w[:, :2] - centre
+            on = (np.abs(d[:, 0]) <= half[0] + 0.1) & (np.abs(d[:, 1]) <= half[1] + 0.1)
+            out.append(0.0 if not on.any() else
+                       (min(d[on, 1].max(), half[1]) - max(d[on, 1].min(), -half[1])) / (2 * half[1]))
+        return float(np.median(out))
+
+    assert cover(RowsConfig().obstacle_body_grow) >= 0.85
+    assert cover(0.0) < 0.75

@@ -35,6 +35,10 @@ looks at the band below it, in front of the rover, from the same per-point pass:
    and far fronts take the median over ``obstacle_face_smooth_rows`` elevation bins of their
    column (per-pixel noise averages out on a face; a vertical blade keeps its own depth).
    LIDAR clouds give 0: unchanged.
+6. ``grow_bodies``: the points of a solid face are extended to the candidates connected to them
+   through ``obstacle_body_grow_cell`` grid cells, up to ``obstacle_body_grow`` away: a blade in
+   front of a box or a sparse pixel column splits its face into runs of which only some pass, and
+   the NMPC keeps its distance R from the points it is given, not from the body.
 
 All steps are vectorised numpy / OpenCV on the band's points (a few thousand above the ground).
 """
@@ -509,4 +513,59 @@ def low_obstacles(band: np.ndarray, h: np.ndarray | None, sensor_xyz: np.ndarray
             cfg = dataclasses.replace(cfg, obstacle_face_step_per_m2=cfg.obstacle_face_step_per_m2 + extra)
     face = solid_faces(pts, np.take(h, cand), sensor, cfg, band, ground,
                        cfg.obstacle_face_smooth_rows, k2, rel)
+    face = grow_bodies(pts[:, :2], np.take(h, cand), face, cfg.obstacle_body_grow, cfg.obstacle_body_grow_cell,
+                       cfg.obstacle_min_body_height, sensor[:2], cfg.obstacle_face_step, cfg.obstacle_body_grow_range)
     return np.compress(face, pts, axis=0)[:, :2].astype(np.float32)
+
+
+def grow_bodies(xy: np.ndarray, height: np.ndarray, face: np.ndarray, grow: float, cell: float,
+                min_height: float, sensor_xy: np.ndarray | None = None, near_tol: float = 0.0,
+                max_range: float = math.inf) -> np.ndarray:
+    """``face`` (K,) extended to the candidates ``xy`` (K, 2) connected to a face point through
+    grid cells of ``cell`` m that hold a candidate ``min_height`` above the ground (``height``;
+    not ground noise beside the body), up to ``grow`` m from it: the parts of a body whose face was
+    not one continuous run (a blade in front of it, a sparse column) and its top, so the points
+    cover the body's footprint, not only the piece of face that passed the test. With
+    ``sensor_xy``, candidates nearer the sensor than the face within ``grow`` of them (per cell the
+    mean range of its face points), by more than ``near_tol``, are not grown: a face is the body's visible front, so what lies in front
+    of it is something else (a camera's flying pixels at the body's edge, a blade); only faces within
+    ``max_range`` of it grow (a stereo camera's far faces are spread in depth by its noise)."""
+    steps = int(math.ceil(grow / cell - 1e-9)) if grow > 0.0 and cell > 0.0 else 0
+    seed_mask = face
+    if sensor_xy is not None and math.isfinite(max_range) and face.any():
+        seed_mask = face & (np.hypot(xy[:, 0] - sensor_xy[0], xy[:, 1] - sensor_xy[1]) <= max_range)
+    if steps == 0 or not seed_mask.any():
+        return face
+    seeds = np.compress(seed_mask, xy, axis=0)
+    lo = seeds.min(axis=0) - grow
+    hi = seeds.max(axis=0) + grow
+    near = np.flatnonzero((xy[:, 0] >= lo[0]) & (xy[:, 0] <= hi[0]) & (xy[:, 1] >= lo[1]) & (xy[:, 1] <= hi[1]))
+    sub = np.take(xy, near, axis=0)
+    ij = np.floor((sub - lo) / cell).astype(np.int64)
+    shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
+    sub_face = seed_mask[near]
+    allowed = np.take(height, near) >= min_height
+    if sensor_xy is not None:
+        r = np.hypot(sub[:, 0] - sensor_xy[0], sub[:, 1] - sensor_xy[1]).astype(np.float32)
+        # per cell: the mean range of its face points (depth noise averages out), then the nearest
+        # such mean within grow
+        flat = ij[sub_face, 0] * shape[1] + ij[sub_face, 1]
+        n = np.bincount(flat, minlength=shape[0] * shape[1])
+        total = np.bincount(flat, weights=r[sub_face], minlength=shape[0] * shape[1])
+        nearest = np.where(n > 0, total / np.maximum(n, 1), np.inf).astype(np.float32).reshape(shape)
+        nearest = cv2.erode(nearest, np.ones((2 * steps + 1, 2 * steps + 1), np.uint8),
+                            borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+        allowed &= r >= nearest[ij[:, 0], ij[:, 1]] - near_tol
+    occupied = np.zeros(shape, np.uint8)
+    occupied[ij[allowed, 0], ij[allowed, 1]] = 1
+    body = np.zeros(shape, np.uint8)
+    body[ij[sub_face, 0], ij[sub_face, 1]] = 1
+    kernel = np.ones((3, 3), np.uint8)
+    for _ in range(steps):  # geodesic dilation: one cell per step, through occupied cells only
+        grown = cv2.dilate(body, kernel) & occupied
+        if np.array_equal(grown, body):
+            break
+        body = grown
+    out = face.copy()
+    out[near] = (body[ij[:, 0], ij[:, 1]].astype(bool) & allowed) | face[near]
+    return out
