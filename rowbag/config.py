@@ -65,8 +65,8 @@ class RowsConfig:
     min_height: float = 0.45  # Points lower than this above the ground are dropped (ground, traversable grass) (docs/defaults.md)
     crop_min_height: float = 0.55  # Only voxels at least this high are crop (grid, borders, width); lower ones are obstacles only (docs/defaults.md)
     max_height: float = 1.80  # m; "sky" crop — keeps the pergola canopy out of the grid
-    # project the crop voxels along gravity onto the base plane with the odometry's roll / pitch (off by default; docs/defaults.md)
-    level_with_attitude: bool = False
+    # project the crop voxels along gravity onto the base plane with the odometry's roll / pitch (docs/defaults.md)
+    level_with_attitude: bool = True
     level_max_tilt_deg: float = 20.0  # deg; a larger roll / pitch is taken for a bad orientation: not levelled, counted
     min_x: float = -1.0  # Points behind this x are ignored (negative: behind the sensor too, as 360-degree LIDARs see the row) (docs/defaults.md)
     outlier_neighbors: int = 16  # statistical outlier removal: neighbours considered (open3d)
@@ -119,8 +119,8 @@ class RowsConfig:
     track_delta_sigma_deg: float = 1.0  # deg; prior: the two borders of a row are near parallel
     track_width_sigma: float = 0.5  # m; prior sigma of the width at the start of a track
     track_curvature_sigma: float = 0.005  # 1/m; prior sigma of the curvature at the start of a track
-    # m; border points that left the sensor's view are kept (odometry) until this far behind base_link; 0: off (default; docs/defaults.md)
-    track_border_memory_behind: float = 0.0
+    # m; border points that left the sensor's view are kept (odometry) until this far behind base_link; 0: off (docs/defaults.md)
+    track_border_memory_behind: float = 0.5
     confidence_angle_deg: float = 3.0  # Row-direction sigma at which the confidence falls to exp(-1/2) (docs/defaults.md)
     confidence_offset: float = 0.10  # m
     min_confidence: float = 0.5
@@ -190,7 +190,7 @@ class NmpcConfig:
     # weight of the heading cap (a steep cost beyond heading_cap from the lane direction) (docs/defaults.md)
     k_heading: float = 1.0
     heading_cap: float = 0.45  # rad
-    obstacle_radius: float = 0.35  # R in eq. 5.12 (m): rover half-width plus clearance
+    obstacle_radius: float = 0.35  # R in eq. 5.12 (m) about base_link: must cover the body (Jackal corners 0.333 m) plus clearance
     obstacle_memory_cell: float = 0.05  # m; cell size of the obstacle memory in the odometry frame (docs/defaults.md)
     # frames; an obstacle point is used once seen in this many consecutive frames in view (docs/defaults.md)
     obstacle_memory_min_views: int = 2

@@ -75,12 +75,16 @@ def test_levelled_borders_do_not_lean_with_the_rover(sensor):
     assert abs(mid_levelled) < 0.02
 
 
-def test_levelling_is_off_by_default():
+def test_levelling_is_on_by_default_and_off_ignores_the_attitude():
     xyz, t = _rolled(vineyard(width=2.5), 6.0, "d435")
-    cfg = RowsConfig()
-    a = RowDetector(cfg).detect(xyz, t, 0.0, attitude=(math.radians(6.0), 0.0))
-    b = RowDetector(cfg).detect(xyz, t, 0.0)
-    assert a.left == b.left and a.right == b.right
+    att = (math.radians(6.0), 0.0)
+    on = RowDetector(RowsConfig()).detect(xyz, t, 0.0, attitude=att)
+    plain = RowDetector(RowsConfig()).detect(xyz, t, 0.0)
+    assert on.left != plain.left and on.right != plain.right
+    off = RowsConfig(level_with_attitude=False)
+    a = RowDetector(off).detect(xyz, t, 0.0, attitude=att)
+    b = RowDetector(off).detect(xyz, t, 0.0)
+    assert a.left == b.left and a.right == b.right and a.left == plain.left
 
 
 def test_odometry_attitude_round_trip_and_interpolation():
@@ -131,7 +135,7 @@ def test_navigator_hands_the_odometry_attitude_to_the_rows(roll, expected):
 
 def test_navigator_hands_no_attitude_when_levelling_is_off():
     rec = _Recorder()
-    nav = Navigator(Config(), row_detector=rec, wait_for_start=False)
+    nav = Navigator(Config().replace(rows={"level_with_attitude": False}), row_detector=rec, wait_for_start=False)
     for t in (0.0, 0.2):
         nav.on_odometry(Odometry(t, "odom", "base_link", Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, roll=0.05))
     nav.on_cloud(Cloud(0.1, "lidar", np.zeros((0, 3), np.float32)), np.eye(4))
