@@ -526,10 +526,11 @@ def grow_bodies(xy: np.ndarray, height: np.ndarray, face: np.ndarray, grow: floa
     not ground noise beside the body), up to ``grow`` m from it: the parts of a body whose face was
     not one continuous run (a blade in front of it, a sparse column) and its top, so the points
     cover the body's footprint, not only the piece of face that passed the test. With
-    ``sensor_xy``, candidates nearer the sensor than the face within ``grow`` of them (per cell the
-    mean range of its face points), by more than ``near_tol``, are not grown: a face is the body's visible front, so what lies in front
-    of it is something else (a camera's flying pixels at the body's edge, a blade); only faces within
-    ``max_range`` of it grow (a stereo camera's far faces are spread in depth by its noise)."""
+    ``sensor_xy``, candidates nearer the sensor than the face within ``grow`` of them (per cell
+    the mean range of its face points), by more than ``near_tol``, are not grown: a face is the
+    body's visible front, so what lies in front of it is something else (a camera's flying pixels
+    at the body's edge, a blade); only faces within ``max_range`` of it grow (a stereo camera's
+    far faces are spread in depth by its noise)."""
     steps = int(math.ceil(grow / cell - 1e-9)) if grow > 0.0 and cell > 0.0 else 0
     seed_mask = face
     if sensor_xy is not None and math.isfinite(max_range) and face.any():
@@ -558,11 +559,12 @@ def grow_bodies(xy: np.ndarray, height: np.ndarray, face: np.ndarray, grow: floa
         allowed &= r >= nearest[ij[:, 0], ij[:, 1]] - near_tol
     occupied = np.zeros(shape, np.uint8)
     occupied[ij[allowed, 0], ij[allowed, 1]] = 1
-    body = np.zeros(shape, np.uint8)
-    body[ij[sub_face, 0], ij[sub_face, 1]] = 1
+    seed_cells = np.zeros(shape, np.uint8)
+    seed_cells[ij[sub_face, 0], ij[sub_face, 1]] = 1
+    body = seed_cells
     kernel = np.ones((3, 3), np.uint8)
     for _ in range(steps):  # geodesic dilation: one cell per step, through occupied cells only
-        grown = cv2.dilate(body, kernel) & occupied
+        grown = (cv2.dilate(body, kernel) & occupied) | seed_cells
         if np.array_equal(grown, body):
             break
         body = grown
