@@ -11,7 +11,7 @@ import pytest
 
 from rowbag.config import RowsConfig
 from rowbag.perceive import RowDetector, low_obstacles
-from rowbag.sim.obstacle_scenes import BODY_AT, approach_frames, build_scene, score
+from rowbag.sim.obstacle_scenes import BODY_AT, _to_body, approach_frames, build_scene, score
 
 SENSORS = ("vlp16", "os1", "d435", "d455")
 # frames at these distances from the body (base_link): inside every sensor's view of a 0.15 m box
@@ -312,8 +312,7 @@ def test_obstacle_points_cover_a_box_behind_a_blade():
     left of the blade. Without the growth they cover ~60 % (the closed-loop rover then passed
     0.19 m from the box with the NMPC's R = 0.35 m kept to the points it had)."""
     scene = build_scene("box_0.20", "grass_patches", seed=1)
-    b = scene.body
-    half, centre = np.asarray(b.size[:2]) / 2, np.asarray(b.centre[:2])
+    half = np.asarray(scene.body.size[:2]) / 2
 
     def cover(grow: float) -> float:
         det = RowDetector(RowsConfig(obstacle_body_grow=grow))
@@ -321,7 +320,7 @@ def test_obstacle_points_cover_a_box_behind_a_blade():
         for f in frames(scene, "d435", start=BODY_AT - 2.5, stop=BODY_AT - 0.9, step=0.4):
             o = det.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles
             w = np.column_stack([o, np.zeros(len(o))]) @ f.base_to_world[:3, :3].T + f.base_to_world[:3, 3]
-            d = w[:, :2] - centre
+            d = _to_body(scene.body, w)
             on = (np.abs(d[:, 0]) <= half[0] + 0.1) & (np.abs(d[:, 1]) <= half[1] + 0.1)
             out.append(0.0 if not on.any() else
                        (min(d[on, 1].max(), half[1]) - max(d[on, 1].min(), -half[1])) / (2 * half[1]))

@@ -532,10 +532,13 @@ def grow_bodies(xy: np.ndarray, height: np.ndarray, face: np.ndarray, grow: floa
     at the body's edge, a blade); only faces within ``max_range`` of it grow (a stereo camera's
     far faces are spread in depth by its noise)."""
     steps = int(math.ceil(grow / cell - 1e-9)) if grow > 0.0 and cell > 0.0 else 0
+    if steps == 0 or not face.any():
+        return face
     seed_mask = face
-    if sensor_xy is not None and math.isfinite(max_range) and face.any():
-        seed_mask = face & (np.hypot(xy[:, 0] - sensor_xy[0], xy[:, 1] - sensor_xy[1]) <= max_range)
-    if steps == 0 or not seed_mask.any():
+    ranges = None if sensor_xy is None else np.hypot(xy[:, 0] - sensor_xy[0], xy[:, 1] - sensor_xy[1])
+    if ranges is not None and math.isfinite(max_range):
+        seed_mask = face & (ranges <= max_range)
+    if not seed_mask.any():
         return face
     seeds = np.compress(seed_mask, xy, axis=0)
     lo = seeds.min(axis=0) - grow
@@ -546,8 +549,8 @@ def grow_bodies(xy: np.ndarray, height: np.ndarray, face: np.ndarray, grow: floa
     shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1)
     sub_face = seed_mask[near]
     allowed = np.take(height, near) >= min_height
-    if sensor_xy is not None:
-        r = np.hypot(sub[:, 0] - sensor_xy[0], sub[:, 1] - sensor_xy[1]).astype(np.float32)
+    if ranges is not None:
+        r = np.take(ranges, near).astype(np.float32)
         # per cell: the mean range of its face points (depth noise averages out), then the nearest
         # such mean within grow
         flat = ij[sub_face, 0] * shape[1] + ij[sub_face, 1]
