@@ -118,6 +118,7 @@ class RowsConfig:
     track_min_offset_sigma: float = 0.02  # m; floor of a border fit's offset sigma
     track_delta_sigma_deg: float = 1.0  # deg; prior: the two borders of a row are near parallel
     track_width_sigma: float = 0.5  # m; prior sigma of the width at the start of a track
+    track_keep_width: bool = True  # A new track starts from the width an earlier one measured, not width_init (docs/defaults.md)
     track_curvature_sigma: float = 0.005  # 1/m; prior sigma of the curvature at the start of a track
     # m; border points that left the sensor's view are kept (odometry) until this far behind base_link; 0: off (docs/defaults.md)
     track_border_memory_behind: float = 0.5

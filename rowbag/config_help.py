@@ -273,6 +273,7 @@ HELP: dict[str, tuple[str, str, str]] = {
     'rows.track_min_offset_sigma': ('Floor of a border fit\'s offset sigma', 'm', ROWBAG),
     'rows.track_delta_sigma_deg': ('Prior sigma of the angle between the two borders (near parallel)', 'deg', ROWBAG),
     'rows.track_width_sigma': ('Prior sigma of the row width when a track starts', 'm', ROWBAG),
+    'rows.track_keep_width': ('Row tracking: a new track (after a coast, a row end or a re-start) starts from the width an earlier track measured with both borders, not width_init', '', ROWBAG),
     'rows.track_border_memory_behind': ('Row tracking: border points that left the view are kept with odometry until this far behind base_link (0: off)', 'm', ROWBAG),
     'rows.track_curvature_sigma': ('Prior sigma of the row curvature when a track starts (docs/defaults.md)', '1/m', ROWBAG),
     'rows.confidence_angle_deg': ('Row-direction sigma at which the confidence falls to exp(-1/2)', 'deg', ROWBAG),

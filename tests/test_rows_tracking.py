@@ -267,3 +267,28 @@ def test_the_border_measurement_jacobian_matches_finite_differences():
                          - np.array(line_to_polar(border_line(s - d, side, (2.0, -3.0))))) / 2e-6
         assert np.allclose(jac, num, atol=1e-7)
         assert np.allclose(z, line_to_polar(border_line(s, side, (2.0, -3.0))))
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_new_one_sided_track_starts_from_the_width_an_earlier_track_measured(keep):
+    cfg = RowsConfig(track_keep_width=keep)
+    det = RowDetector(cfg)
+    wide = vineyard(width=3.6, neighbours=False)  # an orchard-like 3.6 m row, width_init 2.5
+    xyz, t = vlp16_cloud(wide)
+    still = Motion(0.0, 0.0, 0.0, 0.1, True)
+    for k in range(5):
+        res = det.detect(xyz, t, 0.1 * k, motion=still)
+    assert res.status is RowStatus.OK and abs(res.width - (wide.left.b - wide.right.b)) < 0.1
+    empty = np.zeros((0, 3), np.float32)
+    for k in range(5, 5 + int(cfg.track_max_coast_s / 0.1) + 2):  # nothing seen: the track ends
+        det.detect(empty, t, 0.1 * k, motion=still)
+    assert not det.state.track.active
+    one_side = vineyard(width=3.6, left=False, neighbours=False)
+    xyz1, t1 = vlp16_cloud(one_side)
+    res = det.detect(xyz1, t1, 2.0, motion=still)
+    assert res.status is RowStatus.ONE_SIDE
+    centre = 0.5 * (res.left.b + res.right.b)
+    if keep:
+        assert abs(centre) < 0.05 and abs(res.width - 3.6) < 0.1
+    else:  # the thesis' initial width: the lane is placed (3.6 - 2.5) / 2 m towards the seen border
+        assert abs(centre + 0.5 * (3.6 - cfg.width_init)) < 0.05

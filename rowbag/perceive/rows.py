@@ -118,7 +118,7 @@ class RowDetector:
             curvature_sigma=c.track_curvature_sigma,
         )
         memory = BorderMemory(c.track_border_memory_behind, c.voxel_size) if c.track_border_memory_behind > 0 else None
-        return RowState(width=c.width_init, track=RowTrack(noise, c.width_init, c.track_gate), border_memory=memory)
+        return RowState(width=c.width_init, track=RowTrack(noise, c.width_init, c.track_gate, c.track_keep_width), border_memory=memory)
 
     def reset(self) -> None:
         self.state = self._new_state()

@@ -154,9 +154,11 @@ class RowTrack:
     """The EKF. ``predict`` once per frame, then ``update`` with the border fits that passed the
     plausibility checks; ``lines()`` are the tracked borders."""
 
-    def __init__(self, noise: TrackNoise, width_init: float, gate: float) -> None:
+    def __init__(self, noise: TrackNoise, width_init: float, gate: float, keep_width: bool = True) -> None:
         self.noise = noise
         self.width_init = width_init
+        self.keep_width = keep_width
+        self.learned_width: float | None = None  # the width an earlier track measured (keep_width)
         self.gate = gate
         self.s: np.ndarray | None = None
         self.P = np.zeros((5, 5))
@@ -175,14 +177,24 @@ class RowTrack:
         same_s = (self.s is None and other.s is None) or (
             self.s is not None and other.s is not None and np.array_equal(self.s, other.s))
         return (same_s and np.array_equal(self.P, other.P) and self.noise == other.noise
-                and (self.width_init, self.gate, self.coast_s, self.rejected_frames, self.last_stamp, self.edge_sigma)
-                == (other.width_init, other.gate, other.coast_s, other.rejected_frames, other.last_stamp, other.edge_sigma))
+                and (self.width_init, self.gate, self.coast_s, self.rejected_frames, self.last_stamp, self.edge_sigma,
+                     self.keep_width, self.learned_width)
+                == (other.width_init, other.gate, other.coast_s, other.rejected_frames, other.last_stamp, other.edge_sigma,
+                    other.keep_width, other.learned_width))
 
     __hash__ = None  # type: ignore[assignment]  # mutable state
 
     def reset(self) -> None:
+        self._remember_width()
         self.s, self.coast_s, self.rejected_frames = None, 0.0, 0
         self.edge_sigma = {}
+
+    def _remember_width(self) -> None:
+        """Keep the width of the ending track when both borders measured it (its sigma below half
+        the prior's): the rows of one field keep their spacing, and a track that restarts on one
+        border would otherwise place the lane with ``width_init``."""
+        if self.keep_width and self.s is not None and self.P[3, 3] < (0.5 * self.noise.width_sigma) ** 2:
+            self.learned_width = float(self.s[3])
 
     def lines(self, chord: float = 0.0) -> tuple[Line, Line]:
         """The tracked borders as straight lines: tangent at the rover (``chord`` 0) or the
@@ -232,15 +244,17 @@ class RowTrack:
     def start(self, fits: dict[str, BorderFit]) -> None:
         """A new track from this frame's fits and the priors (near-parallel borders, width)."""
         n = self.noise
+        self._remember_width()  # a re-start replaces a live track
+        width = self.learned_width if self.learned_width is not None else self.width_init
         meas = {side: self._measurement(f) for side, f in fits.items()}
         self.edge_sigma = {side: f.sigma for side, f in fits.items()}
-        self.s = np.array([float(np.mean([z[0] for z, _, _ in meas.values()])), 0.0, 0.0, self.width_init, 0.0])
+        self.s = np.array([float(np.mean([z[0] for z, _, _ in meas.values()])), 0.0, 0.0, width, 0.0])
         self.P = np.diag([math.radians(60.0) ** 2, n.delta_sigma**2, 4.0, n.width_sigma**2, n.curvature_sigma**2])
         if LEFT in meas and RIGHT in meas:
             self.s[2] = 0.5 * (meas[LEFT][0][1] + meas[RIGHT][0][1])
         else:
             (side, (z, _, _)), = meas.items()
-            self.s[2] = z[1] - (0.5 if side == LEFT else -0.5) * self.width_init
+            self.s[2] = z[1] - (0.5 if side == LEFT else -0.5) * width
         self._correct(meas)
         self.coast_s, self.rejected_frames = 0.0, 0
 
