@@ -21,7 +21,7 @@ from rowbag.types import Cloud, Odometry, Pose2D, RowStatus
 
 from tests.synthetic_rows import camera_to_base, d435_cloud, vineyard, vlp16_cloud
 
-LEVEL = RowsConfig(level_with_attitude=True)  # off by default (docs/defaults.md)
+LEVEL = RowsConfig(level_with_attitude=True)  # the default since 2026-12-24, explicit here (docs/defaults.md)
 
 
 def test_gravity_shear_signs():
