@@ -511,9 +511,9 @@ def low_obstacles(band: np.ndarray, h: np.ndarray | None, sensor_xyz: np.ndarray
         extra = cfg.obstacle_face_noise_scale * k2
         if extra > 0.0:  # the frame's own stereo-like noise widens the face tolerances
             cfg = dataclasses.replace(cfg, obstacle_face_step_per_m2=cfg.obstacle_face_step_per_m2 + extra)
-    face = solid_faces(pts, np.take(h, cand), sensor, cfg, band, ground,
-                       cfg.obstacle_face_smooth_rows, k2, rel)
-    face = grow_bodies(pts[:, :2], np.take(h, cand), face, cfg.obstacle_body_grow, cfg.obstacle_body_grow_cell,
+    h_cand = np.take(h, cand)
+    face = solid_faces(pts, h_cand, sensor, cfg, band, ground, cfg.obstacle_face_smooth_rows, k2, rel)
+    face = grow_bodies(pts[:, :2], h_cand, face, cfg.obstacle_body_grow, cfg.obstacle_body_grow_cell,
                        cfg.obstacle_min_body_height, sensor[:2], cfg.obstacle_face_step, cfg.obstacle_body_grow_range)
     return np.compress(face, pts, axis=0)[:, :2].astype(np.float32)
 
