@@ -282,7 +282,7 @@ class MissionConfig:
     low_confidence: str = "slow"
     low_confidence_v: float = 0.2  # m/s
     # s; "slow": low-confidence lines are driven this long after the last confident ones (< 0: no limit) (docs/defaults.md)
-    low_confidence_max_s: float = 3.0
+    low_confidence_max_s: float = 10.0
     # s; rows misaligned / too narrow this long hands over to the fallback (docs/defaults.md)
     fallback_after_s: float = 0.2
     # deg; rover yaw this far from the row direction triggers the fallback (docs/defaults.md)

@@ -218,6 +218,11 @@ class Navigator:
         return self.mission.state
 
     @property
+    def waits_for_start_topic(self) -> bool:
+        """The mission starts on the bag's start topic, not on the first trusted lines."""
+        return self.mission.mem.wait_for_start
+
+    @property
     def mission_finished(self) -> bool:
         """End of row, cancelled or failed: only v = w = 0 commands follow."""
         return self.mission.finished

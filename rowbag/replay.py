@@ -456,6 +456,9 @@ def _replay_into(path: Path, outdir: Path, cfg: Config, *, start: float | None, 
                 advance()
                 interrupts.check()
         replayed = _replayed_duration(bag, start, end)
+        never = None if getattr(rep.nav, "waits_for_start_topic", True) else acc.never_started()
+        if never:  # waiting for a start topic is the user's choice; waiting for trusted rows is not
+            bag.warnings.warn("mission: never started", never)
         warnings = dict(bag.warnings.counts)
         warnings.update({f"pipeline: {k}": v for k, v in getattr(rep.nav, "warnings", {}).items()})
         summary = build_summary(

@@ -328,7 +328,9 @@ def test_malformed_and_odd_layout_clouds_are_counted_and_replayed(tmp_path):
     assert any("frame 'velodyne' is not connected to base_link" in w for w in warnings)  # no TF: fallback named
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["frames"] == 6
-    assert summary["warnings"] == {"replay:/velodyne_points": 3, "tf:velodyne": 6}, summary["warnings"]
+    # 200 random points per cloud are no row: the mission never starts, and says so
+    assert summary["warnings"] == {"mission: never started": 1, "replay:/velodyne_points": 3, "tf:velodyne": 6}, \
+        summary["warnings"]
 
 
 @pytest.mark.parametrize("args,match", [

@@ -58,6 +58,22 @@ def test_low_confidence_lines_are_driven_slowly_for_a_bounded_time_then_the_miss
     assert "fallback_start" not in kinds(mission.events.events)  # no manoeuvre on doubtful lines
 
 
+def test_rows_lost_before_a_lane_centre_was_seen_hold_the_rover_not_fail_the_mission():
+    """Started on lines whose direction is confident but whose lane centre is not (one trunk per
+    border): a frame without rows has no lane centre to coast along or fall back to, so the
+    rover holds still and drives on when the lines come back."""
+    mission = bare_mission()
+    here = Pose2D(0.0, 0.0, 0.0)
+    out = mission.tick(MissionInput(0.0, low(0.0), here))
+    assert out.state == "navigating" and mission.mem.last_good_goal is None
+    for k in (1, 2, 3):
+        out = mission.tick(MissionInput(0.1 * k, RowResult(0.1 * k, RowStatus.NO_ROW), here))
+        assert out.state == "navigating" and out.control.source == "hold" and out.control.v == 0.0
+    out = mission.tick(MissionInput(0.4, low(0.4), here))
+    assert out.control.source == "nmpc" and out.control.v > 0.0
+    assert "failure" not in kinds(mission.events.events)
+
+
 def test_confident_lines_in_between_restart_the_low_confidence_clock():
     mission = bare_mission()
     here = Pose2D(0.0, 0.0, 0.0)

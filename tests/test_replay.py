@@ -242,3 +242,20 @@ def test_sample_data_replay_validates(tmp_path, name):
     validate_against(s, "summary.schema.json")
     assert s["frames"] >= 50 and s["row_status"].get("ok", 0) >= 0.5 * s["frames"]
     assert s["command_error"]["w"]["vs_odom"]["n"] >= 50
+
+
+def test_a_mission_that_never_starts_is_a_warning_with_the_reason(left_replay, tmp_path, caplog):
+    """Row lines that are never trusted keep the mission waiting for the whole bag: the summary
+    and stderr say so once, with the most frequent reason, instead of a silent run of v = 0."""
+    from rowbag.replay import replay_bag
+
+    bag = write_row_bag(tmp_path / "row.mcap", seconds=1.0)
+    doubtful = Config().replace(rows={"min_confidence": 1.0})  # no line is ever confident enough
+    with caplog.at_level("WARNING"):
+        s = replay_bag(bag, tmp_path / "out", doubtful, progress=False, mcap=False)
+    assert s["mission_state"] == {"waiting": s["frames"]}
+    assert s["warnings"] == {"mission: never started": 1}
+    (msg,) = [r.getMessage() for r in caplog.records if "never started" in r.getMessage()]
+    assert f"in any of the {s['frames']} frames" in msg and "low confidence" in msg
+    default = json.loads((left_replay / "summary.json").read_text())
+    assert "mission: never started" not in default["warnings"] and default["mission_state"].get("navigating")

@@ -89,6 +89,29 @@ def test_a_border_through_the_rover_footprint_is_rejected():
     assert through_footprint(Line(0.45, -0.3), "right", 0.3, 0.25)
 
 
+@pytest.mark.parametrize("left_m", [2.6, 3.2])
+def test_a_tracked_border_inside_the_rover_widens_the_row_or_ends_the_track(left_m):
+    """Only a left border is seen, ``left_m`` away; the track places the right border at
+    width_init (2.5 m) from it, inside the rover's footprint. 0.35 m inside (2.6 m), within the
+    width's 1-sigma: the rover stands in the row, so the width grows until that border clears
+    the footprint. 0.95 m inside (3.2 m): no row can be there (in the orchard, the next row
+    taken for the border), so the frame is no_row with the reason and the track ends instead of
+    steering on it."""
+    still = Motion(0.0, 0.0, 0.0, 0.1, True)
+    scene = vineyard(width=2.0 * left_m, right=False, neighbours=False)
+    det = RowDetector()
+    xyz, t = vlp16_cloud(scene)
+    res = det.detect(xyz, t, 0.0, motion=still)
+    if left_m < 3.0:
+        assert res.status is RowStatus.ONE_SIDE and slope_err_deg(res.left, scene.left) < SLOPE_TOL_DEG
+        assert not through_footprint(res.right, "right", 0.3, 0.25)
+        assert res.right.b == pytest.approx(-0.25, abs=0.01) and res.width == pytest.approx(left_m + 0.25, abs=0.05)
+    else:
+        assert res.status is RowStatus.NO_ROW and not res.has_lanes
+        assert "tracked lines through the rover's footprint" in res.reason
+        assert not det.state.track.active
+
+
 def test_rotation_is_predicted_with_the_motion_and_a_jump_without_it_is_gated():
     det = RowDetector()
     xyz, t = vlp16_cloud(vineyard(width=2.5, neighbours=False))

@@ -283,10 +283,10 @@ class _Leaf(py_trees.behaviour.Behaviour):
         return self.mem.drive_result
 
     def _drive_row(self) -> ControlResult | None:
-        """NMPC on usable lane lines; coast along the row heading while rows are absent; hold still
-        during a short misaligned / too-narrow blip, or keep the NMPC's safe command during a short
-        run of lines it rejects (bad_input); None (→ fallback) when either lasts
-        ``mission.fallback_after_s``."""
+        """NMPC on usable lane lines; coast along the row heading while rows are absent (hold still
+        before a lane centre was seen); hold still during a short misaligned / too-narrow blip, or
+        keep the NMPC's safe command during a short run of lines it rejects (bad_input); None
+        (→ fallback) when either lasts ``mission.fallback_after_s``."""
         row: RowResult = self.bb.row
         mem, stamp = self.mem, self.bb.stamp
         if mem.lost_reason or mem.check_blocked(stamp, row, self.bb.pose):
@@ -315,6 +315,10 @@ class _Leaf(py_trees.behaviour.Behaviour):
             return result
         if mem.absent and mem.last_good_goal is not None:
             return self._coast()
+        if mem.absent and mem.started:
+            # no lane centre seen yet (only doubtful first lines): nothing to coast along or fall
+            # back to, so wait for the rows; the end-of-row counters run meanwhile
+            return command(0.0, 0.0, "hold")
         if mem.unusable_since is not None and stamp - mem.unusable_since < mem.cfg.fallback_after_s:
             return command(0.0, 0.0, "hold")
         return None

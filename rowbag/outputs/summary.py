@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,11 @@ def json_safe(x: Any, nd: int = 6) -> Any:
     return x
 
 
+def _reason_kind(reason: str) -> str:
+    """A row reason without its figures ("left: too short (0.25 m)" -> "left: too short")."""
+    return re.sub(r"\s*\([^)]*\)", "", reason).strip()
+
+
 class SummaryAccumulator:
     """Collects the few scalars per frame that the summary needs (O(frames) floats)."""
 
@@ -48,6 +54,7 @@ class SummaryAccumulator:
         self.mission_state: Counter[str] = Counter()
         self.control_source: Counter[str] = Counter()
         self.stage_ms: dict[str, list[float]] = {}
+        self.waiting_reasons: Counter[str] = Counter()  # why the rows were not trusted while waiting
 
     @property
     def frames(self) -> int:
@@ -61,8 +68,19 @@ class SummaryAccumulator:
         self.solve_status[rec.solve_status] += 1
         self.mission_state[rec.mission_state] += 1
         self.control_source[rec.control_source] += 1
+        if rec.mission_state == "waiting":
+            self.waiting_reasons[_reason_kind(rec.row_reason) or rec.row_status] += 1
         for stage, ms in (timings_ms or {}).items():
             self.stage_ms.setdefault(stage, []).append(float(ms))
+
+    def never_started(self) -> str | None:
+        """One line when the mission waited in every frame, with the most frequent reason the
+        row lines gave; None otherwise."""
+        if not self.frames or self.mission_state.get("waiting", 0) != self.frames:
+            return None
+        reason, n = self.waiting_reasons.most_common(1)[0]
+        return (f"mission: never started: no row lines it could trust in any of the {self.frames} frames "
+                f"(most often, {n} frames: {reason})")
 
     def command_error(self, max_lag_s: float, min_lag_correlation: float = 0.0) -> dict[str, Any]:
         c = {k: np.asarray(v, float) for k, v in self._cols.items()}

@@ -537,7 +537,17 @@ class RowDetector:
         status = RowStatus.OK if n_acc == 2 else RowStatus.ONE_SIDE if n_acc == 1 else RowStatus.PREDICTED
         if status == RowStatus.PREDICTED:
             reasons.append(f"predicted for {track.coast_s:.1f} s")
+        hl, hw = cfg.footprint_half_length, cfg.footprint_half_width
+        clear = track.keep_clear(hl, hw, cfg.lane_chord)
         left, right = track.lines(cfg.lane_chord)
+        if not clear or through_footprint(left, LEFT, hl, hw) or through_footprint(right, RIGHT, hl, hw):
+            # a tracked border deep inside the rover: only a wrong track puts one there (e.g. a
+            # neighbouring row taken for the only border seen, the other placed at the width)
+            width = track.width
+            self._reset_track()
+            reasons.append("tracked lines through the rover's footprint")
+            return RowResult(stamp, RowStatus.NO_ROW, width=width, n_points=n_kept, debug=dbg,
+                             reason="; ".join(reasons))
         st.width = track.width
         s_dir, s_off = track.sigmas()
         conf = math.exp(-0.5 * ((s_dir / math.radians(cfg.confidence_angle_deg)) ** 2

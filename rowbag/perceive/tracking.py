@@ -287,6 +287,32 @@ class RowTrack:
             self.rejected_frames += 1
         return Update(accepted, d2)
 
+    def keep_clear(self, half_length: float, half_width: float, chord: float = 0.0) -> bool:
+        """Hold both tracked borders (as ``lines(chord)``) outside the rover's footprint. A border
+        inside it by at most the width's 1-sigma (one placed at a too small width from the only
+        border seen) is moved to the footprint's edge, the covariance sharing the move between
+        the width and the centre; farther inside, the track itself is wrong (a neighbouring row
+        taken for the border): False, and the detector ends it."""
+        assert self.s is not None
+        gain = (chord / 2.0, -chord * chord / 12.0)
+        for side in (LEFT, RIGHT):
+            k = _SIGN[side]
+            zhat, h = _measure(self.s, side, gain)
+            phi = float(zhat[0])
+            # support of the footprint rectangle along the border's normal, plus a millimetre
+            need = half_width * abs(math.cos(phi)) + half_length * abs(math.sin(phi)) + 1e-3
+            if k * zhat[1] >= need:
+                continue
+            nu = k * need - float(zhat[1])
+            if abs(nu) > math.sqrt(max(self.P[3, 3], 0.0)):
+                return False
+            hrow = h[1:2]
+            var = max((hrow @ self.P @ hrow.T).item(), 1e-12)
+            # the mean projected onto the constraint along the covariance; P is kept, as a
+            # constraint says where the border cannot be, not where it is
+            self.s = self.s + (self.P @ hrow.T)[:, 0] * (nu / var)
+        return True
+
     def _correct(self, meas: dict[str, tuple[np.ndarray, np.ndarray, tuple[float, float]]]) -> None:
         """One EKF correction with the given border fits (linearised at the prediction)."""
         assert self.s is not None
