@@ -255,6 +255,7 @@ def test_a_mission_that_never_starts_is_a_warning_with_the_reason(left_replay, t
         s = replay_bag(bag, tmp_path / "out", doubtful, progress=False, mcap=False)
     assert s["mission_state"] == {"waiting": s["frames"]}
     assert s["warnings"] == {"mission: never started": 1}
+    validate_against(json.loads((tmp_path / "out" / "summary.json").read_text()), "summary.schema.json")
     (msg,) = [r.getMessage() for r in caplog.records if "never started" in r.getMessage()]
     assert f"in any of the {s['frames']} frames" in msg and "low confidence" in msg
     default = json.loads((left_replay / "summary.json").read_text())
