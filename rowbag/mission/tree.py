@@ -315,7 +315,7 @@ class _Leaf(py_trees.behaviour.Behaviour):
             return result
         if mem.absent and mem.last_good_goal is not None:
             return self._coast()
-        if mem.absent and mem.started:
+        if mem.absent:
             # no lane centre seen yet (only doubtful first lines): nothing to coast along or fall
             # back to, so wait for the rows; the end-of-row counters run meanwhile
             return command(0.0, 0.0, "hold")
