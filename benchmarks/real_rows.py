@@ -12,6 +12,12 @@ offset error, frame-to-frame slope jitter (std of the change, deg), width drift 
 and the |w_cmd| range over the frames the mission commands (``waiting_frames``: those it waits
 for a confident row direction). Recordings that are absent are skipped (a user's machine has no
 ../shared).
+
+``turned``: the same real frames as a rover turned in the row would see them (the clouds rotated
+about base_link's z by ``TURNS_DEG``, the known rows with them): the row detector alone (default
+configuration, frames in order, no odometry), per turn: usable fraction and the slope / offset
+errors against the turned rows. A rover enters rows and recovers from disturbances turned by
+10-20 deg; the recordings at hand all drove straight.
 """
 
 from __future__ import annotations
@@ -101,6 +107,66 @@ def score(frames: list[dict[str, str]], known: KnownRows) -> dict:
     return out
 
 
+TURNS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
+
+
+def bag_clouds(bag: Path, cfg: Config) -> tuple[list[tuple[float, np.ndarray]], np.ndarray]:
+    """The bag's clouds (stamp, sensor-frame xyz) and its base_link <- sensor transform."""
+    from rowbag.io.decode import pointcloud2_to_xyz_cloud, tf_to_transforms
+    from rowbag.io.reader import open_bag
+    from rowbag.io.roles import detect_roles
+    from rowbag.io.tf import TfTree, sensor_to_base
+
+    tree, clouds, frame = TfTree(), [], ""
+    with open_bag(bag) as b:
+        roles = detect_roles(b.topics, cfg.topics)
+        for m in b.messages([t for t in (roles.cloud, roles.tf_static, roles.tf) if t]):
+            if m.topic == roles.cloud:
+                c = pointcloud2_to_xyz_cloud(m.msg)
+                clouds.append((c.stamp, c.xyz))
+                frame = c.frame_id
+            else:
+                for t in tf_to_transforms(m.msg, static=m.topic == roles.tf_static):
+                    tree.add(t)
+    return clouds, sensor_to_base(tree, frame, cfg.frames)
+
+
+def turned(bag: Path, known: KnownRows) -> dict:
+    """Row detection on the frames rotated by each of ``TURNS_DEG`` (see the module doc)."""
+    from rowbag.perceive import RowDetector
+
+    cfg = Config()
+    clouds, t = bag_clouds(bag, cfg)
+    out = {}
+    for deg in TURNS_DEG:
+        d = math.radians(deg)
+        rot = np.eye(4)
+        rot[:2, :2] = [[math.cos(d), -math.sin(d)], [math.sin(d), math.cos(d)]]
+        det = RowDetector(cfg.rows)
+        slopes, offsets, usable, conf = [], [], 0, []
+        for stamp, xyz in clouds:
+            r = det.detect(xyz, rot @ t, stamp)
+            conf.append(r.confidence)
+            if not (r.status.value in USABLE and r.left is not None and r.right is not None):
+                continue
+            usable += 1
+            for line, face in ((r.left, known.left), (r.right, known.right)):
+                slopes.append(abs(math.degrees(math.atan(line.a)) - known.slope_deg - deg))
+                # the turned face line y = tan(d) x + face / cos(d); offset error perpendicular to it
+                offsets.append(abs(line.b - face / math.cos(d)) * math.cos(d))
+        se, oe = np.array(slopes), np.array(offsets)
+        out[f"{deg:+g}"] = {
+            "usable_fraction": round(usable / len(clouds), 3) if clouds else 0.0,
+            "slope_err_median_deg": round(float(np.median(se)), 2) if se.size else None,
+            "slope_err_p95_deg": round(float(np.percentile(se, 95)), 2) if se.size else None,
+            "offset_err_median_m": round(float(np.median(oe)), 3) if oe.size else None,
+            # the track's confidence: the mission drives lines below rows.min_confidence slowly, and does not start on them
+            "confidence_median": round(float(np.nanmedian(conf)), 3) if np.isfinite(conf).any() else None,
+            "confidence_max": round(float(np.nanmax(conf)), 3) if np.isfinite(conf).any() else None,
+        }
+    return out
+
+
 def replay_frames(bag: Path, cfg: Config) -> list[dict[str, str]]:
     from rowbag.replay import replay_bag
 
@@ -133,6 +199,7 @@ def main() -> None:
             cfg = Config()
             cfg = dataclasses.replace(cfg, rows=dataclasses.replace(cfg.rows, **rows))
             entry[label] = score(replay_frames(path, cfg), known)
+        entry["turned"] = turned(path, known)
         report["recordings"][name] = entry
     print(json.dumps(report, indent=2))
 

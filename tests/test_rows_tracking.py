@@ -240,6 +240,29 @@ def test_real_lfuji_orchard_frames_give_stable_straight_rows(tmp_path):
         assert abs(float(fr["b_l"]) - 1.03) < 0.2 and abs(float(fr["b_r"]) + 0.98) < 0.2, fr
 
 
+@pytest.mark.skipif(not LFUJI.exists(), reason="../shared/field/lfuji is absent")
+@pytest.mark.parametrize("turn_deg", [-10.0, 10.0])
+def test_real_lfuji_frames_seen_turned_are_never_trusted_off_the_row(turn_deg):
+    """The real frames rotated as a rover turned in the row would see them: the mapping mount sees
+    ~0.8 m of each face, and the lines come out 15-22 deg off. They may be wrong, not confident:
+    every frame above rows.min_confidence must be within 7 deg of the turned row."""
+    from benchmarks.real_rows import bag_clouds
+
+    cfg = Config()
+    clouds, t = bag_clouds(LFUJI, cfg)
+    d = math.radians(turn_deg)
+    rot = np.eye(4)
+    rot[:2, :2] = [[math.cos(d), -math.sin(d)], [math.sin(d), math.cos(d)]]
+    det = RowDetector(cfg.rows)
+    assert len(clouds) == 20
+    for stamp, xyz in clouds:
+        r = det.detect(xyz, rot @ t, stamp)
+        if r.left is None or not math.isfinite(r.confidence) or r.confidence < cfg.rows.min_confidence:
+            continue
+        for line in (r.left, r.right):
+            assert abs(math.degrees(math.atan(line.a)) - turn_deg) <= 7.0, (stamp, r.confidence, line)
+
+
 def arc_border_points(radius: float, lateral: float, rng, x_lo: float = 1.3, x_hi: float = 6.0) -> np.ndarray:
     """Border points of a row curving left with centre radius ``radius`` (centre at (0, radius)
     in the rover frame, rover on the lane centre and tangent to it), ``lateral`` m to the left
