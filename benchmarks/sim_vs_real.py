@@ -73,21 +73,11 @@ def summarise(frames: list[dict]) -> dict:
 
 
 def real_frames(limit: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    from rowbag.config import FramesConfig
-    from rowbag.io.decode import pointcloud2_to_xyz_cloud, tf_to_transforms
-    from rowbag.io.reader import open_bag
-    from rowbag.io.tf import TfTree, sensor_to_base
+    from benchmarks.real_rows import bag_clouds
+    from rowbag.config import Config
 
-    out, tf = [], TfTree()
-    with open_bag(LFUJI) as bag:
-        for m in bag.messages():
-            if m.topic == "/tf_static":
-                for tr in tf_to_transforms(m.msg, True):
-                    tf.add(tr)
-            elif len(out) < limit:
-                cloud = pointcloud2_to_xyz_cloud(m.msg)
-                out.append((np.asarray(cloud.xyz, np.float32), sensor_to_base(tf, cloud.frame_id, FramesConfig())))
-    return out
+    clouds, t = bag_clouds(LFUJI, Config())
+    return [(xyz, t) for _, xyz in clouds[:limit]]
 
 
 from rowbag.sim.world import REAL_LIKE  # noqa: E402
