@@ -173,6 +173,13 @@ def test_lane_perception_error_is_zero_for_the_true_lane_and_sees_a_bias() -> No
     e, h = bench.lane_perception_error([(s, b + 0.02, a + 0.01) for s, b, a in exact], truth, STRAIGHT, -0.2)
     assert e == pytest.approx(0.02, abs=2e-3) and h == pytest.approx(0.01, abs=1e-9)
     assert bench.lane_perception_error([], truth, STRAIGHT, 0.0) == (None, None)
+    # a 0.5 m lane error in the frames before x = 1 m (a start before the row): only ``along`` leaves it out
+    start_bias = [(s, b + (0.5 if 0.4 * s < 1.0 else 0.0), a) for s, b, a in exact]
+    e, _ = bench.lane_perception_error(start_bias, truth, STRAIGHT, -0.2)
+    assert e > 0.3
+    e, _ = bench.lane_perception_error(start_bias, truth, STRAIGHT, -0.2, along=(1.0, 10.0))
+    assert e == pytest.approx(0.0, abs=2e-3)
+    assert bench.lane_perception_error(start_bias, truth, STRAIGHT, -0.2, along=(5.0, 10.0)) == (None, None)
 
 
 def test_failing_checks_say_why() -> None:

@@ -77,7 +77,7 @@ def aggregate(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
         row["runs"] = len(rs)
         row["failed_runs"] = len(rs) - len(ok)
         for m in METRICS + ("gamma_std", "bias", "mae_gps", "path_obstacle_fraction", "lane_offset_rmse",
-                            "lane_heading_rmse", "progress"):
+                            "lane_heading_rmse", "lane_offset_rmse_in_row", "lane_heading_rmse_in_row", "progress"):
             mean, std, n = metrics.mean_std([r["metrics"].get(m) for r in ok])
             row[m] = {"mean": mean, "std": std, "n": n}
         row["completed"] = sum(1 for r in ok if r["metrics"]["completed"])
@@ -193,7 +193,9 @@ def failure_reason(row: dict[str, Any]) -> str | None:
         parts.append(f"straight lane lines on a curve: mean lateral bias {bias:+.3f} m (thesis: 'cuts curves')")
     e, g = row.get("lane_offset_rmse", {}).get("mean"), row.get("lane_heading_rmse", {}).get("mean")
     if e is not None and g is not None and (e > 0.05 or g > 0.05):
-        parts.append(f"lane lines off the true lane by {e:.3f} m / {g:.3f} rad RMS (row detector)")
+        e_in = row.get("lane_offset_rmse_in_row", {}).get("mean")
+        inside = f"; inside the row {e_in:.3f} m" if e_in is not None else ""
+        parts.append(f"lane lines off the true lane by {e:.3f} m / {g:.3f} rad RMS (row detector{inside})")
     prog = row.get("progress", {}).get("mean")
     if row["completed"] < row["runs"] and prog is not None:
         parts.append(f"{row['runs'] - row['completed']} of {row['runs']} runs unfinished (mean progress {prog:.1f} m)")

@@ -177,9 +177,12 @@ def run_case(case: Case, runs_dir: Path, cfg: Config, vines_csv: Path | None, ke
         record["lane_obstacle"] = lane_obstacle_clearance(truth, {"centre": b.centre, "size": b.size, "yaw": b.yaw})
     if case.controller == "nmpc":
         record["metrics"]["path_obstacle_fraction"] = probe.fraction
-        e, g = lane_perception_error(probe.lanes, truth, np.asarray(drive_lane(truth)["world"], float),
-                                     record["desired_offset"])
+        centre = np.asarray(drive_lane(truth)["world"], float)
+        e, g = lane_perception_error(probe.lanes, truth, centre, record["desired_offset"])
         record["metrics"]["lane_offset_rmse"], record["metrics"]["lane_heading_rmse"] = e, g
+        # the same inside the row only (the thesis metrics' window): without the headland frames of a start
+        e, g = lane_perception_error(probe.lanes, truth, centre, record["desired_offset"], (0.0, record["row_length"]))
+        record["metrics"]["lane_offset_rmse_in_row"], record["metrics"]["lane_heading_rmse_in_row"] = e, g
     record["sim"] = {"duration_s": result.sim_seconds, "messages": sum(result.messages.values()),
                      "gps_degraded_fraction": result.gps_degraded_fraction}
     record["gps_evaluate"] = gps_evaluate(out, truth, cfg) if case.world != "curved" else None

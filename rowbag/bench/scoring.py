@@ -178,11 +178,12 @@ class NmpcFrameProbe:
 
 
 def lane_perception_error(lanes: list[tuple[float, float, float]], truth: dict[str, Any], centre: np.ndarray,
-                          offset: float) -> tuple[float | None, float | None]:
+                          offset: float, along: tuple[float, float] | None = None) -> tuple[float | None, float | None]:
     """RMS error (m, rad) of the desired path the NMPC was given, against the truth: per frame
     the path's signed distance (left +) and direction in the rover frame from the lane lines
     (NmpcFrameProbe.lanes) vs. minus the true lateral error from the desired path and the
-    lane tangent minus the true yaw, at the frame's stamp."""
+    lane tangent minus the true yaw, at the frame's stamp. ``along``: only the frames whose true
+    position lies in this range of distance along the lane (the row: the thesis metrics' window)."""
     if not lanes:
         return None, None
     stamp, e_seen, g_seen = (np.asarray(v, float) for v in zip(*lanes))
@@ -190,9 +191,14 @@ def lane_perception_error(lanes: list[tuple[float, float, float]], truth: dict[s
     t = np.asarray(p["t"], float)
     xy = np.column_stack([np.interp(stamp, t, p["x"]), np.interp(stamp, t, p["y"])])
     yaw = np.interp(stamp, t, np.unwrap(np.asarray(p["yaw"], float)))
-    _, lateral, tangent = project_onto_polyline(xy, centre)
+    s, lateral, tangent = project_onto_polyline(xy, centre)
     e_err = e_seen + (lateral - offset)
     g_err = np.asarray(wrap_angle(g_seen - (tangent - yaw)), float)
+    if along is not None:
+        keep = (s >= along[0]) & (s <= along[1])
+        if not keep.any():
+            return None, None
+        e_err, g_err = e_err[keep], g_err[keep]
     return float(np.sqrt(np.mean(e_err**2))), float(np.sqrt(np.mean(g_err**2)))
 
 
