@@ -133,6 +133,7 @@ def bag_clouds(bag: Path, cfg: Config) -> tuple[list[tuple[float, np.ndarray]], 
 
 def turned(bag: Path, known: KnownRows) -> dict:
     """Row detection on the frames rotated by each of ``TURNS_DEG`` (see the module doc)."""
+    from rowbag.geometry import pose_matrix
     from rowbag.perceive import RowDetector
 
     cfg = Config()
@@ -140,8 +141,7 @@ def turned(bag: Path, known: KnownRows) -> dict:
     out = {}
     for deg in TURNS_DEG:
         d = math.radians(deg)
-        rot = np.eye(4)
-        rot[:2, :2] = [[math.cos(d), -math.sin(d)], [math.sin(d), math.cos(d)]]
+        rot = pose_matrix(0.0, 0.0, 0.0, 0.0, 0.0, d)
         det = RowDetector(cfg.rows)
         slopes, offsets, usable, conf = [], [], 0, []
         for stamp, xyz in clouds:

@@ -247,12 +247,11 @@ def test_real_lfuji_frames_seen_turned_are_never_trusted_off_the_row(turn_deg):
     ~0.8 m of each face, and the lines come out 15-22 deg off. They may be wrong, not confident:
     every frame above rows.min_confidence must be within 7 deg of the turned row."""
     from benchmarks.real_rows import bag_clouds
+    from rowbag.geometry import pose_matrix
 
     cfg = Config()
     clouds, t = bag_clouds(LFUJI, cfg)
-    d = math.radians(turn_deg)
-    rot = np.eye(4)
-    rot[:2, :2] = [[math.cos(d), -math.sin(d)], [math.sin(d), math.cos(d)]]
+    rot = pose_matrix(0.0, 0.0, 0.0, 0.0, 0.0, math.radians(turn_deg))
     det = RowDetector(cfg.rows)
     assert len(clouds) == 20
     for stamp, xyz in clouds:
