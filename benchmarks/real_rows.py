@@ -15,9 +15,10 @@ for a confident row direction). Recordings that are absent are skipped (a user's
 
 ``turned``: the same real frames as a rover turned in the row would see them (the clouds rotated
 about base_link's z by ``TURNS_DEG``, the known rows with them): the row detector alone (default
-configuration, frames in order, no odometry), per turn: usable fraction and the slope / offset
-errors against the turned rows. A rover enters rows and recovers from disturbances turned by
-10-20 deg; the recordings at hand all drove straight.
+configuration, frames in order, no odometry), per turn: usable fraction, the slope / offset
+errors against the turned rows, and the track's median / max confidence (lines below
+``rows.min_confidence`` neither start the mission nor are driven for long). A rover enters rows
+and recovers from disturbances turned by 10-20 deg; the recordings at hand all drove straight.
 """
 
 from __future__ import annotations
