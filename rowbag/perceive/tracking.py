@@ -68,6 +68,11 @@ class TrackNoise:
     curvature_sigma: float  # 1/m, prior sigma of the curvature at the start of a track (rows are mostly straight)
 
 
+def chord_gains(chord: float) -> tuple[float, float]:
+    """Curve gains of a border's least-squares chord over x in [0, ``chord``] (0: the tangent at the rover)."""
+    return chord / 2.0, -chord * chord / 12.0
+
+
 def line_to_polar(line: Line) -> tuple[float, float]:
     """(angle from x, signed perpendicular offset from the origin, + to the left)."""
     phi = math.atan(line.a)
@@ -200,7 +205,7 @@ class RowTrack:
         """The tracked borders as straight lines: tangent at the rover (``chord`` 0) or the
         least-squares chord of each curved border over x in [0, ``chord``] m."""
         assert self.s is not None
-        gain = (chord / 2.0, -chord * chord / 12.0)
+        gain = chord_gains(chord)
         return border_line(self.s, LEFT, gain), border_line(self.s, RIGHT, gain)
 
     def predicted_fit(self, side: str, gain: tuple[float, float]) -> Line:
@@ -294,7 +299,7 @@ class RowTrack:
         the width and the centre; farther inside, the track itself is wrong (a neighbouring row
         taken for the border): False, and the detector ends it."""
         assert self.s is not None
-        gain = (chord / 2.0, -chord * chord / 12.0)
+        gain = chord_gains(chord)
         for side in (LEFT, RIGHT):
             k = _SIGN[side]
             zhat, h = _measure(self.s, side, gain)
