@@ -1,7 +1,7 @@
 """Deterministic damaged copies of a small MCAP bag (the fuzz test's inputs).
 
-``mutants(data, seed)`` yields (name, bytes): truncations, byte flips in chunk records, in
-message indexes and in the summary, and structural edits written with valid checksums (what a
+``mutants(data, seed)`` yields (name, bytes): truncations, bytes lost or junk added in the data
+section, byte flips in chunk records, in message indexes and in the summary, and structural edits written with valid checksums (what a
 buggy writer or a bad copy produces, which no CRC catches): a chunk duplicated and indexed, two
 chunks swapped, a message record duplicated or two swapped inside a chunk, summary statistics,
 channels and chunk indexes that lie.
@@ -146,6 +146,11 @@ def mutants(data: bytes, seed: int = 0, flips: int = 75, cuts: int = 40) -> Iter
     # truncations anywhere (the footer, the summary, a chunk, a message index, the header)
     for cut in sorted(rng.choice(np.arange(8, len(data) - 1), cuts, replace=False)):
         yield f"cut@{cut}", data[:cut]
+    # bytes lost (a bad copy) or junk added in the middle: the footer's summary offset then misses
+    for _ in range(cuts // 4):
+        at, n = int(rng.integers(len(MAGIC) + 1, lay.summary_start)), int(rng.integers(1, 300))
+        yield f"hole@{at}+{n}", data[:at] + data[at + n:]
+        yield f"junk@{at}+{n}", data[:at] + rng.integers(0, 256, n, dtype=np.uint8).tobytes() + data[at:]
     # byte flips: in chunk records (header, compressed data), message indexes, the summary
     regions = {"chunk": lay.chunk_records, "msgindex": lay.message_indexes,
                "summary": [(lay.summary_start, len(data) - lay.summary_start - 8)]}

@@ -219,3 +219,61 @@ def test_corrupt_chunk_in_indexed_mcap_stops_with_a_warning(tmp_path, rover):
         assert 0 < len(got) < len(rover)
         assert bag.warnings  # either the damage is detected (CRC) or the missing messages are counted
         assert all(k.split(":")[0] in ("corrupt", "missing", "index", "data", "summary") for k in bag.warnings.counts)
+
+
+def _chunk_times(data: bytes, lay) -> list[set[int]]:
+    """The log times (ns) of each chunk's messages, from its message index records."""
+    import struct
+
+    out = []
+    for off, length in lay.chunks:
+        pos, end, times = off, off + length, set()
+        while pos < end:
+            op, n = struct.unpack_from("<BQ", data, pos)
+            if op == 0x07:
+                (blen,) = struct.unpack_from("<I", data, pos + 9 + 2)
+                times |= {t for t, _ in struct.iter_unpack("<QQ", data[pos + 15:pos + 15 + blen])}
+            pos += 9 + n
+        out.append(times)
+    return out
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+@pytest.mark.parametrize("damage", ["hole", "junk", "hole-truncated"])
+def test_damage_in_the_middle_costs_only_the_chunks_it_touches(tmp_path, rover, compression, damage):
+    """Bytes lost inside a chunk (a bad copy) or junk between two chunks: the walk finds the next
+    intact chunk record and every other chunk's messages are read, with a warning that says so."""
+    from rowbag.io.mcap_writer import McapWriter
+    from tests.mcap_mutants import layout
+
+    path = tmp_path / "full.mcap"
+    with McapWriter(path, chunk_size=1500, compression=compression) as w:
+        for topic, msgtype, msg, t in rover:
+            w.write(topic, msgtype, msg, t)
+    data = path.read_bytes()
+    lay = layout(data)
+    assert len(lay.chunks) >= 6
+    times = _chunk_times(data, lay)
+    k = len(lay.chunks) // 2
+    off, length = lay.chunk_records[k]
+    if damage.startswith("hole"):  # 37 bytes gone from the middle of chunk k's data
+        mid = off + length // 2
+        bad, lost = data[:mid] + data[mid + 37:], times[k]
+        if damage == "hole-truncated":
+            bad = bad[:lay.summary_start - 200]
+            lost = lost | set().union(*times[-1:])  # the last chunk is cut by the truncation
+    else:  # 300 bytes of junk between chunk k's message indexes and chunk k + 1
+        end_k = lay.chunks[k][0] + lay.chunks[k][1]
+        junk = np.random.default_rng(3).integers(0, 256, 300, dtype=np.uint8).tobytes()
+        bad, lost = data[:end_k] + junk + data[end_k:], set()
+    (tmp_path / "bad.mcap").write_bytes(bad)
+    with open_bag(tmp_path / "bad.mcap") as bag:
+        got = [m.log_time for m in bag.messages(decode=False)]
+        warned = dict(bag.warnings.counts)
+    all_times = sorted(t for ts in times for t in ts)
+    expected = [t for t in all_times if t not in lost]
+    got_ns = [int(round(t * 1e9)) if isinstance(t, float) else t for t in got]
+    assert len(got_ns) == len(expected)
+    assert len(expected) < len(all_times) if lost else len(expected) == len(all_times)
+    assert sorted(got_ns) == pytest.approx(expected, abs=2000)
+    assert "data:damaged" in warned

@@ -112,6 +112,8 @@ class DataSection:
     complete: bool = False  # reached the DataEnd record
     stopped_at: int | None = None  # byte where the walk met damage or the end of the file
     reason: str = ""
+    # each damaged record met: (its byte, the chunk record where the walk picked up again or None)
+    resumed: list[tuple[int, int | None]] = field(default_factory=list)
 
 
 def _string(buf: memoryview | bytes, pos: int) -> tuple[str, int]:
@@ -148,16 +150,20 @@ def parse_channel(buf: memoryview | bytes) -> Channel:
 
 
 def scan_data_section(f: Any, end: int, resume: list[int] | None = None) -> DataSection:
-    """Walk the records from the header to DataEnd (or ``end``, or the first damaged record)
-    without decompressing. ``resume``: byte offsets (the summary's chunk indexes) at which the
-    walk may pick up again after damage — each is used only when a chunk record is found there."""
+    """Walk the records from the header to DataEnd (or ``end``) without decompressing. After a
+    damaged record the walk picks up again at the next chunk record: one of ``resume`` (the
+    summary's chunk indexes) when a chunk is found there, else the next byte run that is a
+    complete, self-consistent chunk header (``find_chunk``; a record whose length was damaged, or
+    bytes lost in a copy, cost only the chunks they touch, not the rest of the file)."""
     out = DataSection()
     resume = sorted(resume or [])
     pos = len(MAGIC)
+    prev = pos  # start of the last record walked: its own length may be what is damaged
     last: DataChunk | None = None
     while True:
         if pos + RECORD.size > end:
-            out.stopped_at, out.reason = pos, "end of file"
+            if out.stopped_at is None:
+                out.stopped_at, out.reason = pos, "end of file"
             break
         f.seek(pos)
         head = f.read(RECORD.size + CHUNK.size)
@@ -166,12 +172,17 @@ def scan_data_section(f: Any, end: int, resume: list[int] | None = None) -> Data
         if op not in KNOWN_OPCODES or body + length > end:
             nxt = next((r for r in resume if r > pos and _is_chunk_at(f, r, end)), None)
             if nxt is None:
+                nxt = find_chunk(f, prev + 1, end)
+            if out.stopped_at is None:
                 out.stopped_at = pos
                 out.reason = "record beyond the end of the file" if op in KNOWN_OPCODES else f"unknown record {op:#x}"
+            out.resumed.append((pos, nxt))
+            if nxt is None:
                 break
-            out.stopped_at, out.reason = pos, f"damaged record at byte {pos}"
-            pos, last = nxt, None
+            pos = prev = nxt
+            last = None
             continue
+        prev = pos
         if op == OP_DATA_END or op == OP_FOOTER:
             out.complete = op == OP_DATA_END
             break
@@ -217,6 +228,63 @@ def scan_data_section(f: Any, end: int, resume: list[int] | None = None) -> Data
             last = last if op in (OP_CHUNK,) else None
         pos = body + length
     return out
+
+
+COMPRESSIONS = {0: b"", 3: b"lz4", 4: b"zstd"}  # compression string length -> the string MCAP writers use
+_CHUNK_MIN = RECORD.size + CHUNK.size + 8  # a chunk record's fixed part (empty compression string)
+
+
+def _chunk_header_ok(buf: bytes, p: int, end: int, base: int) -> bool:
+    """Whether ``buf[p:]`` (file byte ``base + p``) starts a chunk record whose fields agree with
+    each other: known compression, compressed size = record length - header, times in order, an
+    uncompressed chunk's two sizes equal, and the record ends at ``end`` or before a record."""
+    if p + _CHUNK_MIN > len(buf):
+        return False
+    op, length = RECORD.unpack_from(buf, p)
+    t0, t1, usize, _crc, n = CHUNK.unpack_from(buf, p + RECORD.size)
+    name = COMPRESSIONS.get(n)
+    at = p + RECORD.size + CHUNK.size
+    if op != OP_CHUNK or name is None or at + n + 8 > len(buf) or bytes(buf[at:at + n]) != name or t0 > t1:
+        return False
+    (csize,) = struct.unpack_from("<Q", buf, at + n)
+    stop = base + p + RECORD.size + length
+    if csize != length - CHUNK.size - n - 8 or stop > end or (n == 0 and usize != csize):
+        return False
+    return True
+
+
+def find_chunk(f: Any, start: int, end: int, block: int = 1 << 22) -> int | None:
+    """The first byte at or after ``start`` (and before ``end``) where a self-consistent chunk
+    record starts and is followed by a known record (or ``end``), or None. Candidates (an 0x06
+    byte with a compression-string length of 0, 3 or 4 at its offset) are found with numpy per
+    block of the file; only those are parsed."""
+    pos = start
+    n_off = RECORD.size + CHUNK.size - 4  # offset of the compression string's length
+    while pos + _CHUNK_MIN <= end:
+        f.seek(pos)
+        buf = f.read(min(block + 64, end - pos))
+        a = np.frombuffer(buf, np.uint8)
+        last = min(block, len(buf) - _CHUNK_MIN + 1)
+        cand = np.flatnonzero(a[:last] == OP_CHUNK)
+        if cand.size:
+            n = a[cand[:, None] + np.arange(n_off, n_off + 4)].copy().view("<u4").ravel()
+            for p in cand[np.isin(n, (0, 3, 4))].tolist():
+                if not _chunk_header_ok(buf, p, end, pos):
+                    continue
+                (length,) = struct.unpack_from("<Q", buf, p + 1)
+                after = pos + p + RECORD.size + length
+                if after == end or _record_at(f, after, end):
+                    return pos + p
+        pos += block
+    return None
+
+
+def _record_at(f: Any, pos: int, end: int) -> bool:
+    if pos + RECORD.size > end:
+        return False
+    f.seek(pos)
+    op, length = RECORD.unpack(f.read(RECORD.size))
+    return op in KNOWN_OPCODES and pos + RECORD.size + length <= end
 
 
 def _is_chunk_at(f: Any, pos: int, end: int) -> bool:

@@ -409,10 +409,19 @@ class McapBag(Bag):
                                    "and chunks are taken from the data records")
             else:
                 summary = self._summary(size)
-        data_end = footer.summary_start or footer.offset if footer is not None else size
+        # a summary that fails its CRC may have moved (bytes lost or added before it): the data
+        # section is then walked up to the footer, and ends at its DataEnd record
+        trusted = footer is not None and self._summary_crc is not False
+        data_end = (footer.summary_start or footer.offset) if trusted else footer.offset if footer is not None else size
         resume = [ci.chunk_start_offset for ci in summary.chunk_indexes] if summary is not None else []
         data = scan_data_section(f, data_end, resume)
-        if footer is not None and data.stopped_at is not None:
+        picked = sum(r is not None for _, r in data.resumed)
+        if picked:
+            ends = "" if data.complete else "; the data section then ends early"
+            self.warnings.warn("data:damaged", f"{self.path}: {len(data.resumed)} damaged record(s) in the data section "
+                               f"(the first: {data.reason}, byte {data.stopped_at}); reading picked up again at the next "
+                               f"intact chunk record {picked} time(s){ends}")
+        elif footer is not None and data.stopped_at is not None:
             what = "damaged records skipped" if data.complete else "the data section ends early"
             self.warnings.warn("data:damaged", f"{self.path}: {what} ({data.reason}, byte {data.stopped_at})")
         if data.loose_messages:
