@@ -91,11 +91,18 @@ def write_split_rosbag2(path: Path, msgs: Sequence[Message], storage: str = "sql
     return path
 
 
-def write_rosbag1(path: Path, msgs: Iterable[Message]) -> Path:
+def write_rosbag1(path: Path, msgs: Iterable[Message], chunk_size: int | None = None, compression: str = "none") -> Path:
+    """``chunk_size``: bytes of records per chunk (rosbags' default: 1 MiB); ``compression``:
+    none, bz2 or lz4."""
     from rosbags.rosbag1 import Writer
 
     store = ros1_store()
-    with Writer(path) as w:
+    w = Writer(path)
+    if chunk_size is not None:
+        w.chunk_threshold = chunk_size
+    if compression != "none":
+        w.set_compression(Writer.CompressionFormat[compression.upper()])
+    with w:
         conns: dict[tuple[str, str], Any] = {}
         for topic, msgtype, msg, t in msgs:
             if (topic, msgtype) not in conns:

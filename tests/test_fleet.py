@@ -66,6 +66,10 @@ def test_discovery_is_recursive_and_a_ros2_bag_directory_is_one_bag(tmp_path):
     ros2.mkdir(parents=True)
     (ros2 / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
     (ros2 / "run7_0.mcap").write_bytes(b"")  # inside the ROS 2 bag: not a bag of its own
+    killed = root / "day2" / "run8"  # a recording that was not closed: storage files, no metadata.yaml
+    killed.mkdir()
+    for i in range(2):
+        (killed / f"run8_{i}.db3").write_bytes(b"")
     old = root / "day1" / "out" / "x"  # a replay output below the tree: not searched
     old.mkdir(parents=True)
     (old / "summary.json").write_text("{}")
@@ -73,7 +77,7 @@ def test_discovery_is_recursive_and_a_ros2_bag_directory_is_one_bag(tmp_path):
     (root / ".hidden.mcap").write_bytes(b"")
     found = find_bags([root])
     assert [(f.path.relative_to(root).as_posix(), f.name) for f in found] == [
-        ("day1/robotA/x.mcap", "day1/robotA/x"), ("day2/run7", "day2/run7")]
+        ("day1/robotA/x.mcap", "day1/robotA/x"), ("day2/run7", "day2/run7"), ("day2/run8", "day2/run8")]
     assert [f.name for f in find_bags([root / "day1" / "robotA" / "x.mcap", ros2])] == ["x", "run7"]
     (root / "empty").mkdir()
     with pytest.raises(InputError, match="holds no bags"):

@@ -163,7 +163,7 @@ def test_unknown_types_are_listed_but_not_decoded(tmp_path):
     ("random", "is not a bag: unrecognised content"),
     ("empty", "is empty \\(0 bytes\\)"),
     ("no_messages", "contains no messages"),
-    ("lone_db3", "without its metadata.yaml"),
+    ("lone_db3", "no metadata.yaml, and its storage does not read"),
     ("bad_mcap", "truncated|not a readable MCAP"),
 ])
 def test_bad_input_raises_input_error(tmp_path, case, match):
@@ -277,3 +277,25 @@ def test_damage_in_the_middle_costs_only_the_chunks_it_touches(tmp_path, rover, 
     assert len(expected) < len(all_times) if lost else len(expected) == len(all_times)
     assert sorted(got_ns) == pytest.approx(expected, abs=2000)
     assert "data:damaged" in warned
+
+
+@pytest.mark.parametrize("split", [False, True])
+def test_a_db3_bag_without_metadata_yaml_reads_as_with_it(tmp_path, rover, split):
+    """``ros2 bag record`` writes metadata.yaml when it closes the bag: a killed recording has
+    none. Its storage files are read directly, with a warning, to the same messages."""
+    fmt = "rosbag2-db3-split" if split else "rosbag2-db3"
+    d = write_bag(tmp_path / "run", fmt, rover)
+    with open_bag(d) as bag:
+        ref = [(m.topic, m.log_time, bytes(m.msg)) for m in bag.messages(decode=False)]
+        ref_topics = {t.name: (t.msgtype, t.count, t.known) for t in bag.topics.values()}
+        ref_window = [(m.topic, m.log_time) for m in bag.messages(start=0.5, end=1.5)]
+        ref_times = (bag.start_time, bag.end_time)
+    (d / "metadata.yaml").unlink()
+    for target in (d, sorted(d.glob("*.db3"))[-1]):
+        with open_bag(target) as bag:
+            assert bag.format == "rosbag2-db3" and bag.path == d
+            assert [(m.topic, m.log_time, bytes(m.msg)) for m in bag.messages(decode=False)] == ref
+            assert {t.name: (t.msgtype, t.count, t.known) for t in bag.topics.values()} == ref_topics
+            assert [(m.topic, m.log_time) for m in bag.messages(start=0.5, end=1.5)] == ref_window
+            assert (bag.start_time, bag.end_time) == ref_times
+            assert set(bag.warnings.counts) == {"metadata"}

@@ -1,7 +1,7 @@
 """Which bags a command line names: files, ROS 2 bag directories, and every bag found
 recursively under a directory (a fleet layout such as ``fleet/2024-06-03/robotA/x.mcap``).
 
-A directory holding ``metadata.yaml`` is one ROS 2 bag and is not descended into; hidden
+A directory holding ``metadata.yaml`` (or .db3 storage files) is one ROS 2 bag and is not descended into; hidden
 entries and rowbag's own output directories (``summary.json`` or ``frames.csv`` inside) are
 skipped. Each bag gets an output name: its path below the directory given, without the bag
 suffix (``2024-06-03/robotA/x``), or its stem when the bag itself was named.
@@ -26,7 +26,9 @@ class FoundBag:
 
 
 def is_rosbag2_dir(path: Path) -> bool:
-    return path.is_dir() and (path / "metadata.yaml").is_file()
+    """A ROS 2 bag directory: metadata.yaml, or sqlite3 storage files without it (a recording
+    that was not closed; rowbag.io.reader.Db3Bag)."""
+    return path.is_dir() and ((path / "metadata.yaml").is_file() or any(path.glob("*.db3")))
 
 
 def _stem(name: str) -> str:

@@ -80,6 +80,7 @@ from rowbag.io.mcap_records import (
     split_chunk,
     summary_crc_ok,
 )
+from rowbag.io import rosbag1_records
 from rowbag.io.typestore import BagTypes, ros1_store, ros2_store
 from rowbag.io.warn import WarningCounter
 
@@ -898,6 +899,175 @@ class RosbagsBag(Bag):
         self._reader.close()
 
 
+class Rosbag1ScanBag(Bag):
+    """A ROS 1 ``.bag`` whose index does not read (not closed, cut short, damaged), read from its
+    chunk records (``rowbag.io.rosbag1_records``): every intact chunk's messages, in log-time
+    order; each damaged or missing part a counted warning."""
+
+    def __init__(self, path: Path, why: str) -> None:
+        super().__init__(path, "rosbag1")
+        self._file = open(path, "rb")
+        try:
+            scan = rosbag1_records.scan(self._file, path.stat().st_size)
+        except Exception as exc:  # noqa: BLE001 - a scan that fails is bad input
+            self.close()
+            raise InputError(f"{path} is not a readable rosbag1 bag: {why}; a scan of its chunks failed "
+                             f"({type(exc).__name__}: {exc})".splitlines()[0]) from exc
+        self._chunks = scan.chunks
+        self._connections = scan.connections
+        self.truncated = not scan.indexed
+        counts: dict[int, int] = {}
+        for c in scan.chunks:
+            for cid, n in c.counts.items():
+                counts[cid] = counts.get(cid, 0) + n
+        n_msgs = sum(counts.values())
+        if n_msgs == 0:
+            self.close()
+            raise InputError(f"{path} is not a readable rosbag1 bag: {why}; no intact chunk holds a message")
+        self._start_ns = min(c.message_start_time for c in scan.chunks)
+        self._end_ns = max(c.message_end_time for c in scan.chunks)
+        by_topic: dict[str, tuple[str, int, bool]] = {}
+        self._topic_ids: dict[str, set[int]] = {}
+        for cid in sorted(counts):
+            conn = scan.connections.get(cid)
+            if conn is None:
+                self.warnings.warn("data:channel", f"{path}: {counts[cid]} messages of connection {cid} have no "
+                                   "connection record; skipped")
+                continue
+            name = ros2_msgtype(conn.msgtype)
+            known = self._register(conn.topic, name, "ros1", "ros1msg", conn.definition)
+            prev = by_topic.get(conn.topic)
+            by_topic[conn.topic] = (name, counts[cid] + (prev[1] if prev else 0), known if prev is None else prev[2])
+            self._topic_ids.setdefault(conn.topic, set()).add(cid)
+        self._set_topics(by_topic)
+        got = f"read {n_msgs} messages from {len(scan.chunks)} intact chunks"
+        if scan.indexed:
+            self.warnings.warn("index", f"{path}: its index does not read ({why}); {got} by a scan of the file")
+        else:
+            self.warnings.warn("truncated", f"{path} has no index (the recording was not closed, or the file was cut "
+                               f"short): {got} by a scan of the file")
+        for at, nxt, reason in scan.breaks:
+            if nxt is None and "end of the file" in reason:
+                self.warnings.warn("data:damaged", f"{path}: the file ends inside the record at byte {at}; "
+                                   "its messages are lost")
+            else:
+                tail = f"reading picked up again at the chunk at byte {nxt}" if nxt is not None else "nothing readable after it"
+                self.warnings.warn("data:damaged", f"{path}: a damaged record at byte {at} ({reason}); {tail}")
+        for at, reason in scan.damaged:
+            self.warnings.warn("corrupt", f"{path}: skipped a damaged chunk at byte {at} ({reason})")
+
+    def expected_count(self, topic: str, start_ns: int | None, end_ns: int | None) -> int:
+        ids = self._topic_ids.get(topic, set())
+        if start_ns is None and end_ns is None:
+            return sum(n for c in self._chunks for cid, n in c.counts.items() if cid in ids)
+        lo, hi = start_ns if start_ns is not None else 0, end_ns if end_ns is not None else 2**63 - 1
+        return sum(int(np.count_nonzero((t >= lo) & (t < hi))) for c in self._chunks
+                   for cid, t in c.times.items() if cid in ids)
+
+    def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes | memoryview]]:
+        ids = set().union(*(self._topic_ids.get(t, set()) for t in topics)) if topics else set()
+        chunks = [c for c in self._chunks if ids & set(c.counts)
+                  and (start_ns is None or c.message_end_time >= start_ns)
+                  and (end_ns is None or c.message_start_time < end_ns)]
+
+        def load(c: Any) -> list[tuple[int, Any]]:
+            try:
+                msgs = rosbag1_records.chunk_messages(self._file, c, ids, start_ns, end_ns)
+            except Exception as exc:  # noqa: BLE001 - read once at open; damaged since: skipped
+                self.warnings.warn("corrupt", f"{self.path}: skipped a damaged chunk at byte {c.offset} "
+                                   f"({type(exc).__name__}: {exc})".splitlines()[0])
+                return []
+            return [(t, (self._connections[cid].topic, t, data)) for cid, t, data in msgs]
+
+        yield from merge_chunks(sorted(chunks, key=lambda c: (c.message_start_time, c.offset)), load)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class Db3Bag(Bag):
+    """A ROS 2 sqlite3 bag directory without its metadata.yaml (``ros2 bag record`` writes it when
+    it closes the bag: a killed or crashed recording has none), read from its .db3 storage files
+    directly: their topics, message definitions (when stored) and messages."""
+
+    def __init__(self, directory: Path, files: list[Path]) -> None:
+        super().__init__(directory, "rosbag2-db3")
+        self._dbs: list[sqlite3.Connection] = []
+        by_topic: dict[str, tuple[str, int, bool]] = {}
+        self._ids: list[dict[str, int]] = []  # per file: topic name -> topic id
+        t0, t1 = None, None
+        try:
+            for part in files:
+                db = sqlite3.connect(f"file:{part}?mode=ro", uri=True)
+                self._dbs.append(db)
+                defs = self._definitions(db)
+                ids: dict[str, int] = {}
+                stats = {tid: (n, lo, hi) for tid, n, lo, hi in db.execute(
+                    "SELECT topic_id, count(*), min(timestamp), max(timestamp) FROM messages GROUP BY topic_id")}
+                for tid, name, msgtype, fmt in db.execute("SELECT id, name, type, serialization_format FROM topics"):
+                    n, lo, hi = stats.get(tid, (0, None, None))
+                    ids[name] = tid
+                    enc, text = defs.get(msgtype, ("", ""))
+                    known = self._register(name, msgtype, "cdr" if fmt == "cdr" else fmt, enc, text)
+                    prev = by_topic.get(name)
+                    by_topic[name] = (msgtype, n + (prev[1] if prev else 0), known if prev is None else prev[2])
+                    if n:
+                        t0, t1 = lo if t0 is None else min(t0, lo), hi if t1 is None else max(t1, hi)
+                self._ids.append(ids)
+        except sqlite3.Error as exc:
+            self.close()
+            raise InputError(f"{directory} is not a readable rosbag2-db3 bag (no metadata.yaml, and its storage "
+                             f"does not read: {exc})".splitlines()[0]) from exc
+        self._start_ns, self._end_ns = t0 or 0, t1 or 0
+        self._set_topics(by_topic)
+        self.warnings.warn("metadata", f"{directory} has no metadata.yaml (the recording was not closed): read "
+                           f"{self.message_count} messages from {len(files)} storage file(s) directly")
+        self._check_not_empty()
+
+    @staticmethod
+    def _definitions(db: sqlite3.Connection) -> dict[str, tuple[str, str]]:
+        """type -> (schema encoding, text) from the message_definitions table (ROS 2 Iron and later)."""
+        if not db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'message_definitions'").fetchone():
+            return {}
+        return {t: ({"ros2msg": "ros2msg", "ros2idl": "ros2idl"}.get(enc, ""), text)
+                for t, enc, text in db.execute("SELECT topic_type, encoding, encoded_message_definition FROM message_definitions")}
+
+    def _query(self, i: int, topics: list[str], lo: int, hi: int, what: str) -> Any:
+        ids = {self._ids[i][t]: t for t in topics if t in self._ids[i]}
+        marks = ",".join("?" * len(ids))
+        return ids, self._dbs[i].execute(f"SELECT {what} FROM messages WHERE topic_id IN ({marks}) AND timestamp >= ? "
+                                         "AND timestamp < ?" + (" ORDER BY timestamp, id" if what != "count(*)" else ""),
+                                         (*ids, lo, hi))
+
+    def expected_count(self, topic: str, start_ns: int | None, end_ns: int | None) -> int:
+        lo, hi = start_ns if start_ns is not None else 0, end_ns if end_ns is not None else 2**63 - 1
+        return sum(self._query(i, [topic], lo, hi, "count(*)")[1].fetchone()[0] for i in range(len(self._dbs)))
+
+    def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes]]:
+        lo, hi = start_ns if start_ns is not None else 0, end_ns if end_ns is not None else 2**63 - 1
+
+        def rows(i: int) -> Iterator[tuple[str, int, bytes]]:
+            ids, cur = self._query(i, topics, lo, hi, "topic_id, timestamp, data")
+            for tid, t, data in cur:
+                yield ids[tid], t, data
+
+        yield from self._guarded(heapq.merge(*(rows(i) for i in range(len(self._dbs))), key=lambda r: r[1]))
+
+    def close(self) -> None:
+        for db in self._dbs:
+            db.close()
+        self._dbs = []
+
+
+def _db3_parts(directory: Path) -> list[Path]:
+    """The .db3 storage files of a bag directory, in split order (name_0, name_1, ..., name_10)."""
+    def order(p: Path) -> tuple:
+        stem, _, idx = p.stem.rpartition("_")
+        return (stem, int(idx)) if idx.isdigit() else (p.stem, -1)
+
+    return sorted(directory.glob("*.db3"), key=order)
+
+
 # ----------------------------------------------------------------------------------- detection
 
 
@@ -921,6 +1091,13 @@ def detect_format(path: Path) -> tuple[Path, str]:
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
             return path, _rosbag2_format(path)
+        if _db3_parts(path):
+            return path, "rosbag2-db3-nometa"
+        mcaps = sorted(p.name for p in path.glob("*.mcap"))
+        if mcaps:
+            raise InputError(f"{path} is a ROS 2 bag directory without metadata.yaml; open its MCAP storage "
+                             f"file{'s' if len(mcaps) > 1 else ''} directly ({', '.join(mcaps[:3])}"
+                             f"{', ...' if len(mcaps) > 3 else ''})")
         raise InputError(f"{path} is a directory but not a ROS 2 bag (no metadata.yaml)")
     if path.name == "metadata.yaml":
         return path.parent, _rosbag2_format(path.parent)
@@ -936,7 +1113,7 @@ def detect_format(path: Path) -> tuple[Path, str]:
     if head.startswith(SQLITE_MAGIC):
         if (path.parent / "metadata.yaml").is_file():
             return path.parent, _rosbag2_format(path.parent)
-        raise InputError(f"{path} is a ROS 2 sqlite3 storage file without its metadata.yaml; open the bag directory")
+        return path, "rosbag2-db3-nometa"
     raise InputError(f"{path} is not a bag: unrecognised content (expected MCAP, a ROS 1 .bag or a ROS 2 bag directory)")
 
 
@@ -945,4 +1122,15 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
     target, fmt = detect_format(Path(path))
     if fmt == "mcap":
         return McapBag(target)
+    if fmt == "rosbag2-db3-nometa":  # a bag directory, or one of its storage files, without metadata.yaml
+        directory = target if target.is_dir() else target.parent
+        parts = _db3_parts(directory) if target.is_dir() or target.suffix == ".db3" else [target]
+        return Db3Bag(directory, parts)
+    if fmt == "rosbag1":
+        try:
+            return RosbagsBag(target, fmt)
+        except InputError as exc:  # an index that does not read: the chunks may
+            if exc.__cause__ is not None:  # rosbags could not open it (not: an empty bag)
+                return Rosbag1ScanBag(target, str(exc.__cause__).splitlines()[0] or type(exc.__cause__).__name__)
+            raise
     return RosbagsBag(target, fmt)

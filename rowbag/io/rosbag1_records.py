@@ -1,0 +1,304 @@
+"""ROS 1 bag (format 2.0) records read straight from the file, for bags whose index is missing
+or damaged: a recording killed before it closed (power lost in the field, a ``.bag.active``
+file), a copy cut short or damaged in the middle.
+
+A ROS 1 bag is a sequence of records (header length, ``name=value`` header fields, data length,
+data). Messages and their connection records live in chunk records (compressed with bz2 or lz4,
+or not); the index (index data after each chunk, then connection and chunk-info records) is
+written at the end, when the recorder closes the bag. ``scan`` walks the records from the start
+without the index, decompresses each chunk once to learn its connections, message counts and
+time range, and picks up again at the next intact chunk record after damage (``find_chunk``).
+ROS 1 bags carry no checksums: a chunk is known to be damaged only when it does not decompress
+or its records do not parse.
+"""
+
+from __future__ import annotations
+
+import bz2
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import lz4.frame
+import numpy as np
+
+MAGIC = b"#ROSBAG V2.0\n"
+OP_MESSAGE, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
+MAX_HEADER = 1 << 20  # a record header longer than this is damage (real ones are < 200 bytes)
+U32 = struct.Struct("<I")
+
+
+class DamagedRecordError(ValueError):
+    """A record (or a chunk's content) that does not parse or decompress."""
+
+
+@dataclass(frozen=True)
+class Connection:
+    id: int
+    topic: str
+    msgtype: str  # ROS 1 name, e.g. sensor_msgs/PointCloud2
+    definition: str
+
+
+@dataclass
+class Chunk:
+    """A chunk record found by ``scan``, with what its decompressed records hold."""
+
+    offset: int  # byte of the record
+    data_offset: int
+    data_length: int
+    compression: str
+    size: int  # uncompressed size from the header
+    message_start_time: int = 0  # ns, of its messages (0 when it holds none)
+    message_end_time: int = 0
+    counts: dict[int, int] = field(default_factory=dict)  # connection id -> messages
+    times: dict[int, np.ndarray] = field(default_factory=dict)  # connection id -> log times (ns, int64)
+
+    @property
+    def chunk_start_offset(self) -> int:  # the attribute rowbag.io.reader.merge_chunks orders by
+        return self.offset
+
+
+@dataclass
+class Scan:
+    chunks: list[Chunk] = field(default_factory=list)
+    connections: dict[int, Connection] = field(default_factory=dict)
+    damaged: list[tuple[int, str]] = field(default_factory=list)  # (byte, why) of chunks skipped
+    # records that do not parse: (byte, the chunk record where the walk picked up again or None, why)
+    breaks: list[tuple[int, int | None, str]] = field(default_factory=list)
+    indexed: bool = False  # the index written at close was reached (chunk-info records)
+    end: int = 0  # byte where the walk ended
+
+
+def parse_fields(buf: bytes | memoryview) -> dict[str, bytes]:
+    """A record header's ``name=value`` fields."""
+    out: dict[str, bytes] = {}
+    pos, end = 0, len(buf)
+    while pos < end:
+        if pos + 4 > end:
+            raise DamagedRecordError("header field overruns the header")
+        (n,) = U32.unpack_from(buf, pos)
+        pos += 4
+        if n == 0 or pos + n > end:
+            raise DamagedRecordError("header field overruns the header")
+        item = bytes(buf[pos:pos + n])
+        pos += n
+        name, eq, value = item.partition(b"=")
+        if not eq:
+            raise DamagedRecordError("header field without '='")
+        out[name.decode("ascii", "replace")] = value
+    return out
+
+
+def _op(fields: dict[str, bytes]) -> int:
+    op = fields.get("op", b"")
+    if len(op) != 1:
+        raise DamagedRecordError("record without a one-byte op")
+    return op[0]
+
+
+def records(buf: bytes | memoryview) -> Iterator[tuple[int, dict[str, bytes], memoryview]]:
+    """(op, header fields, data) of the records in a decompressed chunk; raises on damage."""
+    view = memoryview(buf)
+    pos, end = 0, len(view)
+    while pos < end:
+        if pos + 4 > end:
+            raise DamagedRecordError("record overruns the chunk")
+        (hl,) = U32.unpack_from(view, pos)
+        if hl > MAX_HEADER or pos + 8 + hl > end:
+            raise DamagedRecordError("record overruns the chunk")
+        fields = parse_fields(view[pos + 4:pos + 4 + hl])
+        (dl,) = U32.unpack_from(view, pos + 4 + hl)
+        start = pos + 8 + hl
+        if start + dl > end:
+            raise DamagedRecordError("record data overruns the chunk")
+        yield _op(fields), fields, view[start:start + dl]
+        pos = start + dl
+
+
+def message_time(fields: dict[str, bytes]) -> int:
+    raw = fields.get("time", b"")
+    if len(raw) != 8:
+        raise DamagedRecordError("message record without an 8-byte time")
+    sec, nsec = struct.unpack("<II", raw)
+    return sec * 1_000_000_000 + nsec
+
+
+def connection(fields: dict[str, bytes], data: memoryview) -> Connection:
+    raw = fields.get("conn", b"")
+    if len(raw) != 4:
+        raise DamagedRecordError("connection record without a 4-byte id")
+    inner = parse_fields(data)
+    topic = (fields.get("topic") or inner.get("topic") or b"").decode("utf-8", "replace")
+    return Connection(U32.unpack(raw)[0], topic, inner.get("type", b"").decode("utf-8", "replace"),
+                      inner.get("message_definition", b"").decode("utf-8", "replace"))
+
+
+def decompress(compression: str, data: bytes, size: int) -> bytes:
+    try:
+        if compression == "none":
+            out = data
+        elif compression == "bz2":
+            out = bz2.decompress(data)
+        elif compression == "lz4":
+            out = lz4.frame.decompress(data)
+        else:
+            raise DamagedRecordError(f"unsupported chunk compression {compression!r}")
+    except DamagedRecordError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - bz2 / lz4 errors on damaged data
+        raise DamagedRecordError(f"chunk does not decompress ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
+    if len(out) != size:
+        raise DamagedRecordError(f"chunk decompressed to {len(out)} bytes, its header says {size}")
+    return out
+
+
+def chunk_content(f: Any, chunk: Chunk) -> bytes:
+    """The decompressed records of ``chunk``."""
+    f.seek(chunk.data_offset)
+    data = f.read(chunk.data_length)
+    if len(data) != chunk.data_length:
+        raise DamagedRecordError("chunk data truncated")
+    return decompress(chunk.compression, data, chunk.size)
+
+
+@dataclass(frozen=True)
+class _Record:
+    op: int
+    fields: dict[str, bytes]
+    data_offset: int
+    data_length: int
+    end: int
+
+
+def _record_at(f: Any, pos: int, size: int) -> _Record:
+    f.seek(pos)
+    head = f.read(4)
+    if len(head) < 4:
+        raise DamagedRecordError("record header beyond the end of the file")
+    (hl,) = U32.unpack(head)
+    if hl > MAX_HEADER or pos + 8 + hl > size:
+        raise DamagedRecordError("record header beyond the end of the file" if hl <= MAX_HEADER else "implausible record header")
+    raw = f.read(hl + 4)
+    fields = parse_fields(raw[:hl])
+    (dl,) = U32.unpack_from(raw, hl)
+    start = pos + 8 + hl
+    if start + dl > size:
+        raise DamagedRecordError("record data beyond the end of the file")
+    return _Record(_op(fields), fields, start, dl, start + dl)
+
+
+def _chunk_fields_ok(fields: dict[str, bytes]) -> bool:
+    return (fields.get("op") == bytes([OP_CHUNK]) and fields.get("compression") in (b"none", b"bz2", b"lz4")
+            and len(fields.get("size", b"")) == 4)
+
+
+def find_chunk(f: Any, start: int, size: int, block: int = 1 << 22) -> int | None:
+    """The first byte at or after ``start`` where a chunk record with a well-formed header starts
+    (its ``op=\\x05`` field found with bytes.find, the record start searched just before it), or None."""
+    needle = b"\x04\x00\x00\x00op=\x05"
+    reach = 96  # the op field is one of the chunk header's three fields: the header starts at most
+    # 4 bytes (its length) + the other two fields (< 40 bytes) before it
+    pos = start
+    while pos < size:
+        base = max(start, pos - reach)
+        f.seek(base)
+        buf = f.read(min(pos + block + len(needle), size) - base)
+        at = buf.find(needle, pos - base)
+        while 0 <= at < pos - base + block:
+            for p in range(base + at - 4, max(base + at - reach, start) - 1, -1):
+                try:
+                    rec = _record_at(f, p, size)
+                except (DamagedRecordError, struct.error, UnicodeDecodeError):
+                    continue
+                if _chunk_fields_ok(rec.fields):
+                    return p
+            at = buf.find(needle, at + 1)
+        pos += block
+    return None
+
+
+def scan(f: Any, size: int) -> Scan:
+    """Walk the bag's records from its start (see the module doc)."""
+    out = Scan()
+    pos = len(MAGIC)
+    prev = pos
+    while pos < size:
+        try:
+            rec = _record_at(f, pos, size)
+        except (DamagedRecordError, struct.error, UnicodeDecodeError) as exc:
+            nxt = find_chunk(f, prev + 1, size)
+            out.breaks.append((pos, nxt, str(exc)))
+            last = out.chunks[-1] if out.chunks and out.chunks[-1].offset == prev else None
+            inside = nxt is not None and nxt < pos
+            if last is not None and (inside or (last.compression == "none" and "end of the file" not in str(exc))):
+                # the chunk record just walked ends in damage or runs into the next chunk record:
+                # its length or its bytes are damaged, and an uncompressed chunk would still parse
+                # (with wrong bytes in its last message); a compressed one did decompress to its size
+                out.chunks.pop()
+                out.damaged.append((prev, "its record runs into the next chunk record" if inside
+                                    else "the record after it is damaged: its length is not trusted"))
+            if nxt is None:
+                break
+            pos = prev = nxt
+            continue
+        prev = pos
+        if rec.op == OP_CHUNK and _chunk_fields_ok(rec.fields):
+            chunk = Chunk(pos, rec.data_offset, rec.data_length, rec.fields["compression"].decode(),
+                          U32.unpack(rec.fields["size"])[0])
+            try:
+                _learn(f, chunk, out.connections)
+            except (DamagedRecordError, struct.error, UnicodeDecodeError) as exc:
+                out.damaged.append((pos, str(exc)))
+            else:
+                if chunk.counts:
+                    out.chunks.append(chunk)
+        elif rec.op == OP_CONNECTION:
+            try:
+                f.seek(rec.data_offset)
+                c = connection(rec.fields, memoryview(f.read(rec.data_length)))
+                out.connections.setdefault(c.id, c)
+            except (DamagedRecordError, struct.error, UnicodeDecodeError):
+                pass  # the chunks' own copies are used
+        elif rec.op == OP_CHUNK_INFO:
+            out.indexed = True
+        pos = rec.end
+    out.end = pos
+    return out
+
+
+def _learn(f: Any, chunk: Chunk, connections: dict[int, Connection]) -> None:
+    """Fill ``chunk``'s counts and time range from its records (and register its connections)."""
+    times: list[int] = []
+    conns: list[int] = []
+    for op, fields, data in records(chunk_content(f, chunk)):
+        if op == OP_CONNECTION:
+            c = connection(fields, data)
+            connections.setdefault(c.id, c)
+        elif op == OP_MESSAGE:
+            raw = fields.get("conn", b"")
+            if len(raw) != 4:
+                raise DamagedRecordError("message record without a 4-byte connection id")
+            times.append(message_time(fields))
+            conns.append(U32.unpack(raw)[0])
+    if times:
+        t, c = np.asarray(times, np.int64), np.asarray(conns, np.int64)
+        chunk.message_start_time, chunk.message_end_time = int(t.min()), int(t.max())
+        for cid in np.unique(c).tolist():
+            chunk.times[cid] = t[c == cid]
+            chunk.counts[cid] = int(chunk.times[cid].size)
+
+
+def chunk_messages(f: Any, chunk: Chunk, ids: set[int], start_ns: int | None,
+                   end_ns: int | None) -> list[tuple[int, int, memoryview]]:
+    """(connection id, log time ns, data) of ``chunk``'s messages on ``ids`` in the window, file order."""
+    out = []
+    for op, fields, data in records(chunk_content(f, chunk)):
+        if op != OP_MESSAGE:
+            continue
+        cid = U32.unpack(fields["conn"])[0]
+        t = message_time(fields)
+        if cid in ids and (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
+            out.append((cid, t, data))
+    return out
