@@ -39,12 +39,17 @@ def write_mcap(path: Path, msgs: Iterable[Message], encoding: str = "ros2", chun
     return path
 
 
-def write_rosbag2(path: Path, msgs: Iterable[Message], storage: str = "sqlite3") -> Path:
+def write_rosbag2(path: Path, msgs: Iterable[Message], storage: str = "sqlite3", message_zstd: bool = False) -> Path:
+    """``message_zstd``: each message compressed (``ros2 bag record --compression-mode message``)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.writer import CompressionFormat, CompressionMode
 
     plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
     store = ros2_store()
-    with Writer(path, version=9, storage_plugin=plugin) as w:
+    w = Writer(path, version=9, storage_plugin=plugin)
+    if message_zstd:
+        w.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+    with w:
         conns: dict[tuple[str, str], Any] = {}
         for topic, msgtype, msg, t in msgs:
             if (topic, msgtype) not in conns:

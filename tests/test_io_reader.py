@@ -279,12 +279,16 @@ def test_damage_in_the_middle_costs_only_the_chunks_it_touches(tmp_path, rover, 
     assert "data:damaged" in warned
 
 
-@pytest.mark.parametrize("split", [False, True])
-def test_a_db3_bag_without_metadata_yaml_reads_as_with_it(tmp_path, rover, split):
+@pytest.mark.parametrize("kind", ["one file", "split", "message zstd"])
+def test_a_db3_bag_without_metadata_yaml_reads_as_with_it(tmp_path, rover, kind):
     """``ros2 bag record`` writes metadata.yaml when it closes the bag: a killed recording has
     none. Its storage files are read directly, with a warning, to the same messages."""
-    fmt = "rosbag2-db3-split" if split else "rosbag2-db3"
-    d = write_bag(tmp_path / "run", fmt, rover)
+    from tests.bags import write_rosbag2
+
+    if kind == "message zstd":
+        d = write_rosbag2(tmp_path / "run", rover, message_zstd=True)
+    else:
+        d = write_bag(tmp_path / "run", "rosbag2-db3-split" if kind == "split" else "rosbag2-db3", rover)
     with open_bag(d) as bag:
         ref = [(m.topic, m.log_time, bytes(m.msg)) for m in bag.messages(decode=False)]
         ref_topics = {t.name: (t.msgtype, t.count, t.known) for t in bag.topics.values()}

@@ -47,6 +47,7 @@ from types import TracebackType
 from typing import Any
 
 import yaml
+import zstandard
 
 import numpy as np
 from mcap.reader import SeekingReader
@@ -87,6 +88,7 @@ from rowbag.io.warn import WarningCounter
 MCAP_MAGIC = MAGIC
 ROSBAG1_MAGIC = b"#ROSBAG V2.0"
 SQLITE_MAGIC = b"SQLite format 3\x00"
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
 FORMATS = ("mcap-ros2", "mcap-ros1", "rosbag2-db3", "rosbag2-mcap", "rosbag1")
 
 
@@ -995,6 +997,7 @@ class Db3Bag(Bag):
         self._dbs: list[sqlite3.Connection] = []
         by_topic: dict[str, tuple[str, int, bool]] = {}
         self._ids: list[dict[str, int]] = []  # per file: topic name -> topic id
+        self._zstd: list[bool] = []  # per file: messages compressed one by one
         t0, t1 = None, None
         try:
             for part in files:
@@ -1014,6 +1017,10 @@ class Db3Bag(Bag):
                     if n:
                         t0, t1 = lo if t0 is None else min(t0, lo), hi if t1 is None else max(t1, hi)
                 self._ids.append(ids)
+                # ``ros2 bag record --compression-mode message`` stores each message as a zstd
+                # frame (said in metadata.yaml, which is missing): told by the frame's magic
+                first = db.execute("SELECT data FROM messages LIMIT 1").fetchone()
+                self._zstd.append(first is not None and bytes(first[0][:4]) == ZSTD_MAGIC)
         except sqlite3.Error as exc:
             self.close()
             raise InputError(f"{directory} is not a readable rosbag2-db3 bag (no metadata.yaml, and its storage "
@@ -1048,8 +1055,9 @@ class Db3Bag(Bag):
 
         def rows(i: int) -> Iterator[tuple[str, int, bytes]]:
             ids, cur = self._query(i, topics, lo, hi, "topic_id, timestamp, data")
+            unzip = zstandard.ZstdDecompressor().decompress if self._zstd[i] else None
             for tid, t, data in cur:
-                yield ids[tid], t, data
+                yield ids[tid], t, unzip(data) if unzip is not None else data
 
         yield from self._guarded(heapq.merge(*(rows(i) for i in range(len(self._dbs))), key=lambda r: r[1]))
 
