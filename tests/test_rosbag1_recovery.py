@@ -105,6 +105,25 @@ def test_damage_in_the_middle_costs_only_the_chunks_it_touches(intact, tmp_path,
     assert "data:damaged" in warned and ("corrupt" in warned) == (where == "chunk" and len(lost) > 0)
 
 
+def test_a_damaged_chunk_of_an_indexed_bag_is_skipped_and_reading_goes_on(intact, tmp_path):
+    """The index reads (rosbags), one chunk does not decompress or parse: that chunk's messages
+    are lost with a warning, every later chunk's are read."""
+    path, ref_stream, _topics, _times = intact
+    data = bytearray(path.read_bytes())
+    spans = chunk_spans(path)
+    s, e, chunk = spans[len(spans) // 3]
+    header_end = chunk.data_offset  # damage the chunk's records, not its record header
+    data[header_end:header_end + 8] = b"\xff" * 8  # bz2 / lz4: does not decompress; none: a record length
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(bytes(data))
+    with open_bag(bad) as bag:
+        assert isinstance(bag, RosbagsBag)
+        got = Counter(stream(bag))
+        warned = dict(bag.warnings.counts)
+    assert got == messages_of(path, [c for s2, _e2, c in spans if s2 != s])
+    assert warned.get("corrupt") == 1 and any(k.startswith("missing:") for k in warned)
+
+
 def test_a_truncated_ros1_recording_replays_like_its_intact_part(intact, tmp_path):
     path, _stream, _topics, _times = intact
     spans = chunk_spans(path)

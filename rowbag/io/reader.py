@@ -849,6 +849,7 @@ class RosbagsBag(Bag):
 
     def __init__(self, path: Path, fmt: str) -> None:
         super().__init__(path, fmt)
+        self._file: Any = None  # ROS 1: rowbag's own handle for the chunks (opened on first read)
         try:
             self._reader: Any = Reader1(path) if fmt == "rosbag1" else Reader2(path)
             self._reader.open()
@@ -890,15 +891,45 @@ class RosbagsBag(Bag):
                     n += sub.expected_count(topic, start_ns, end_ns) if topic in sub.topics else 0
         return n
 
-    def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes]]:
+    def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes | memoryview]]:
         conns = [c for t in topics for c in self._connections[t]]
         if not conns:
+            return
+        if self.format == "rosbag1":
+            yield from self._rosbag1_chunks({c.id: c.topic for c in conns}, start_ns, end_ns)
             return
         it = self._reader.messages(connections=conns, start=start_ns, stop=end_ns)
         yield from self._guarded(((conn.topic, t, data) for conn, t, data in it))
 
+    def _rosbag1_chunks(self, ids: dict[int, str], start_ns: int | None,
+                        end_ns: int | None) -> Iterator[tuple[str, int, bytes | memoryview]]:
+        """The chunks rosbags' index lists, each read on its own (rowbag.io.rosbag1_records): a
+        damaged chunk is skipped with a warning and the stream goes on after it."""
+        if self._file is None:
+            self._file = open(self.path, "rb")
+        f, size = self._file, self.path.stat().st_size
+        infos = [ci for ci in self._reader.chunk_infos if set(ci.connection_counts) & ids.keys()
+                 and (start_ns is None or ci.end_time >= start_ns) and (end_ns is None or ci.start_time < end_ns)]
+
+        def load(c: Any) -> list[tuple[int, Any]]:
+            try:
+                msgs = rosbag1_records.chunk_messages(f, rosbag1_records.chunk_at(f, c.offset, size), set(ids),
+                                                      start_ns, end_ns)
+            except Exception as exc:  # noqa: BLE001 - a damaged chunk: the others are read
+                self.warnings.warn("corrupt", f"{self.path}: skipped a damaged chunk at byte {c.offset} "
+                                   f"({type(exc).__name__}: {exc})".splitlines()[0])
+                return []
+            return [(t, (ids[cid], t, data)) for cid, t, data in msgs]
+
+        order = sorted(infos, key=lambda ci: (ci.start_time, ci.pos))
+        yield from merge_chunks([rosbag1_records.Chunk(ci.pos, 0, 0, "", 0, ci.start_time, ci.end_time) for ci in order],
+                                load)
+
     def close(self) -> None:
         self._reader.close()
+        if self._file is not None:
+            self._file.close()
+            self._file = None
 
 
 class Rosbag1ScanBag(Bag):

@@ -219,6 +219,15 @@ def find_chunk(f: Any, start: int, size: int, block: int = 1 << 22) -> int | Non
     return None
 
 
+def chunk_at(f: Any, pos: int, size: int) -> Chunk:
+    """The chunk record at byte ``pos`` (from a bag's index); raises DamagedRecordError."""
+    rec = _record_at(f, pos, size)
+    if rec.op != OP_CHUNK or not _chunk_fields_ok(rec.fields):
+        raise DamagedRecordError(f"no chunk record at byte {pos}")
+    return Chunk(pos, rec.data_offset, rec.data_length, rec.fields["compression"].decode(),
+                 U32.unpack(rec.fields["size"])[0])
+
+
 def scan(f: Any, size: int) -> Scan:
     """Walk the bag's records from its start (see the module doc)."""
     out = Scan()
