@@ -20,10 +20,10 @@ T0 = 1.7e9
 
 
 def write_row_bag(path: Path, offset: float = 0.0, seconds: float = 3.0, rate: float = 10.0, clouds: bool = True,
-                  seed: int = 0) -> Path:
+                  seed: int = 0, scale: float = 1.0) -> Path:
     """A straight row 2.5 m wide seen by a LIDAR 0.5 m above base_link; the rover is ``offset``
     metres LEFT of the row centre (so the rows appear shifted right). Odometry and cmd_vel at the
-    cloud rate."""
+    cloud rate. ``scale``: cloud coordinates per metre (1000: a driver writing millimetres)."""
     from rowbag.io import messages as m
     from rowbag.io.mcap_writer import McapWriter
     from rowbag.types import Pose2D, Transform
@@ -39,7 +39,8 @@ def write_row_bag(path: Path, offset: float = 0.0, seconds: float = 3.0, rate: f
                 side = np.where(rng.random(n) < 0.5, 1.0, -1.0)
                 y = side * 1.25 - offset + rng.normal(0.0, 0.08, n)
                 z = rng.uniform(-0.2, 1.2, n)
-                w.write("/points", m.POINTCLOUD2, m.point_cloud2(t, "lidar", np.column_stack([x, y, z]).astype(np.float32)), t)
+                xyz = (np.column_stack([x, y, z]) * scale).astype(np.float32)
+                w.write("/points", m.POINTCLOUD2, m.point_cloud2(t, "lidar", xyz), t)
             w.write("/odom", m.ODOMETRY, m.odometry(t, "odom", "base_link", Pose2D(0.4 * i / rate, 0.0, 0.0), 0.4, 0.0), t + 0.001)
             w.write("/cmd_vel", m.TWIST, m.twist(0.4, 0.0), t + 0.002)
     return path
@@ -242,6 +243,21 @@ def test_sample_data_replay_validates(tmp_path, name):
     validate_against(s, "summary.schema.json")
     assert s["frames"] >= 50 and s["row_status"].get("ok", 0) >= 0.5 * s["frames"]
     assert s["command_error"]["w"]["vs_odom"]["n"] >= 50
+
+
+def test_a_cloud_in_millimetres_says_where_to_look(tmp_path, caplog):
+    """Every point outside the crop box (a driver writing millimetres): the never-started warning
+    names the cloud's units; with frames.cloud_scale the same bag drives."""
+    from rowbag.replay import replay_bag
+
+    bag = write_row_bag(tmp_path / "mm.mcap", seconds=1.0, scale=1000.0)
+    with caplog.at_level("WARNING"):
+        s = replay_bag(bag, tmp_path / "out", Config(), progress=False, mcap=False)
+    (msg,) = [r.getMessage() for r in caplog.records if "never started" in r.getMessage()]
+    assert "empty" in msg and "frames.cloud_scale" in msg
+    fixed = replay_bag(bag, tmp_path / "fixed", Config().replace(frames={"cloud_scale": 0.001}), progress=False, mcap=False)
+    assert s["row_status"] == {"empty": s["frames"]} and fixed["row_status"].get("ok", 0) > 0
+    assert "mission: never started" not in fixed["warnings"]
 
 
 def test_a_mission_that_never_starts_is_a_warning_with_the_reason(left_replay, tmp_path, caplog):

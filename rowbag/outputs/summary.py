@@ -18,6 +18,7 @@ import numpy as np
 from rowbag import __version__
 from rowbag.metrics import mean, std, tracking_stats
 from rowbag.outputs.frames_csv import FrameRecord
+from rowbag.types import RowStatus
 
 SCHEMA_VERSION = 1
 
@@ -79,8 +80,13 @@ class SummaryAccumulator:
         if not self.frames or self.mission_state.get("waiting", 0) != self.frames:
             return None
         reason, n = self.waiting_reasons.most_common(1)[0]
+        hint = ""
+        if reason == RowStatus.EMPTY.value:  # no point in the crop box: units, mounting or topic
+            hint = ("; no cloud point fell in the crop box: check that the cloud is in metres "
+                    "(frames.cloud_scale), the sensor mounting (TF, or frames.sensor_translation / sensor_rpy) "
+                    "and the cloud topic")
         return (f"mission: never started: no row lines it could trust in any of the {self.frames} frames "
-                f"(most often, {n} frames: {reason})")
+                f"(most often, {n} frames: {reason}){hint}")
 
     def command_error(self, max_lag_s: float, min_lag_correlation: float = 0.0) -> dict[str, Any]:
         c = {k: np.asarray(v, float) for k, v in self._cols.items()}
