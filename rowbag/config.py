@@ -150,6 +150,8 @@ class RowsConfig:
     obstacle_face_noise_scale: float = 0.2  # This times the ground's range-squared scatter (range_noise) is added to the stereo term (0 = off) (docs/defaults.md)
     obstacle_face_smooth_rows: int = 5  # With range-growing noise: far fronts take the median over this many elevation bins up and down (0 = off) (docs/defaults.md)
     obstacle_face_noise_max: float = 0.006  # m/m^2; cap on that scatter coefficient (grass on a camera's ground)
+    obstacle_face_project: bool = True  # With range-growing noise: a face's points are reported at its smoothed range, not their own noisy one (docs/defaults.md)
+    obstacle_occluder_both_sides: bool = True  # With range-growing noise: an occluder is nearer than the fronts on both sides, so a body's near corner is kept (docs/defaults.md)
     obstacle_min_face_width: float = 0.12  # m; a face at least this wide across the view is solid
     obstacle_min_body_height: float = 0.10  # m above the ground the face must reach
     obstacle_face_min_bins: int = 4  # ... and hold at least this many bins with a return

@@ -298,6 +298,8 @@ HELP: dict[str, tuple[str, str, str]] = {
     'rows.obstacle_face_noise_scale': ("This times the cloud's own range-squared ground scatter (stereo depth noise) is added to the stereo term; 0 = off", '1', ROWBAG),
     'rows.obstacle_face_smooth_rows': ('With range-growing noise: far fronts take the median over this many elevation bins up and down (0 = off)', 'bins', ROWBAG),
     'rows.obstacle_face_noise_max': ('Cap on the estimated range-squared noise coefficient', 'm/m^2', ROWBAG),
+    'rows.obstacle_face_project': ("With range-growing noise: a face's points are reported at its smoothed range, not their own noisy one", '', ROWBAG),
+    'rows.obstacle_occluder_both_sides': ("With range-growing noise: an occluder is nearer than the fronts on both sides, so a body's near corner is kept", '', ROWBAG),
     'rows.obstacle_face_min_bins': ('Bins with a return the face must hold', 'bins', ROWBAG),
     'rows.obstacle_face_roughness': ('Largest mean step between the fronts of a solid face', 'm', ROWBAG),
     'rows.obstacle_face_roughness_per_m': ('... plus this per metre of range', 'm/m', ROWBAG),

@@ -328,3 +328,40 @@ def test_obstacle_points_cover_a_box_behind_a_blade():
 
     assert cover(RowsConfig().obstacle_body_grow) >= 0.85
     assert cover(0.0) < 0.75
+
+
+def test_an_occluder_is_a_dip_below_both_sides_and_a_bodys_near_corner_is_not():
+    """A blade in front of a face is nearer than the fronts on both sides of it; the near corner
+    of an oblique stone (a V of fronts, one pixel every 2 bins) is nearer than the farthest front
+    within the gap only on one side of each neighbour. Either rule empties the blade; only the
+    both-sides rule keeps the corner."""
+    e = low_obstacles._EMPTY
+    cfg = RowsConfig()
+    corner = np.array([[3.42, e, 3.38, e, 3.29, e, 3.36, e, 3.44, e, 3.51]])
+    blade = np.array([[3.40, e, 3.41, e, 3.05, e, 3.40, e, 3.42, e, 3.41]])
+    for both in (False, True):
+        assert low_obstacles._without_occluders(blade, cfg, both_sides=both)[0, 4] == e
+    assert low_obstacles._without_occluders(corner, cfg, both_sides=False)[0, 4] == e
+    assert low_obstacles._without_occluders(corner, cfg, both_sides=True)[0, 4] == corner[0, 4]
+
+
+def test_stereo_face_points_are_reported_at_the_smoothed_face():
+    """A D435's depth noise at 2.5-4 m scatters a box face's pixels ~0.1 m in front of it; the
+    face test's smoothed range puts the reported points back on the face (0.30 m box, seeds 0-1:
+    frames with points more than 0.1 m in front of the face 16 -> 1 of 32, p95 0.088 -> 0.057 m)."""
+    in_front: dict[bool, list[float]] = {False: [], True: []}
+    far_frames = {False: 0, True: 0}
+    for seed in (0, 1):
+        scene = build_scene("box_0.30", "none", seed=seed)
+        half = np.asarray(scene.body.size[:2]) / 2
+        dets = {p: RowDetector(RowsConfig(obstacle_face_project=p)) for p in (False, True)}
+        for f in approach_frames(scene, "d435", start=BODY_AT - 4.0, stop=BODY_AT - 2.5, step=0.1, seed=seed):
+            for p, det in dets.items():
+                o = det.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles
+                w = np.column_stack([o, np.zeros(len(o))]) @ f.base_to_world[:3, :3].T + f.base_to_world[:3, 3]
+                loc = _to_body(scene.body, w)
+                ahead = (-loc[:, 0] - half[0])[np.abs(loc[:, 1]) <= half[1]]
+                in_front[p] += ahead.tolist()
+                far_frames[p] += bool((ahead > 0.1).any())
+    assert far_frames[True] <= far_frames[False] // 2, far_frames
+    assert np.percentile(in_front[True], 95) < 0.8 * np.percentile(in_front[False], 95)

@@ -34,7 +34,10 @@ looks at the band below it, in front of the rover, from the same per-point pass:
    coefficient x ``obstacle_face_noise_scale`` joins ``obstacle_face_step_per_m2`` for the frame
    and far fronts take the median over ``obstacle_face_smooth_rows`` elevation bins of their
    column (per-pixel noise averages out on a face; a vertical blade keeps its own depth).
-   LIDAR clouds give 0: unchanged.
+   There, a face's points are reported at that smoothed range (``obstacle_face_project``: the
+   NMPC keeps R from the face, not from its noisiest pixels), and an occluder must be nearer
+   than the fronts on both sides (``obstacle_occluder_both_sides``: the near corner of a stone
+   or an oblique box is a V of fronts, not a blade). LIDAR clouds give 0: unchanged.
 6. ``grow_bodies``: the points of a solid face are extended to the candidates connected to them
    through ``obstacle_body_grow_cell`` grid cells, up to ``obstacle_body_grow`` away: a blade in
    front of a box or a sparse pixel column splits its face into runs of which only some pass, and
@@ -215,13 +218,17 @@ def _fill(g: np.ndarray) -> np.ndarray:
 def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg: RowsConfig,
                 behind: np.ndarray | None = None, behind_keep: np.ndarray | None = None,
                 smooth_rows: int = 0, noise_m2: float = 0.0,
-                behind_xy: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+                behind_xy: tuple[np.ndarray, np.ndarray] | None = None,
+                face_range: np.ndarray | None = None) -> np.ndarray:
     """Mask of the candidate ``points`` (K, 3) on a continuous front face of a body reaching
     ``obstacle_min_body_height`` (``height``: above the local ground); see the module doc.
     ``behind``: (G, 3) further band points that may show through a face (those of
     ``behind_keep``, a (G,) mask, if given: the ground). ``noise_m2``: the frame's
-    ``range_noise``; > 0 with ``smooth_rows``: fronts where it matters take ``_column_median``.
-    ``behind_xy``: ``behind``'s x and y less the sensor's, float32, if the caller has them."""
+    ``range_noise``; > 0 with ``smooth_rows``: fronts where it matters take ``_column_median``,
+    and (``obstacle_occluder_both_sides``) an occluder must be nearer than both sides' fronts.
+    ``behind_xy``: ``behind``'s x and y less the sensor's, float32, if the caller has them.
+    ``face_range``: a (K,) array filled with each face point's range from the sensor in its bin's
+    smoothed front where one was taken, its own range elsewhere."""
     if points.shape[0] < 2:
         return np.zeros(points.shape[0], bool)
     d = points.astype(np.float64) - sensor
@@ -291,14 +298,20 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
         np.maximum.at(far, ce * w + ca, cr)  # flat: numpy's fast path for ufunc.at (~3x the 2-D index)
         return np.maximum.accumulate(far.reshape(ne, w), axis=0)
 
-    fronts = _without_occluders(front, cfg)
-    if smooth_rows > 0 and noise_m2 > 0.0:
+    smoothed = smooth_rows > 0 and noise_m2 > 0.0
+    fronts = _without_occluders(front, cfg, both_sides=smoothed and cfg.obstacle_occluder_both_sides)
+    if smoothed:
         # where the estimated noise is at least half the constant step tolerance
         fronts = _column_median(fronts, smooth_rows, math.sqrt(0.5 * cfg.obstacle_face_step / noise_m2))
     face_bins = _runs(fronts, top, step, cfg, farthest)
     # every candidate of a face bin near that bin's front belongs to the face
     tol = _step_tol(r, cfg)
     on = face_bins.ravel()[key] & (np.abs(r - front.ravel()[key]) <= tol)
+    if face_range is not None:
+        face_range[:] = r
+        if smoothed:
+            at = fronts.ravel()[key]
+            np.copyto(face_range, at, where=on & (at < _EMPTY))
     return on
 
 
@@ -331,15 +344,25 @@ def _step_tol(r: np.ndarray, cfg: RowsConfig) -> np.ndarray:
     return cfg.obstacle_face_step + (cfg.obstacle_face_step_per_m + cfg.obstacle_face_step_per_m2 * r) * r
 
 
-def _without_occluders(front: np.ndarray, cfg: RowsConfig) -> np.ndarray:
+def _without_occluders(front: np.ndarray, cfg: RowsConfig, both_sides: bool = False) -> np.ndarray:
     """Fronts with narrow near dips emptied: a blade in front of a box hides one or two bins of
     its face; a bin nearer by more than the step tolerance than the farthest front within
-    ``obstacle_face_max_gap`` bins on either side is such an occluder (the run then bridges it)."""
+    ``obstacle_face_max_gap`` bins on either side is such an occluder (the run then bridges it).
+    ``both_sides``: nearer than the farthest front on the left and than that on the right, so
+    the near corner of an oblique body (a V of fronts) is kept."""
     g = cfg.obstacle_face_max_gap
     if g <= 0 or front.shape[1] < 3:
         return front
     f = np.where(front < _EMPTY, front, 0.0).astype(np.float32)
-    far = cv2.dilate(f, np.ones((1, 2 * g + 1), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    if both_sides:
+        side = np.ones((1, g + 1), np.uint8)
+        left, right = side.copy(), side
+        left[0, g] = 0  # with the anchor at g: columns x - g .. x - 1
+        right[0, 0] = 0  # with the anchor at 0: columns x + 1 .. x + g
+        far = np.minimum(cv2.dilate(f, left, anchor=(g, 0), borderType=cv2.BORDER_CONSTANT, borderValue=0),
+                         cv2.dilate(f, right, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=0))
+    else:
+        far = cv2.dilate(f, np.ones((1, 2 * g + 1), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
     tol = _step_tol(far, cfg)
     return np.where((front < _EMPTY) & (f < far - tol), _EMPTY, front)
 
@@ -512,7 +535,15 @@ def low_obstacles(band: np.ndarray, h: np.ndarray | None, sensor_xyz: np.ndarray
         if extra > 0.0:  # the frame's own stereo-like noise widens the face tolerances
             cfg = dataclasses.replace(cfg, obstacle_face_step_per_m2=cfg.obstacle_face_step_per_m2 + extra)
     h_cand = np.take(h, cand)
-    face = solid_faces(pts, h_cand, sensor, cfg, band, ground, cfg.obstacle_face_smooth_rows, k2, rel)
+    face_range = np.empty(pts.shape[0]) if cfg.obstacle_face_project and k2 > 0.0 else None
+    face = solid_faces(pts, h_cand, sensor, cfg, band, ground, cfg.obstacle_face_smooth_rows, k2, rel, face_range)
+    if face_range is not None and face.any():
+        # noisy stereo faces: each face point moved along its ray to the face's smoothed range
+        d = pts[:, :2].astype(np.float64) - sensor[:2]
+        r = np.hypot(d[:, 0], d[:, 1])
+        scale = np.divide(face_range, r, out=np.ones_like(r), where=face & (r > 0.0))
+        pts = pts.copy()
+        pts[:, :2] = (sensor[:2] + d * scale[:, None]).astype(np.float32)
     face = grow_bodies(pts[:, :2], h_cand, face, cfg.obstacle_body_grow, cfg.obstacle_body_grow_cell,
                        cfg.obstacle_min_body_height, sensor[:2], cfg.obstacle_face_step, cfg.obstacle_body_grow_range)
     return np.compress(face, pts, axis=0)[:, :2].astype(np.float32)
