@@ -16,6 +16,7 @@ from rowbag.errors import InputError
 from rowbag.io import rosbag1_records as R1
 from rowbag.io.reader import Rosbag1ScanBag, RosbagsBag, open_bag
 from tests.bags import write_rosbag1
+from tests.test_fuzz_bags import PER_MUTANT_S, _alarm, _Hang
 from tests.test_untrusted_bags import tied_messages
 
 COMPRESSIONS = ("none", "bz2", "lz4")
@@ -155,10 +156,6 @@ def test_a_bag_with_no_complete_chunk_is_a_one_line_input_error(intact, tmp_path
     assert res.exit_code == 2 and res.output.count("\n") == 1 and "Traceback" not in res.output
 
 
-def _alarm(signum, frame):
-    raise TimeoutError
-
-
 def test_no_cut_hole_or_flip_gives_a_traceback_and_structural_damage_is_always_warned(intact, tmp_path):
     """ROS 1 bags carry no checksums, so a flipped byte inside a message cannot be seen; but a
     cut, lost bytes or added junk always come with a warning when they change what is read."""
@@ -179,11 +176,14 @@ def test_no_cut_hole_or_flip_gives_a_traceback_and_structural_damage_is_always_w
         for name, blob in mutants:
             bad = tmp_path / "m.bag"
             bad.write_bytes(blob)
-            signal.alarm(10)
+            signal.alarm(PER_MUTANT_S)
             try:
                 with open_bag(bad) as bag:
                     got, warned = stream(bag), bool(bag.warnings.counts)
             except InputError:
+                continue
+            except _Hang:
+                crashed.append((name, "hang"))
                 continue
             except Exception as exc:  # noqa: BLE001 - a traceback in the CLI
                 crashed.append((name, f"{type(exc).__name__}: {exc}"))

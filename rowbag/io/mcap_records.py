@@ -13,15 +13,15 @@ import struct
 from dataclasses import dataclass, field
 from typing import Any
 
-import lz4.frame
 import numpy as np
-import zstandard
 
 try:  # ISA-L's CRC-32: the same checksum as zlib's, ~10x faster (1.4 -> 0.1 ms per 4 MB chunk)
     from isal.isal_zlib import crc32
 except ImportError:  # pragma: no cover - isal is a dependency; zlib is the fallback
     from zlib import crc32
 from mcap.records import Channel, ChunkIndex, Schema
+
+from rowbag.io.compression import decompress
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
@@ -320,21 +320,9 @@ def read_chunk_records(f: Any, index: Any) -> memoryview:
     data = raw[pos:pos + n_data]
     if len(data) != n_data:
         raise DamagedChunkError("chunk data truncated")
-    try:
-        if compression == "zstd":
-            out: Any = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-        elif compression == "lz4":
-            out = lz4.frame.decompress(data)
-        elif compression == "":
-            out = data
-        else:
-            raise DamagedChunkError(f"unsupported chunk compression {compression!r}")
-    except DamagedChunkError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - zstd / lz4 errors on damaged data
-        raise DamagedChunkError(f"chunk does not decompress ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
-    if len(out) != size:
-        raise DamagedChunkError(f"chunk decompressed to {len(out)} bytes, its header says {size}")
+    if compression not in ("zstd", "lz4", ""):
+        raise DamagedChunkError(f"unsupported chunk compression {compression!r}")
+    out = decompress(compression, data, size, DamagedChunkError)
     if crc != 0 and (actual := crc32(out)) != crc:  # zstd / lz4 frames as written carry no checksum of their own
         raise DamagedChunkError(f"crc validation failed in Chunk, expected: {crc}, calculated: {actual}")
     return memoryview(out)

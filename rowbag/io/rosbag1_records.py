@@ -14,14 +14,14 @@ or its records do not parse.
 
 from __future__ import annotations
 
-import bz2
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-import lz4.frame
 import numpy as np
+
+from rowbag.io.compression import decompress
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MESSAGE, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
@@ -135,32 +135,15 @@ def connection(fields: dict[str, bytes], data: memoryview) -> Connection:
                       inner.get("message_definition", b"").decode("utf-8", "replace"))
 
 
-def decompress(compression: str, data: bytes, size: int) -> bytes:
-    try:
-        if compression == "none":
-            out = data
-        elif compression == "bz2":
-            out = bz2.decompress(data)
-        elif compression == "lz4":
-            out = lz4.frame.decompress(data)
-        else:
-            raise DamagedRecordError(f"unsupported chunk compression {compression!r}")
-    except DamagedRecordError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - bz2 / lz4 errors on damaged data
-        raise DamagedRecordError(f"chunk does not decompress ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
-    if len(out) != size:
-        raise DamagedRecordError(f"chunk decompressed to {len(out)} bytes, its header says {size}")
-    return out
-
-
 def chunk_content(f: Any, chunk: Chunk) -> bytes:
     """The decompressed records of ``chunk``."""
     f.seek(chunk.data_offset)
     data = f.read(chunk.data_length)
     if len(data) != chunk.data_length:
         raise DamagedRecordError("chunk data truncated")
-    return decompress(chunk.compression, data, chunk.size)
+    if chunk.compression not in ("none", "bz2", "lz4"):
+        raise DamagedRecordError(f"unsupported chunk compression {chunk.compression!r}")
+    return decompress(chunk.compression, data, chunk.size, DamagedRecordError)
 
 
 @dataclass(frozen=True)
