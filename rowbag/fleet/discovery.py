@@ -1,9 +1,9 @@
 """Which bags a command line names: files, ROS 2 bag directories, and every bag found
 recursively under a directory (a fleet layout such as ``fleet/2024-06-03/robotA/x.mcap``).
 
-A directory holding ``metadata.yaml`` (or .db3 storage files) is one ROS 2 bag and is not descended into; hidden
-entries and rowbag's own output directories (``summary.json`` or ``frames.csv`` inside) are
-skipped. Each bag gets an output name: its path below the directory given, without the bag
+A directory holding ``metadata.yaml`` (or .db3 storage files) is one ROS 2 bag and is not
+descended into; hidden entries and rowbag's own output directories (``summary.json`` or
+``frames.csv`` inside) are skipped. Each bag gets an output name: its path below the directory given, without the bag
 suffix (``2024-06-03/robotA/x``), or its stem when the bag itself was named.
 """
 

@@ -908,22 +908,10 @@ class RosbagsBag(Bag):
         if self._file is None:
             self._file = open(self.path, "rb")
         f, size = self._file, self.path.stat().st_size
-        infos = [ci for ci in self._reader.chunk_infos if set(ci.connection_counts) & ids.keys()
-                 and (start_ns is None or ci.end_time >= start_ns) and (end_ns is None or ci.start_time < end_ns)]
-
-        def load(c: Any) -> list[tuple[int, Any]]:
-            try:
-                msgs = rosbag1_records.chunk_messages(f, rosbag1_records.chunk_at(f, c.offset, size), set(ids),
-                                                      start_ns, end_ns)
-            except Exception as exc:  # noqa: BLE001 - a damaged chunk: the others are read
-                self.warnings.warn("corrupt", f"{self.path}: skipped a damaged chunk at byte {c.offset} "
-                                   f"({type(exc).__name__}: {exc})".splitlines()[0])
-                return []
-            return [(t, (ids[cid], t, data)) for cid, t, data in msgs]
-
-        order = sorted(infos, key=lambda ci: (ci.start_time, ci.pos))
-        yield from merge_chunks([rosbag1_records.Chunk(ci.pos, 0, 0, "", 0, ci.start_time, ci.end_time) for ci in order],
-                                load)
+        chunks = [rosbag1_records.Chunk(ci.pos, 0, 0, "", 0, ci.start_time, ci.end_time, dict(ci.connection_counts))
+                  for ci in self._reader.chunk_infos]
+        yield from _rosbag1_stream(self, f, chunks, ids, start_ns, end_ns,
+                                   lambda c: rosbag1_records.chunk_at(f, c.offset, size))
 
     def close(self) -> None:
         self._reader.close()
@@ -998,24 +986,33 @@ class Rosbag1ScanBag(Bag):
                    for cid, t in c.times.items() if cid in ids)
 
     def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes | memoryview]]:
-        ids = set().union(*(self._topic_ids.get(t, set()) for t in topics)) if topics else set()
-        chunks = [c for c in self._chunks if ids & set(c.counts)
-                  and (start_ns is None or c.message_end_time >= start_ns)
-                  and (end_ns is None or c.message_start_time < end_ns)]
-
-        def load(c: Any) -> list[tuple[int, Any]]:
-            try:
-                msgs = rosbag1_records.chunk_messages(self._file, c, ids, start_ns, end_ns)
-            except Exception as exc:  # noqa: BLE001 - read once at open; damaged since: skipped
-                self.warnings.warn("corrupt", f"{self.path}: skipped a damaged chunk at byte {c.offset} "
-                                   f"({type(exc).__name__}: {exc})".splitlines()[0])
-                return []
-            return [(t, (self._connections[cid].topic, t, data)) for cid, t, data in msgs]
-
-        yield from merge_chunks(sorted(chunks, key=lambda c: (c.message_start_time, c.offset)), load)
+        ids = {cid: t for t in topics for cid in self._topic_ids.get(t, ())}
+        yield from _rosbag1_stream(self, self._file, self._chunks, ids, start_ns, end_ns, lambda c: c)
 
     def close(self) -> None:
         self._file.close()
+
+
+def _rosbag1_stream(bag: Bag, f: Any, chunks: list[rosbag1_records.Chunk], ids: dict[int, str], start_ns: int | None,
+                    end_ns: int | None, header: Callable[[rosbag1_records.Chunk], rosbag1_records.Chunk],
+                    ) -> Iterator[tuple[str, int, bytes | memoryview]]:
+    """(topic, log time, data) of the ROS 1 ``chunks`` holding connections ``ids`` (id -> topic)
+    in the window, in log-time order (``merge_chunks``); ``header(chunk)``: the chunk with its
+    record's data offset, length and compression. A chunk that does not read is skipped with a
+    counted warning, and the stream goes on."""
+    wanted = [c for c in chunks if ids.keys() & c.counts.keys()
+              and (start_ns is None or c.message_end_time >= start_ns) and (end_ns is None or c.message_start_time < end_ns)]
+
+    def load(c: rosbag1_records.Chunk) -> list[tuple[int, Any]]:
+        try:
+            msgs = rosbag1_records.chunk_messages(f, header(c), set(ids), start_ns, end_ns)
+        except Exception as exc:  # noqa: BLE001 - a damaged chunk: the others are read
+            bag.warnings.warn("corrupt", f"{bag.path}: skipped a damaged chunk at byte {c.offset} "
+                              f"({type(exc).__name__}: {exc})".splitlines()[0])
+            return []
+        return [(t, (ids[cid], t, data)) for cid, t, data in msgs]
+
+    yield from merge_chunks(sorted(wanted, key=lambda c: (c.message_start_time, c.offset)), load)  # type: ignore[arg-type]
 
 
 class Db3Bag(Bag):
