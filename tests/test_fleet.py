@@ -70,6 +70,10 @@ def test_discovery_is_recursive_and_a_ros2_bag_directory_is_one_bag(tmp_path):
     killed.mkdir()
     for i in range(2):
         (killed / f"run8_{i}.db3").write_bytes(b"")
+    killed_mcap = root / "day2" / "run9"  # the same with MCAP storage, renamed after recording
+    killed_mcap.mkdir()
+    for i in range(2):
+        (killed_mcap / f"rosbag2_2024_06_03_{i}.mcap").write_bytes(b"")
     old = root / "day1" / "out" / "x"  # a replay output below the tree: not searched
     old.mkdir(parents=True)
     (old / "summary.json").write_text("{}")
@@ -77,7 +81,8 @@ def test_discovery_is_recursive_and_a_ros2_bag_directory_is_one_bag(tmp_path):
     (root / ".hidden.mcap").write_bytes(b"")
     found = find_bags([root])
     assert [(f.path.relative_to(root).as_posix(), f.name) for f in found] == [
-        ("day1/robotA/x.mcap", "day1/robotA/x"), ("day2/run7", "day2/run7"), ("day2/run8", "day2/run8")]
+        ("day1/robotA/x.mcap", "day1/robotA/x"), ("day2/run7", "day2/run7"), ("day2/run8", "day2/run8"),
+        ("day2/run9", "day2/run9")]
     assert [f.name for f in find_bags([root / "day1" / "robotA" / "x.mcap", ros2])] == ["x", "run7"]
     (root / "empty").mkdir()
     with pytest.raises(InputError, match="holds no bags"):

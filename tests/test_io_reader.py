@@ -303,3 +303,50 @@ def test_a_db3_bag_without_metadata_yaml_reads_as_with_it(tmp_path, rover, kind)
             assert [(m.topic, m.log_time) for m in bag.messages(start=0.5, end=1.5)] == ref_window
             assert (bag.start_time, bag.end_time) == ref_times
             assert set(bag.warnings.counts) == {"metadata"}
+
+
+def test_an_mcap_bag_directory_without_metadata_or_with_a_cut_storage_file(tmp_path, rover):
+    """ros2 bag record (MCAP storage) killed: no metadata.yaml and a storage file without its
+    summary. The directory is read from its storage files with rowbag's MCAP reader; a folder
+    of separately named recordings is not taken for one bag."""
+    from tests.bags import velodyne_cloud
+
+    msgs = sorted(rover + [("/velodyne_points", M.POINTCLOUD2, velodyne_cloud(T0 + 0.1 * i)[0], T0 + 0.1 * i + 0.01)
+                           for i in range(20)], key=lambda m: m[3])
+    d = write_bag(tmp_path / "run", "rosbag2-mcap-split", msgs)
+    with open_bag(d) as bag:
+        ref = [(m.topic, m.log_time, bytes(m.msg)) for m in bag.messages(decode=False)]
+        ref_topics = {t.name: (t.msgtype, t.count, t.known) for t in bag.topics.values()}
+        window = [(m.topic, m.log_time) for m in bag.messages(start=0.5, end=1.5)]
+    (d / "metadata.yaml").unlink()
+    moved = tmp_path / "renamed_after_recording"
+    d.rename(moved)
+    with open_bag(moved) as bag:
+        assert bag.format == "rosbag2-mcap" and set(bag.warnings.counts) == {"metadata"}
+        assert [(m.topic, m.log_time, bytes(m.msg)) for m in bag.messages(decode=False)] == ref
+        assert {t.name: (t.msgtype, t.count, t.known) for t in bag.topics.values()} == ref_topics
+        assert [(m.topic, m.log_time) for m in bag.messages(start=0.5, end=1.5)] == window
+    last = sorted(moved.glob("*.mcap"))[-1]
+    last.write_bytes(last.read_bytes()[: last.stat().st_size // 2])  # the file being written when it stopped
+    with open_bag(moved) as bag:
+        got = [(m.topic, m.log_time, bytes(m.msg)) for m in bag.messages(decode=False)]
+        assert "metadata" in bag.warnings.counts and bag.warnings.counts.keys() & {"truncated", "storage:unread"}
+    it = iter(ref)
+    assert 0 < len(got) < len(ref) and all(m in it for m in got)
+    folder = tmp_path / "recordings"
+    folder.mkdir()
+    for name in ("morning.mcap", "evening.mcap"):
+        (folder / name).write_bytes(sorted(moved.glob("*.mcap"))[0].read_bytes())
+    with pytest.raises(InputError, match="not a ROS 2 bag"):
+        open_bag(folder)
+
+
+def test_a_cut_mcap_storage_file_with_its_metadata_is_read_as_far_as_it_goes(tmp_path, rover):
+    d = write_bag(tmp_path / "run", "rosbag2-mcap", rover)
+    with open_bag(d) as bag:
+        ref = [(m.topic, m.log_time, bytes(m.msg)) for m in bag.messages(decode=False)]
+    (storage,) = d.glob("*.mcap")
+    storage.write_bytes(storage.read_bytes()[:-200])  # the summary and footer lost: rosbags refuses it
+    with open_bag(d) as bag:
+        assert bag.format == "rosbag2-mcap" and {"storage", "truncated"} <= set(bag.warnings.counts)
+        assert [(m.topic, m.log_time, bytes(m.msg)) for m in bag.messages(decode=False)] == ref

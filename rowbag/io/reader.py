@@ -37,6 +37,7 @@ from __future__ import annotations
 import heapq
 import math
 import os
+import re
 import sqlite3
 import struct
 from abc import ABC, abstractmethod
@@ -1095,13 +1096,102 @@ class Db3Bag(Bag):
         self._dbs = []
 
 
+class JoinedBag(Bag):
+    """The storage files of one ROS 2 bag read as one bag without its metadata.yaml (or when
+    rosbags cannot read them: a truncated split), each with rowbag's own reader: topics and
+    counts summed, messages merged in log-time order."""
+
+    def __init__(self, path: Path, fmt: str, parts: list[Bag]) -> None:
+        super().__init__(path, fmt)
+        self._parts = parts
+        by_topic: dict[str, tuple[str, int, bool]] = {}
+        self._owner: dict[str, Bag] = {}
+        for part in parts:
+            for key, n in part.warnings.counts.items():  # logged when the part was opened
+                self.warnings.counts[key] = self.warnings.counts.get(key, 0) + n
+                self.warnings.first.setdefault(key, part.warnings.first[key])
+            part.warnings = self.warnings
+            self.truncated |= part.truncated
+            for name, info in part.topics.items():
+                prev = by_topic.get(name)
+                by_topic[name] = (info.msgtype, info.count + (prev[1] if prev else 0), info.known and (prev is None or prev[2]))
+                self._owner.setdefault(name, part)
+        full = [p for p in parts if p.message_count]
+        self._start_ns = min((p._start_ns for p in full), default=0)
+        self._end_ns = max((p._end_ns for p in full), default=0)
+        self._set_topics(by_topic)
+
+    def decode(self, topic: str, msgtype: str, data: bytes | memoryview) -> Any:
+        return self._owner[topic].decode(topic, msgtype, data)
+
+    def _unknown_reason(self, topic: str) -> str:
+        return self._owner[topic]._unknown_reason(topic)
+
+    def expected_count(self, topic: str, start_ns: int | None, end_ns: int | None) -> int:
+        return sum(p.expected_count(topic, start_ns, end_ns) for p in self._parts if topic in p.topics)
+
+    def _raw(self, topics: list[str], start_ns: int | None, end_ns: int | None) -> Iterator[tuple[str, int, bytes | memoryview]]:
+        streams = [p._raw([t for t in topics if t in p.topics], start_ns, end_ns) for p in self._parts]
+        yield from heapq.merge(*streams, key=lambda r: r[1])
+
+    @property
+    def integrity(self) -> dict[str, Any]:
+        each = [p.integrity for p in self._parts]
+        checked, units = sum(i["checked"] for i in each), sum(i["units"] for i in each)
+        levels = {i["checksums"] for i in each}
+        level = levels.pop() if len(levels) == 1 else "partial"
+        return {"checksums": level, "checked": checked, "units": units,
+                "note": "; ".join(f"{p.path.name}: {i['note']}" for p, i in zip(self._parts, each))}
+
+    def close(self) -> None:
+        for p in self._parts:
+            p.close()
+
+
+def rosbag2_mcap_files(directory: Path) -> list[Path]:
+    """The .mcap storage files of a ROS 2 bag directory, in split order: files named as
+    ``ros2 bag record`` names them (``<name>_0.mcap`` .. ``<name>_<n-1>.mcap``, one name); []
+    when the .mcap files there are named otherwise (a folder of separate recordings)."""
+    found = [re.fullmatch(r"(.*)_(\d+)", f.stem) for f in directory.glob("*.mcap")]
+    if not found or any(m is None for m in found):
+        return []
+    if len({m.group(1) for m in found}) != 1 or sorted(int(m.group(2)) for m in found) != list(range(len(found))):
+        return []
+    return sorted(directory.glob("*.mcap"), key=_split_order)
+
+
+def _split_order(p: Path) -> tuple:
+    stem, _, idx = p.stem.rpartition("_")
+    return (stem, int(idx)) if idx.isdigit() else (p.stem, -1)
+
+
+def _mcap_storage(directory: Path, key: str, why: str) -> Bag:
+    """A ROS 2 MCAP bag directory read from its storage files with rowbag's MCAP reader (which
+    reads truncated files as far as they go); ``why``: what stopped the usual route (warning
+    ``key``)."""
+    files = rosbag2_mcap_files(directory) or sorted(directory.glob("*.mcap"), key=_split_order)
+    parts: list[Bag] = []
+    unread: list[str] = []
+    for f in files:
+        try:
+            parts.append(McapBag(f))
+        except InputError as exc:  # e.g. the file being written when the recorder stopped, no chunk complete
+            if len(files) == 1:
+                raise
+            unread.append(str(exc))
+    if not parts:
+        raise InputError(f"{directory}: {why}; none of its {len(files)} MCAP storage files reads ({unread[0]})")
+    bag = parts[0] if len(parts) == 1 else JoinedBag(directory, "rosbag2-mcap", parts)
+    bag.format = "rosbag2-mcap"
+    bag.warnings.warn(key, f"{directory}: {why}; read {len(parts)} of its {len(files)} MCAP storage file(s) directly")
+    for message in unread:
+        bag.warnings.warn("storage:unread", f"skipped a storage file that does not read: {message}")
+    return bag
+
+
 def _db3_parts(directory: Path) -> list[Path]:
     """The .db3 storage files of a bag directory, in split order (name_0, name_1, ..., name_10)."""
-    def order(p: Path) -> tuple:
-        stem, _, idx = p.stem.rpartition("_")
-        return (stem, int(idx)) if idx.isdigit() else (p.stem, -1)
-
-    return sorted(directory.glob("*.db3"), key=order)
+    return sorted(directory.glob("*.db3"), key=_split_order)
 
 
 # ----------------------------------------------------------------------------------- detection
@@ -1129,11 +1219,8 @@ def detect_format(path: Path) -> tuple[Path, str]:
             return path, _rosbag2_format(path)
         if _db3_parts(path):
             return path, "rosbag2-db3-nometa"
-        mcaps = sorted(p.name for p in path.glob("*.mcap"))
-        if mcaps:
-            raise InputError(f"{path} is a ROS 2 bag directory without metadata.yaml; open its MCAP storage "
-                             f"file{'s' if len(mcaps) > 1 else ''} directly ({', '.join(mcaps[:3])}"
-                             f"{', ...' if len(mcaps) > 3 else ''})")
+        if rosbag2_mcap_files(path):
+            return path, "rosbag2-mcap-nometa"
         raise InputError(f"{path} is a directory but not a ROS 2 bag (no metadata.yaml)")
     if path.name == "metadata.yaml":
         return path.parent, _rosbag2_format(path.parent)
@@ -1158,6 +1245,15 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
     target, fmt = detect_format(Path(path))
     if fmt == "mcap":
         return McapBag(target)
+    if fmt == "rosbag2-mcap-nometa":
+        return _mcap_storage(target, "metadata", "no metadata.yaml (the recording was not closed)")
+    if fmt == "rosbag2-mcap":
+        try:
+            return RosbagsBag(target, fmt)
+        except InputError as exc:  # e.g. a truncated storage file: rowbag's MCAP reader reads what is there
+            if exc.__cause__ is None:
+                raise
+            return _mcap_storage(target, "storage", f"rosbags cannot read it ({str(exc.__cause__).splitlines()[0]})")
     if fmt == "rosbag2-db3-nometa":  # a bag directory, or one of its storage files, without metadata.yaml
         directory = target if target.is_dir() else target.parent
         parts = _db3_parts(directory) if target.is_dir() or target.suffix == ".db3" else [target]
