@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 from rowbag.cli import app
 from rowbag.errors import InputError
 from rowbag.io import rosbag1_records as R1
-from rowbag.io.reader import Rosbag1ScanBag, RosbagsBag, open_bag
+from rowbag.io.reader import RosbagsBag, open_bag
+from rowbag.io.unclosed import Rosbag1ScanBag
 from tests.bags import write_rosbag1
 from tests.test_fuzz_bags import PER_MUTANT_S, _alarm, _Hang
 from tests.test_untrusted_bags import tied_messages

@@ -28,7 +28,7 @@ class FoundBag:
 def is_rosbag2_dir(path: Path) -> bool:
     """A ROS 2 bag directory: metadata.yaml, or without it (a recording that was not closed)
     sqlite3 storage files or MCAP ones named ``<directory>_<n>.mcap``."""
-    from rowbag.io.reader import rosbag2_mcap_files
+    from rowbag.io.unclosed import rosbag2_mcap_files
 
     return path.is_dir() and ((path / "metadata.yaml").is_file() or any(path.glob("*.db3")) or bool(rosbag2_mcap_files(path)))
 
