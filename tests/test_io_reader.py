@@ -350,3 +350,11 @@ def test_a_cut_mcap_storage_file_with_its_metadata_is_read_as_far_as_it_goes(tmp
     with open_bag(d) as bag:
         assert bag.format == "rosbag2-mcap" and {"storage", "truncated"} <= set(bag.warnings.counts)
         assert [(m.topic, m.log_time, bytes(m.msg)) for m in bag.messages(decode=False)] == ref
+
+
+def test_a_ros2_mcap_bag_whose_storage_files_are_gone_is_a_one_line_input_error(tmp_path, rover):
+    d = write_bag(tmp_path / "run", "rosbag2-mcap", rover)
+    for f in d.glob("*.mcap"):
+        f.unlink()
+    with pytest.raises(InputError, match="no .mcap storage file|not a readable"):
+        open_bag(d)

@@ -256,6 +256,8 @@ def mcap_storage(directory: Path, key: str, why: str) -> Bag:
     reads truncated files as far as they go); ``why``: what stopped the usual route (warning
     ``key``)."""
     files = rosbag2_mcap_files(directory) or sorted(directory.glob("*.mcap"), key=_split_order)
+    if not files:
+        raise InputError(f"{directory}: {why}; it holds no .mcap storage file")
     parts: list[Bag] = []
     unread: list[str] = []
     for f in files:
