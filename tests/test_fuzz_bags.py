@@ -8,7 +8,9 @@ from __future__ import annotations
 import hashlib
 import signal
 from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -87,38 +89,49 @@ def intact(tmp_path_factory):
     return path, out
 
 
-def test_every_damaged_copy_is_an_input_error_or_warned_when_it_differs(intact, tmp_path):
-    path, reference = intact
-    data = path.read_bytes()
-    tally: Counter = Counter()
-    silent, crashed = [], []
+def read_mutants(named: Iterable[tuple[str, bytes]], path: Path, read: Callable[[Path], Any]) -> Iterator[tuple[str, str, Any]]:
+    """Each (name, bytes) written to ``path`` and read with ``read(path)`` under a per-mutant
+    alarm: (name, outcome, value) with outcome "exit 2" (InputError), "crash" (value: the hang
+    or the error a user would see as a traceback) or "ok" (value: what ``read`` returned)."""
     previous = signal.signal(signal.SIGALRM, _alarm)
     try:
-        for name, blob in mutants(data, seed=16):
-            bad = tmp_path / "m.mcap"
-            bad.write_bytes(blob)
+        for name, blob in named:
+            path.write_bytes(blob)
+            outcome, value = "ok", None
             signal.alarm(PER_MUTANT_S)
             try:
-                out, warned = output(bad, reference)
+                value = read(path)
             except InputError:
-                tally["exit 2"] += 1
-                continue
+                outcome = "exit 2"
             except _Hang:
-                crashed.append((name, "hang"))
-                continue
+                outcome, value = "crash", "hang"
             except Exception as exc:  # noqa: BLE001 - a traceback in the CLI
-                crashed.append((name, f"{type(exc).__name__}: {exc}"))
-                continue
+                outcome, value = "crash", f"{type(exc).__name__}: {exc}"
             finally:
                 signal.alarm(0)
+            yield name, outcome, value
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+
+
+def test_every_damaged_copy_is_an_input_error_or_warned_when_it_differs(intact, tmp_path):
+    path, reference = intact
+    tally: Counter = Counter()
+    silent, crashed = [], []
+    for name, outcome, value in read_mutants(mutants(path.read_bytes(), seed=16), tmp_path / "m.mcap",
+                                             lambda p: output(p, reference)):
+        if outcome == "exit 2":
+            tally["exit 2"] += 1
+        elif outcome == "crash":
+            crashed.append((name, value))
+        else:
+            out, warned = value
             same = out == reference
             tally["exit 0, same"] += same
             tally["exit 0, differs, warned"] += (not same) and warned
             tally["exit 0, warned"] += warned
             if not same and not warned:
                 silent.append(name)
-    finally:
-        signal.signal(signal.SIGALRM, previous)
     total = sum(tally[k] for k in ("exit 2", "exit 0, same")) + tally["exit 0, differs, warned"] + len(silent) + len(crashed)
     print(f"\nfuzz: {total} mutants; {dict(tally)}; silent {len(silent)}; crashed {len(crashed)}")
     assert total >= 300

@@ -3,7 +3,6 @@ damaged in the middle): read from their intact chunks (rowbag.io.rosbag1_records
 
 from __future__ import annotations
 
-import signal
 from collections import Counter
 from pathlib import Path
 
@@ -17,7 +16,7 @@ from rowbag.io import rosbag1_records as R1
 from rowbag.io.reader import RosbagsBag, open_bag
 from rowbag.io.unclosed import Rosbag1ScanBag
 from tests.bags import write_rosbag1
-from tests.test_fuzz_bags import PER_MUTANT_S, _alarm, _Hang
+from tests.test_fuzz_bags import read_mutants
 from tests.test_untrusted_bags import tied_messages
 
 COMPRESSIONS = ("none", "bz2", "lz4")
@@ -171,29 +170,15 @@ def test_no_cut_hole_or_flip_gives_a_traceback_and_structural_damage_is_always_w
         b = bytearray(data)
         b[at] ^= 1 << int(rng.integers(8))
         mutants.append((f"flip@{at}", bytes(b)))
+    def read(p: Path) -> tuple[list, bool]:
+        with open_bag(p) as bag:
+            return stream(bag), bool(bag.warnings.counts)
+
     silent, crashed = [], []
-    previous = signal.signal(signal.SIGALRM, _alarm)
-    try:
-        for name, blob in mutants:
-            bad = tmp_path / "m.bag"
-            bad.write_bytes(blob)
-            signal.alarm(PER_MUTANT_S)
-            try:
-                with open_bag(bad) as bag:
-                    got, warned = stream(bag), bool(bag.warnings.counts)
-            except InputError:
-                continue
-            except _Hang:
-                crashed.append((name, "hang"))
-                continue
-            except Exception as exc:  # noqa: BLE001 - a traceback in the CLI
-                crashed.append((name, f"{type(exc).__name__}: {exc}"))
-                continue
-            finally:
-                signal.alarm(0)
-            if got != ref_stream and not warned and not name.startswith("flip"):
-                silent.append(name)
-    finally:
-        signal.signal(signal.SIGALRM, previous)
+    for name, outcome, value in read_mutants(mutants, tmp_path / "m.bag", read):
+        if outcome == "crash":
+            crashed.append((name, value))
+        elif outcome == "ok" and value[0] != ref_stream and not value[1] and not name.startswith("flip"):
+            silent.append(name)
     assert not crashed, crashed[:5]
     assert not silent, silent[:10]
