@@ -273,26 +273,23 @@ def find_chunk(f: Any, start: int, end: int, block: int = 1 << 22) -> int | None
                     continue
                 (length,) = struct.unpack_from("<Q", buf, p + 1)
                 after = pos + p + RECORD.size + length
-                if after == end or _record_at(f, after, end):
+                if after == end or _record_at(f, after, end, KNOWN_OPCODES):
                     return pos + p
         pos += block
     return None
 
 
-def _record_at(f: Any, pos: int, end: int) -> bool:
-    if pos + RECORD.size > end:
+def _record_at(f: Any, pos: int, end: int, ops: frozenset[int], min_length: int = 0) -> bool:
+    """Whether a record of one of ``ops`` starts at ``pos`` and ends by ``end``."""
+    if pos + RECORD.size + min_length > end:
         return False
     f.seek(pos)
     op, length = RECORD.unpack(f.read(RECORD.size))
-    return op in KNOWN_OPCODES and pos + RECORD.size + length <= end
+    return op in ops and pos + RECORD.size + length <= end
 
 
 def _is_chunk_at(f: Any, pos: int, end: int) -> bool:
-    if pos + RECORD.size + CHUNK.size > end:
-        return False
-    f.seek(pos)
-    op, length = RECORD.unpack(f.read(RECORD.size))
-    return op == OP_CHUNK and pos + RECORD.size + length <= end
+    return _record_at(f, pos, end, frozenset((OP_CHUNK,)), CHUNK.size)
 
 
 # ---------------------------------------------------------------------------------- chunks

@@ -33,6 +33,10 @@ class DamagedRecordError(ValueError):
     """A record (or a chunk's content) that does not parse or decompress."""
 
 
+class CutRecordError(DamagedRecordError):
+    """A record that runs past the end of the file (a recording cut short)."""
+
+
 @dataclass(frozen=True)
 class Connection:
     id: int
@@ -65,10 +69,10 @@ class Scan:
     chunks: list[Chunk] = field(default_factory=list)
     connections: dict[int, Connection] = field(default_factory=dict)
     damaged: list[tuple[int, str]] = field(default_factory=list)  # (byte, why) of chunks skipped
-    # records that do not parse: (byte, the chunk record where the walk picked up again or None, why)
-    breaks: list[tuple[int, int | None, str]] = field(default_factory=list)
+    # records that do not parse: (byte, the chunk record where the walk picked up again or None,
+    # why, whether the record runs past the end of the file)
+    breaks: list[tuple[int, int | None, str, bool]] = field(default_factory=list)
     indexed: bool = False  # the index written at close was reached (chunk-info records)
-    end: int = 0  # byte where the walk ended
 
 
 def parse_fields(buf: bytes | memoryview) -> dict[str, bytes]:
@@ -117,12 +121,13 @@ def records(buf: bytes | memoryview) -> Iterator[tuple[int, dict[str, bytes], me
         pos = start + dl
 
 
-def message_time(fields: dict[str, bytes]) -> int:
-    raw = fields.get("time", b"")
-    if len(raw) != 8:
-        raise DamagedRecordError("message record without an 8-byte time")
+def message_key(fields: dict[str, bytes]) -> tuple[int, int]:
+    """(connection id, log time ns) of a message record's header."""
+    conn, raw = fields.get("conn", b""), fields.get("time", b"")
+    if len(conn) != 4 or len(raw) != 8:
+        raise DamagedRecordError("message record without a 4-byte connection id and an 8-byte time")
     sec, nsec = struct.unpack("<II", raw)
-    return sec * 1_000_000_000 + nsec
+    return U32.unpack(conn)[0], sec * 1_000_000_000 + nsec
 
 
 def connection(fields: dict[str, bytes], data: memoryview) -> Connection:
@@ -159,17 +164,23 @@ def _record_at(f: Any, pos: int, size: int) -> _Record:
     f.seek(pos)
     head = f.read(4)
     if len(head) < 4:
-        raise DamagedRecordError("record header beyond the end of the file")
+        raise CutRecordError("record header beyond the end of the file")
     (hl,) = U32.unpack(head)
-    if hl > MAX_HEADER or pos + 8 + hl > size:
-        raise DamagedRecordError("record header beyond the end of the file" if hl <= MAX_HEADER else "implausible record header")
+    if hl > MAX_HEADER:
+        raise DamagedRecordError("implausible record header")
+    if pos + 8 + hl > size:
+        raise CutRecordError("record header beyond the end of the file")
     raw = f.read(hl + 4)
     fields = parse_fields(raw[:hl])
     (dl,) = U32.unpack_from(raw, hl)
     start = pos + 8 + hl
     if start + dl > size:
-        raise DamagedRecordError("record data beyond the end of the file")
+        raise CutRecordError("record data beyond the end of the file")
     return _Record(_op(fields), fields, start, dl, start + dl)
+
+
+def _chunk(pos: int, rec: _Record) -> Chunk:
+    return Chunk(pos, rec.data_offset, rec.data_length, rec.fields["compression"].decode(), U32.unpack(rec.fields["size"])[0])
 
 
 def _chunk_fields_ok(fields: dict[str, bytes]) -> bool:
@@ -207,8 +218,7 @@ def chunk_at(f: Any, pos: int, size: int) -> Chunk:
     rec = _record_at(f, pos, size)
     if rec.op != OP_CHUNK or not _chunk_fields_ok(rec.fields):
         raise DamagedRecordError(f"no chunk record at byte {pos}")
-    return Chunk(pos, rec.data_offset, rec.data_length, rec.fields["compression"].decode(),
-                 U32.unpack(rec.fields["size"])[0])
+    return _chunk(pos, rec)
 
 
 def scan(f: Any, size: int) -> Scan:
@@ -221,10 +231,11 @@ def scan(f: Any, size: int) -> Scan:
             rec = _record_at(f, pos, size)
         except (DamagedRecordError, struct.error, UnicodeDecodeError) as exc:
             nxt = find_chunk(f, prev + 1, size)
-            out.breaks.append((pos, nxt, str(exc)))
+            cut = isinstance(exc, CutRecordError)
+            out.breaks.append((pos, nxt, str(exc), cut))
             last = out.chunks[-1] if out.chunks and out.chunks[-1].offset == prev else None
             inside = nxt is not None and nxt < pos
-            if last is not None and (inside or (last.compression == "none" and "end of the file" not in str(exc))):
+            if last is not None and (inside or (last.compression == "none" and not cut)):
                 # the chunk record just walked ends in damage or runs into the next chunk record:
                 # its length or its bytes are damaged, and an uncompressed chunk would still parse
                 # (with wrong bytes in its last message); a compressed one did decompress to its size
@@ -237,8 +248,7 @@ def scan(f: Any, size: int) -> Scan:
             continue
         prev = pos
         if rec.op == OP_CHUNK and _chunk_fields_ok(rec.fields):
-            chunk = Chunk(pos, rec.data_offset, rec.data_length, rec.fields["compression"].decode(),
-                          U32.unpack(rec.fields["size"])[0])
+            chunk = _chunk(pos, rec)
             try:
                 _learn(f, chunk, out.connections)
             except (DamagedRecordError, struct.error, UnicodeDecodeError) as exc:
@@ -256,7 +266,6 @@ def scan(f: Any, size: int) -> Scan:
         elif rec.op == OP_CHUNK_INFO:
             out.indexed = True
         pos = rec.end
-    out.end = pos
     return out
 
 
@@ -269,11 +278,9 @@ def _learn(f: Any, chunk: Chunk, connections: dict[int, Connection]) -> None:
             c = connection(fields, data)
             connections.setdefault(c.id, c)
         elif op == OP_MESSAGE:
-            raw = fields.get("conn", b"")
-            if len(raw) != 4:
-                raise DamagedRecordError("message record without a 4-byte connection id")
-            times.append(message_time(fields))
-            conns.append(U32.unpack(raw)[0])
+            cid, t = message_key(fields)
+            conns.append(cid)
+            times.append(t)
     if times:
         t, c = np.asarray(times, np.int64), np.asarray(conns, np.int64)
         chunk.message_start_time, chunk.message_end_time = int(t.min()), int(t.max())
@@ -289,8 +296,7 @@ def chunk_messages(f: Any, chunk: Chunk, ids: set[int], start_ns: int | None,
     for op, fields, data in records(chunk_content(f, chunk)):
         if op != OP_MESSAGE:
             continue
-        cid = U32.unpack(fields["conn"])[0]
-        t = message_time(fields)
+        cid, t = message_key(fields)
         if cid in ids and (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
             out.append((cid, t, data))
     return out

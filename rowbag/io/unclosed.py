@@ -76,8 +76,8 @@ class Rosbag1ScanBag(Bag):
         else:
             self.warnings.warn("truncated", f"{path} has no index (the recording was not closed, or the file was cut "
                                f"short): {got} by a scan of the file")
-        for at, nxt, reason in scan.breaks:
-            if nxt is None and "end of the file" in reason:
+        for at, nxt, reason, cut in scan.breaks:
+            if nxt is None and cut:
                 self.warnings.warn("data:damaged", f"{path}: the file ends inside the record at byte {at}; "
                                    "its messages are lost")
             else:
@@ -154,12 +154,12 @@ class Db3Bag(Bag):
         return {t: ({"ros2msg": "ros2msg", "ros2idl": "ros2idl"}.get(enc, ""), text)
                 for t, enc, text in db.execute("SELECT topic_type, encoding, encoded_message_definition FROM message_definitions")}
 
-    def _query(self, i: int, topics: list[str], lo: int, hi: int, what: str) -> Any:
+    def _query(self, i: int, topics: list[str], lo: int, hi: int, what: str, order: str = "") -> Any:
+        """(topic id -> name, cursor over ``what`` of file i's messages of ``topics`` in [lo, hi))."""
         ids = {self._ids[i][t]: t for t in topics if t in self._ids[i]}
         marks = ",".join("?" * len(ids))
         return ids, self._dbs[i].execute(f"SELECT {what} FROM messages WHERE topic_id IN ({marks}) AND timestamp >= ? "
-                                         "AND timestamp < ?" + (" ORDER BY timestamp, id" if what != "count(*)" else ""),
-                                         (*ids, lo, hi))
+                                         f"AND timestamp < ? {order}", (*ids, lo, hi))
 
     def expected_count(self, topic: str, start_ns: int | None, end_ns: int | None) -> int:
         lo, hi = start_ns if start_ns is not None else 0, end_ns if end_ns is not None else 2**63 - 1
@@ -169,7 +169,7 @@ class Db3Bag(Bag):
         lo, hi = start_ns if start_ns is not None else 0, end_ns if end_ns is not None else 2**63 - 1
 
         def rows(i: int) -> Iterator[tuple[str, int, bytes]]:
-            ids, cur = self._query(i, topics, lo, hi, "topic_id, timestamp, data")
+            ids, cur = self._query(i, topics, lo, hi, "topic_id, timestamp, data", "ORDER BY timestamp, id")
             unzip = zstandard.ZstdDecompressor().decompress if self._zstd[i] else None
             for tid, t, data in cur:
                 yield ids[tid], t, unzip(data) if unzip is not None else data
