@@ -158,7 +158,8 @@ class RowsConfig:
     obstacle_face_roughness: float = 0.015  # m; mean |step| between its fronts at most this
     obstacle_face_roughness_per_m: float = 0.006  # m per m of range added to it
     obstacle_face_jump: float = 0.03  # m; a link of a face stepping more than this is a jump (+ stereo noise)
-    obstacle_face_max_jumps: float = 1.0  # Largest fraction of a face's links that may jump (grass: blade to blade) (docs/defaults.md)
+    obstacle_face_max_jumps: float = 0.4  # Largest fraction of a face's links that may jump (grass: blade to blade), frames without range-growing noise (LIDARs) (docs/defaults.md)
+    obstacle_face_max_jumps_noisy: float = 1.0  # The same for frames with range-growing noise (stereo cameras); 1 = off (docs/defaults.md)
     obstacle_face_max_see_through: float = 0.0  # Largest fraction of a face's inner bins through which farther points show (weeds; 1 = off) (docs/defaults.md)
     obstacle_see_through_margin: float = 0.05  # m per m of range beyond the front (+ the step tolerance) a point must lie to show through
     obstacle_body_grow: float = 0.15  # m; solid faces extended to connected candidates this far: the whole body, not one face run (docs/defaults.md)

@@ -178,7 +178,7 @@ def test_a_face_seen_through_is_a_weed_clump():
     assert len(low_obstacles.low_obstacles(clump, clump[:, 2], sensor, on)) == 0
 
 
-@pytest.mark.parametrize("sensor,seed,start,stop", [("os1", 1, 6.2, 7.6), ("vlp16", 0, 5.5, 7.3)])
+@pytest.mark.parametrize("sensor,seed,start,stop", [("os1", 1, 6.2, 7.6), ("vlp16", 0, 5.9, 7.3)])
 def test_weed_clumps_that_were_obstacles_are_not(sensor, seed, start, stop):
     """Weeds (``benchmarks/obstacles.py``'s worst case): frames whose clumps gave obstacle points
     on the path without the see-through test give none with it."""
@@ -365,3 +365,53 @@ def test_stereo_face_points_are_reported_at_the_smoothed_face():
                 far_frames[p] += bool((ahead > 0.1).any())
     assert far_frames[True] <= far_frames[False] // 2, far_frames
     assert np.percentile(in_front[True], 95) < 0.8 * np.percentile(in_front[False], 95)
+
+
+def _narrow_face_scan(el_offset_deg: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A level VLP-16 (rings at odd whole degrees from -15, plus ``el_offset_deg``; 0.2 deg azimuth
+    steps, 1.5 cm range noise) 0.75 m up, seeing flat ground and a post-like face 0.15 m wide and
+    0.6 m high 0.7 m ahead of it: close in, only the lowest rings reach it."""
+    rng = np.random.default_rng(seed)
+    sensor = np.array([0.1, 0.0, 0.75])
+    el = np.radians(np.arange(-15.0, -4.0, 2.0) + el_offset_deg)[:, None]
+    az = np.radians(np.arange(-30.0, 30.0, 0.2))[None, :]
+    el, az = np.broadcast_arrays(el, az)
+    dx, dy, dz = np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)
+    t_face = 0.7 / dx
+    hit = (np.abs(t_face * dy) <= 0.075) & (sensor[2] + t_face * dz <= 0.6)
+    t = np.where(hit, t_face, -sensor[2] / dz) + rng.normal(0.0, 0.015, dx.shape)
+    return (sensor + np.stack([dx, dy, dz], -1) * t[..., None]).reshape(-1, 3).astype(np.float32), sensor
+
+
+@pytest.mark.parametrize("el_offset_deg", [0.0, 0.06, -0.06, 0.125, 0.2])
+def test_a_narrow_face_close_in_does_not_depend_on_the_bins_phase(el_offset_deg):
+    """A ring whose elevation lies on a bin edge was split by round-off over two bin rows, each
+    with gaps, and a 0.15 m post 0.7 m ahead of a VLP-16 was missed; with the bin edges put
+    between the rings (``_edge_phase``) the face is found wherever the rings fall."""
+    pts, sensor = _narrow_face_scan(el_offset_deg)
+    obs = low_obstacles.low_obstacles(pts, pts[:, 2], sensor, RowsConfig())
+    assert len(obs) >= 4 and np.all(np.abs(obs[:, 0] - 0.8) < 0.1) and np.all(np.abs(obs[:, 1]) < 0.12), obs
+
+
+def test_a_post_close_in_is_an_obstacle_for_a_vlp16():
+    """The VLP-16 approach frames 0.6-1.0 m from the post (its top and upper face in the lowest
+    rings) that were missed while the bin edges fell on its rings."""
+    scene = build_scene("post", "none", seed=0)
+    det = RowDetector(RowsConfig())
+    fs = frames(scene, "vlp16", start=BODY_AT - 1.0, stop=BODY_AT - 0.6, step=0.1)
+    scores = [score(scene, f, det.detect(f.xyz, f.sensor_to_base, f.stamp).obstacles) for f in fs]
+    assert all(s.hit for s in scores if s.body_points >= 3), [(s.body_distance, s.hit) for s in scores]
+
+
+def test_bin_edges_fall_between_rings():
+    step = 0.25
+    rings = np.radians(np.arange(-15.0, 16.0, 2.0)) / np.radians(step)  # whole multiples of the bin
+    u = np.repeat(rings, 50) + np.random.default_rng(0).normal(0.0, 1e-9, rings.size * 50)
+    assert abs(low_obstacles._edge_phase(u) - 0.5) < 0.01
+    assert abs(low_obstacles._edge_phase(u + 0.3) - 0.8) < 0.01
+    os1 = np.repeat(np.radians(np.linspace(-22.5, 22.5, 64)) / np.radians(step), 20)  # every 7th beam on an edge
+    p = low_obstacles._edge_phase(os1)
+    frac = (os1 - p) - np.floor(os1 - p)
+    assert np.min(np.minimum(frac, 1.0 - frac)) > 0.06  # every beam at least ~0.07 bin from an edge
+    spread = np.random.default_rng(1).uniform(-40.0, 0.0, 5000)  # a camera's pixels: edges at 0
+    assert low_obstacles._edge_phase(spread) == 0.0

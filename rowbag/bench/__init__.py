@@ -70,7 +70,7 @@ from rowbag.bench.scoring import (
 __all__ = [
     "CAMERAS", "CONTROLLERS", "FULL_ROW_LENGTH", "LANES", "REDUCED_ROW_LENGTH", "REDUCED_TARGET_ROW_LENGTH",
     "SENSORS", "TARGET_ROW_LENGTH", "WORLDS", "ALL_WORLDS", "REAL_LIKE_WORLDS", "Case", "build_matrix", "case_dict",
-    "METRICS", "THESIS", "THESIS_TARGETS", "aggregate", "aggregate_targets", "baseline_reason", "checks",
+    "METRICS", "THESIS", "THESIS_TARGETS", "aggregate", "aggregate_targets", "baseline_reason", "checks", "failed_checks",
     "failure_reason", "markdown",
     "lane_length", "run_bench", "run_case", "run_duration", "scenario_config",
     "NmpcFrameProbe", "TargetScore", "TrackMetrics", "find_stops", "free_width", "lane_perception_error",

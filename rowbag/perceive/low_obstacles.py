@@ -235,7 +235,9 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
     r = np.hypot(d[:, 0], d[:, 1])
     step = math.radians(cfg.obstacle_face_bin_deg)
     az = np.floor(np.arctan2(d[:, 1], d[:, 0]) / step).astype(np.int64)
-    el = np.floor(np.arctan2(d[:, 2], r) / step).astype(np.int64)
+    u = np.arctan2(d[:, 2], r) / step
+    phase = _edge_phase(u)
+    el = np.floor(u - phase).astype(np.int64)
     origin = (int(az.min()), int(el.min()))
     az -= origin[0]
     el -= origin[1]
@@ -288,7 +290,7 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
             g = np.take(behind, sub, axis=0).astype(np.float64) - sensor
             gr = np.hypot(g[:, 0], g[:, 1])
             ga = np.floor(np.arctan2(g[:, 1], g[:, 0]) / step).astype(np.int64) - origin[0]
-            ge = np.floor(np.arctan2(g[:, 2], gr) / step).astype(np.int64) - origin[1]
+            ge = np.floor(np.arctan2(g[:, 2], gr) / step - phase).astype(np.int64) - origin[1]
             ok = (gr > near) & (ga >= lo) & (ga <= hi) & (ge < ne)
             ce = np.concatenate([ce, np.maximum(ge[ok], 0)])
             cr = np.concatenate([cr, gr[ok]])
@@ -316,6 +318,26 @@ def solid_faces(points: np.ndarray, height: np.ndarray, sensor: np.ndarray, cfg:
 
 
 _EMPTY = 1e9  # front range of a bin without candidates
+_PHASES = 256  # resolution of the bin-edge phase
+_MIN_GAP = 13  # phases (~0.05 bin): a shorter largest gap means evenly spread elevations
+
+
+def _edge_phase(u: np.ndarray) -> float:
+    """Where, within a bin (0-1), the elevation bin edges go for elevations ``u`` (in bins): the
+    middle of the widest gap between their fractional parts. A LIDAR's rings have a few fixed
+    elevations (a Velodyne's odd whole degrees are whole multiples of the 0.25 deg bin, an OS1-64's
+    every seventh beam): an edge on a ring would scatter it by round-off over two bin rows, each
+    with gaps. A camera's elevations spread evenly (no gap of ``_MIN_GAP``): edges at 0."""
+    frac = u - np.floor(u)
+    hist = np.bincount(np.minimum((frac * _PHASES).astype(np.intp), _PHASES - 1), minlength=_PHASES)
+    full = np.flatnonzero(hist)
+    if full.size == 0:
+        return 0.0
+    gaps = np.diff(np.append(full, full[0] + _PHASES)) - 1  # empty phases after each full one, circular
+    k = int(np.argmax(gaps))
+    if gaps[k] < _MIN_GAP:
+        return 0.0
+    return float(((full[k] + 1 + gaps[k] / 2.0) % _PHASES) / _PHASES)
 
 
 def _column_median(front: np.ndarray, k: int, r_min: float) -> np.ndarray:
@@ -534,6 +556,8 @@ def low_obstacles(band: np.ndarray, h: np.ndarray | None, sensor_xyz: np.ndarray
         extra = cfg.obstacle_face_noise_scale * k2
         if extra > 0.0:  # the frame's own stereo-like noise widens the face tolerances
             cfg = dataclasses.replace(cfg, obstacle_face_step_per_m2=cfg.obstacle_face_step_per_m2 + extra)
+    if k2 > 0.0:  # range-growing noise (stereo depth) makes faces jump too: their own limit
+        cfg = dataclasses.replace(cfg, obstacle_face_max_jumps=cfg.obstacle_face_max_jumps_noisy)
     h_cand = np.take(h, cand)
     face_range = np.empty(pts.shape[0]) if cfg.obstacle_face_project and k2 > 0.0 else None
     face = solid_faces(pts, h_cand, sensor, cfg, band, ground, cfg.obstacle_face_smooth_rows, k2, rel, face_range)
