@@ -1,6 +1,6 @@
 """Low obstacles versus vegetation (issue 15): per sensor and case, recall and false-obstacle rate.
 
-    PYTHONPATH=. python benchmarks/obstacles.py [--sensors vlp16,os1,d435,d455] [--seeds 1] [--step 0.1]
+    PYTHONPATH=. python benchmarks/obstacles.py [--sensors vlp16,os1,d435,d455] [--seeds 1] [--step 0.1] [--lidar-rpy R,P,Y]
     PYTHONPATH=. python benchmarks/obstacles.py --closed-loop [--sensors vlp16,d435]
 
 Open loop: each case (``rowbag.sim.obstacle_scenes``: a body on the lane centre, or vegetation
@@ -58,7 +58,8 @@ VEG_ONLY = ("short_grass", "tall_grass", "grass_patches", "sim_patches", "weeds"
 MIXED = (("box_0.20", "tall_grass"), ("box_0.15", "grass_patches"))
 
 
-def run_case(sensor: str, body: str | None, vegetation: str, seeds: int, step: float, cfg: RowsConfig) -> dict:
+def run_case(sensor: str, body: str | None, vegetation: str, seeds: int, step: float, cfg: RowsConfig,
+             lidar_rpy: tuple[float, float, float] | None = None) -> dict:
     visible = hits = within = hits_within = false = frames = 0
     m_hits = m_within = m_false = 0
     detect_ms, low_ms = [], []
@@ -68,7 +69,7 @@ def run_case(sensor: str, body: str | None, vegetation: str, seeds: int, step: f
         det = RowDetector(cfg)
         memory = ObstacleMemory(ncfg.obstacle_memory_cell, max(reach_radius(ncfg), ncfg.obstacle_memory_range),
                                 ncfg.obstacle_radius, ncfg.obstacle_memory_min_views, ncfg.obstacle_memory_forget_after)
-        for f in approach_frames(scene, sensor, step=step, seed=seed):
+        for f in approach_frames(scene, sensor, step=step, seed=seed, lidar_rpy_deg=lidar_rpy):
             t0 = time.perf_counter()
             res = det.detect(f.xyz, f.sensor_to_base, f.stamp)
             detect_ms.append((time.perf_counter() - t0) * 1e3)
@@ -99,17 +100,18 @@ def run_case(sensor: str, body: str | None, vegetation: str, seeds: int, step: f
     return out
 
 
-def open_loop(sensors: list[str], seeds: int, step: float, rows: dict | None = None) -> dict:
+def open_loop(sensors: list[str], seeds: int, step: float, rows: dict | None = None,
+              lidar_rpy: tuple[float, float, float] | None = None) -> dict:
     cfg = dataclasses.replace(RowsConfig(), **(rows or {}))
     result: dict = {}
     for sensor in sensors:
         cases: dict = {}
         for body in BODIES:
-            cases[body] = run_case(sensor, body, "none", seeds, step, cfg)
+            cases[body] = run_case(sensor, body, "none", seeds, step, cfg, lidar_rpy)
         for body, veg in MIXED:
-            cases[f"{body}+{veg}"] = run_case(sensor, body, veg, seeds, step, cfg)
+            cases[f"{body}+{veg}"] = run_case(sensor, body, veg, seeds, step, cfg, lidar_rpy)
         for veg in VEG_ONLY:
-            cases[veg] = run_case(sensor, None, veg, seeds, step, cfg)
+            cases[veg] = run_case(sensor, None, veg, seeds, step, cfg, lidar_rpy)
         bodies = [c for k, c in cases.items() if "recall" in c]
         cases["summary"] = {
             "min_recall": min(c["recall"] for c in bodies),
@@ -173,6 +175,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--step", type=float, default=0.1, help="m between frames")
     ap.add_argument("--closed-loop", action="store_true")
+    ap.add_argument("--lidar-rpy", default="", help="open loop: the LIDARs' mount roll,pitch,yaw in deg (default level)")
     ap.add_argument("--rows", default="{}", help='open loop: rows keys over the defaults, JSON ({"obstacle_face_max_jumps": 0.3})')
     args = ap.parse_args()
     import cv2
@@ -180,8 +183,10 @@ def main() -> None:
     cv2.setNumThreads(1)
     sensors = [s for s in args.sensors.split(",") if s]
     load = os.getloadavg()
-    body = closed_loop(sensors) if args.closed_loop else open_loop(sensors, args.seeds, args.step, json.loads(args.rows))
-    print(json.dumps({"mode": "closed_loop" if args.closed_loop else "open_loop", "seeds": args.seeds, **body,
+    rpy = tuple(float(v) for v in args.lidar_rpy.split(",")) if args.lidar_rpy else None
+    body = closed_loop(sensors) if args.closed_loop else open_loop(sensors, args.seeds, args.step, json.loads(args.rows), rpy)
+    print(json.dumps({"mode": "closed_loop" if args.closed_loop else "open_loop", "seeds": args.seeds,
+                      **({"lidar_rpy_deg": list(rpy)} if rpy else {}), **body,
                       "load_average": {"before": [round(x, 2) for x in load],
                                        "after": [round(x, 2) for x in os.getloadavg()]}}, indent=2))
 

@@ -415,3 +415,13 @@ def test_bin_edges_fall_between_rings():
     assert np.min(np.minimum(frac, 1.0 - frac)) > 0.06  # every beam at least ~0.07 bin from an edge
     spread = np.random.default_rng(1).uniform(-40.0, 0.0, 5000)  # a camera's pixels: edges at 0
     assert low_obstacles._edge_phase(spread) == 0.0
+
+
+def test_approach_frames_take_a_tilted_lidar_mount():
+    scene = build_scene("box_0.30", "none", seed=0)
+    level = next(iter(approach_frames(scene, "vlp16", start=4.0, stop=4.0)))
+    tilted = next(iter(approach_frames(scene, "vlp16", start=4.0, stop=4.0, lidar_rpy_deg=(2.0, 3.0, 0.0))))
+    assert np.allclose(level.sensor_to_base[:3, :3], np.eye(3))
+    z_axis = tilted.sensor_to_base[:3, 2]
+    assert abs(np.degrees(np.arccos(z_axis[2])) - np.hypot(2.0, 3.0)) < 0.1
+    assert z_axis[0] > 0.0  # pitched nose down: the spin axis leans forward

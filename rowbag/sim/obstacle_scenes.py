@@ -137,10 +137,14 @@ class SensedFrame:
 
 
 def approach_frames(scene: Scene, sensor: str, start: float = 1.5, stop: float | None = None, step: float = 0.1,
-                    seed: int = 0, decimation: int = 4) -> Iterator[SensedFrame]:
+                    seed: int = 0, decimation: int = 4, lidar_rpy_deg: tuple[float, float, float] | None = None,
+                    ) -> Iterator[SensedFrame]:
     """Frames from poses on the lane centre (small lateral and yaw wobble) every ``step`` m from
-    x = ``start`` up to ``stop`` (default: 0.5 m before the body, or 10 m without one)."""
+    x = ``start`` up to ``stop`` (default: 0.5 m before the body, or 10 m without one).
+    ``lidar_rpy_deg``: the LIDAR's mount roll, pitch, yaw (default ``sim.lidar_rpy_deg``, level)."""
     sc = SimConfig()
+    if lidar_rpy_deg is not None:
+        sc.lidar_rpy_deg = [float(v) for v in lidar_rpy_deg]
     rng = np.random.default_rng(seed)
     stop = (BODY_AT - 0.5 if scene.body is not None else 10.0) if stop is None else stop
     if sensor in LIDARS:
