@@ -80,7 +80,17 @@ def test_matrix_shape() -> None:
     assert all(c.sensor in bench.CAMERAS for c in variants if c.variant == "input_seg")
     assert {c.sensor for c in variants if c.variant == "low_box"} == set(bench.SENSORS)
     assert all(c.controller == "nmpc" and c.lane == "center" for c in variants)
-    assert len({c.group for c in nav}) == 6 * (3 * 2 + 2)  # nmpc everywhere, segmin camera+centre
+    assert len({c.group for c in nav}) == 6 * (4 * 2 + 2)  # nmpc everywhere, segmin camera+centre
+    assert {c.sensor for c in nav} == {"vlp16", "os1", "d435", "d455"}
+    tilted = [c for c in variants if c.variant == "tilted"]
+    assert {(c.world, c.sensor) for c in tilted} == {(w, s) for w in ("straight", "curved") for s in bench.LIDARS}
+    assert len(tilted) == 4 * 5 and {c.start for c in tilted} == {"centred", "off_centre"}
+    cfg = bench.scenario_config(tilted[0], Config())
+    assert cfg.sim.lidar_rpy_deg == list(bench.TILTED_RPY_DEG)
+    assert bench.scenario_config(nav[0], Config()).sim.lidar_rpy_deg == [0.0, 0.0, 0.0]
+    assert "os1" not in {c.sensor for c in bench.build_matrix(reduced=True)}
+    only = bench.build_matrix(seeds=1, sensors=["os1"], target_runs=False)
+    assert only and {c.sensor for c in only} == {"os1"}
     assert {c.world for c in nav} == set(bench.WORLDS) | {"orchard", "real_like"}
     starts = {c.seed: c.start for c in nav}  # seeds 3 and 4 start off the lane centre, turned
     assert starts == {0: "centred", 1: "centred", 2: "centred", 3: "off_centre", 4: "off_centre"}

@@ -342,6 +342,7 @@ def test_malformed_and_odd_layout_clouds_are_counted_and_replayed(tmp_path):
     (["evaluate", "{gps_run}", "-o", "{tmp}", "--utm-row", "0,0,0,16", "--replay", "{tmp}"], "replay output not found"),
     (["viz", "{good}"], "give -o FILE.rrd and/or --spawn"),
     (["bench", "-o", "{tmp}/b", "--worlds", "mars"], "--worlds: unknown 'mars'"),
+    (["bench", "-o", "{tmp}/b", "--sensors", "kinect"], "--sensors: unknown 'kinect'"),
     (["bench", "-o", "{tmp}/b", "--vines", "{tmp}/vines.csv"], "vines CSV not found"),
     (["simulate", "-o", "{tmp}/s.txt", "--duration", "1"], "--out must end in .mcap"),
     (["simulate", "-o", "{tmp}/no/s.mcap", "--duration", "1"], "output directory does not exist"),

@@ -147,7 +147,7 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
             if bare is not None and bare["w_std"]["mean"] is not None:
                 limit = bare["w_std"]["mean"] + GRASS_W_STD_SLACK
                 add(f"{cell} w_std <= the bare lane's + {GRASS_W_STD_SLACK}", w, w is not None and w <= limit, why)
-        if r["world"] == "straight" and r["lane"] == "center" and not variant:
+        if r["world"] == "straight" and r["lane"] == "center" and variant in ("", "tilted"):
             add(f"{cell} v_avg >= 0.39", v, v is not None and v >= 0.39, why)
             add(f"{cell} w_std <= 0.05", w, w is not None and w <= 0.05, why)
             add(f"{cell} MAE <= 0.05", e, e is not None and e <= 0.05, why)
@@ -237,7 +237,8 @@ def markdown(rows: list[dict[str, Any]], targets: dict[str, Any], check_list: li
         "6.5/6.6 (Gazebo), 6.7/6.8 (real vineyards: γ_std instead of Cum. γ_avg, no clearance time). "
         "Variants: input_seg = the thesis' Input Seg (`rows.input_seg: exg`, beside its \"Yes\" rows); "
         "low_box = a 0.20 m box on the lane among grass patches, tall_grass = tall grass (to 0.7 m) over the lane, "
-        "bare_lane = the same lane without either (rowbag.sim.obstacle_scenes, 12 m rows).",
+        "bare_lane = the same lane without either (rowbag.sim.obstacle_scenes, 12 m rows); "
+        "tilted = the LIDAR mounted with 2° of roll and 3° of pitch (`sim.lidar_rpy_deg`).",
         "",
         "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
     ]

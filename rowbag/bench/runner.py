@@ -12,7 +12,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from rowbag import __version__
-from rowbag.bench.matrix import INPUT_SEG, SCENE_VARIANTS, Case, case_dict
+from rowbag.bench.matrix import INPUT_SEG, SCENE_VARIANTS, TILTED, TILTED_RPY_DEG, Case, case_dict
 from rowbag.bench.report import aggregate, aggregate_targets, checks, markdown
 from rowbag.bench.scoring import (
     NmpcFrameProbe,
@@ -110,7 +110,8 @@ def _run_case_safe(case: Case, runs_dir: str, cfg_dict: dict, vines_csv: str | N
 
 def scenario_config(case: Case, cfg: Config) -> Config:
     """The configuration of one case: lane choice for the NMPC and the evaluation, row length,
-    stronger odometry drift for target runs (gyro bias and wheel-scale error x2.5)."""
+    stronger odometry drift for target runs (gyro bias and wheel-scale error x2.5), the LIDAR's
+    mount of the tilted variant."""
     from rowbag.bench.matrix import OFF_CENTRE
     from rowbag.sim.world import REAL_LIKE
 
@@ -120,6 +121,8 @@ def scenario_config(case: Case, cfg: Config) -> Config:
     if case.start == "off_centre":
         sign = 1.0 if case.seed % 2 == 0 else -1.0
         sim.update(start_lateral=sign * OFF_CENTRE[0], start_yaw_deg=-sign * OFF_CENTRE[1])
+    if case.variant == TILTED:
+        sim["lidar_rpy_deg"] = list(TILTED_RPY_DEG)
     if case.odom_drift:
         sim.update(odom_gyro_bias=2.5 * cfg.sim.odom_gyro_bias, odom_scale_error=2.5 * cfg.sim.odom_scale_error)
     rows: dict[str, Any] = {"lane": "middle" if case.lane == "center" else case.lane}

@@ -23,6 +23,7 @@ def register(app: typer.Typer) -> None:
         worlds: str = typer.Option("straight,curved,pergola,riseholme,orchard,real_like", "--worlds", help="Comma-separated worlds (orchard: bare trees; real_like: the straight vineyard set towards real canopy scans)."),
         controllers: str = typer.Option("nmpc,segmin", "--controllers", help="Comma-separated: nmpc, segmin."),
         lanes: str = typer.Option("center,right", "--lanes", help="Comma-separated lanes: center, right."),
+        sensors: Optional[str] = typer.Option(None, "--sensors", help="Comma-separated sensors: vlp16, os1, d435, d455 (default all; --reduced: all but os1)."),
         vines: Optional[Path] = typer.Option(None, "--vines", help="Vine-position CSV for the riseholme world (skipped without it)."),
         targets: bool = typer.Option(True, "--targets/--no-targets", help="Also run the fruit-box approach rows."),
         keep_logs: bool = typer.Option(False, "--keep-logs", help="Keep every run's MCAP and truth sidecar."),
@@ -35,6 +36,7 @@ def register(app: typer.Typer) -> None:
         world_list = _choices(worlds, bench.ALL_WORLDS, "--worlds")
         ctrl_list = _choices(controllers, bench.CONTROLLERS, "--controllers")
         lane_list = _choices(lanes, bench.LANES, "--lanes")
+        sensor_list = _choices(sensors, bench.SENSORS, "--sensors") if sensors is not None else None
         if "riseholme" in world_list and vines is None:
             typer.echo("rowbag bench: riseholme skipped (no --vines CSV given)", err=True)
             world_list = [w for w in world_list if w != "riseholme"]
@@ -42,7 +44,7 @@ def register(app: typer.Typer) -> None:
             raise InputError(f"vines CSV not found: {vines}")
         length = row_length if row_length is not None else (bench.REDUCED_ROW_LENGTH if reduced else bench.FULL_ROW_LENGTH)
         cases = bench.build_matrix(seeds=seeds, row_length=length, reduced=reduced, worlds=world_list,
-                                   controllers=ctrl_list, target_runs=targets, lanes=lane_list)
+                                   controllers=ctrl_list, target_runs=targets, lanes=lane_list, sensors=sensor_list)
         report = bench.run_bench(cases, output, cfg, jobs=jobs, vines_csv=vines, keep_logs=keep_logs, progress=True)
         typer.echo(report["markdown"], nl=False)
         typer.echo(f"wrote {output / 'bench.json'} and {output / 'bench.md'}")
