@@ -102,10 +102,10 @@ def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool 
                     if controller == "segmin" and (sensor not in CAMERAS or lane != "center"):
                         continue
                     for seed in range(seeds):
-                        start = "off_centre" if seed >= OFF_CENTRE_FROM_SEED else "centred"
-                        cases.append(Case(controller, world, sensor, lane, seed, row_length, start=start))
+                        cases.append(Case(controller, world, sensor, lane, seed, row_length, start=_start(seed)))
     if variant_runs and "nmpc" in controllers and "center" in set(lanes):
-        for world in [w for w in (("straight",) if reduced else ("straight", "curved")) if w in set(worlds)]:
+        row_worlds = [w for w in (("straight",) if reduced else ("straight", "curved")) if w in set(worlds)]
+        for world in row_worlds:
             for sensor in [c for c in CAMERAS if c in chosen]:
                 cases += [Case("nmpc", world, sensor, "center", seed, row_length, variant=INPUT_SEG) for seed in range(seeds)]
         if "straight" in set(worlds):
@@ -113,10 +113,10 @@ def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool 
                 for sensor in [s for s in (("vlp16", "d435") if reduced else SENSORS) if s in chosen]:
                     cases += [Case("nmpc", "straight", sensor, "center", seed, SCENE_ROW_LENGTH, variant=variant)
                               for seed in range(seeds)]
-        for world in [w for w in (("straight",) if reduced else ("straight", "curved")) if w in set(worlds)]:
+        for world in row_worlds:
             for sensor in [s for s in (("vlp16",) if reduced else LIDARS) if s in chosen]:
-                cases += [Case("nmpc", world, sensor, "center", seed, row_length, variant=TILTED,
-                               start="off_centre" if seed >= OFF_CENTRE_FROM_SEED else "centred") for seed in range(seeds)]
+                cases += [Case("nmpc", world, sensor, "center", seed, row_length, variant=TILTED, start=_start(seed))
+                          for seed in range(seeds)]
     if target_runs and "nmpc" in controllers:
         boxes = (3,) if reduced else (3, 4, 5, 3)
         length = max(row_length, REDUCED_TARGET_ROW_LENGTH if reduced else TARGET_ROW_LENGTH)
@@ -124,6 +124,10 @@ def build_matrix(seeds: int = 5, row_length: float | None = None, reduced: bool 
             cases.append(Case("nmpc", "straight", "d435", "center", 100 + i, length, n_boxes=n, odom_drift=True))
     return cases
 
+
+
+def _start(seed: int) -> str:
+    return "off_centre" if seed >= OFF_CENTRE_FROM_SEED else "centred"
 
 
 def case_dict(case: Case) -> dict[str, Any]:

@@ -553,11 +553,9 @@ def low_obstacles(band: np.ndarray, h: np.ndarray | None, sensor_xyz: np.ndarray
     k2 = 0.0
     if (cfg.obstacle_face_noise_scale > 0.0 or cfg.obstacle_face_smooth_rows > 0) and cand.size:
         k2 = range_noise(band, ground, sensor, cfg, rel)
-        extra = cfg.obstacle_face_noise_scale * k2
-        if extra > 0.0:  # the frame's own stereo-like noise widens the face tolerances
-            cfg = dataclasses.replace(cfg, obstacle_face_step_per_m2=cfg.obstacle_face_step_per_m2 + extra)
-    if k2 > 0.0:  # range-growing noise (stereo depth) makes faces jump too: their own limit
-        cfg = dataclasses.replace(cfg, obstacle_face_max_jumps=cfg.obstacle_face_max_jumps_noisy)
+    if k2 > 0.0:  # the frame's own stereo-like noise widens the face tolerances, and faces jump more
+        cfg = dataclasses.replace(cfg, obstacle_face_step_per_m2=cfg.obstacle_face_step_per_m2 + cfg.obstacle_face_noise_scale * k2,
+                                  obstacle_face_max_jumps=cfg.obstacle_face_max_jumps_noisy)
     h_cand = np.take(h, cand)
     face_range = np.empty(pts.shape[0]) if cfg.obstacle_face_project and k2 > 0.0 else None
     face = solid_faces(pts, h_cand, sensor, cfg, band, ground, cfg.obstacle_face_smooth_rows, k2, rel, face_range)
