@@ -265,30 +265,64 @@ def test_ray_equals_local_survives_a_killed_worker_and_resumes(ray_instance, fle
     assert {r["name"]: r["status"] for r in again.rows} == {**{n: "skipped" for n in GOOD}, CORRUPT: "failed"}
 
 
-def test_ray_ctrl_c_cancels_the_outstanding_bags_and_leaves_no_partial_output(ray_instance, fleet, tmp_path):
-    import _thread
+_RAY_CTRL_C = """
+import _thread, json, sys, threading, time
+from pathlib import Path
 
-    out = tmp_path / "interrupted"
-    settings = ExecutorSettings(kind="ray")
+import ray
 
-    def interrupt_when_busy() -> None:
-        deadline = time.monotonic() + 60
-        while not busy_ray_workers() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        _thread.interrupt_main()  # Ctrl-C in the driver
+from rowbag.config import Config
+from rowbag.fleet.executor import ExecutorSettings
+from rowbag.fleet.run import replay_fleet
+from tests.test_fleet import busy_ray_workers
 
-    threading.Thread(target=interrupt_when_busy, daemon=True).start()
-    with pytest.raises(KeyboardInterrupt):
-        replay_fleet([fleet], out, Config(), settings, force=True)
+fleet, out, marker = map(Path, sys.argv[1:4])
+ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+
+
+def interrupt_when_busy():
+    deadline = time.monotonic() + 60
+    while not busy_ray_workers() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    _thread.interrupt_main()  # Ctrl-C in the driver
+
+
+threading.Thread(target=interrupt_when_busy, daemon=True).start()
+try:
+    replay_fleet([fleet], out, Config(), ExecutorSettings(kind="ray"), force=True)
+    interrupted = False
+except KeyboardInterrupt:
+    interrupted = True
+deadline = time.monotonic() + 15
+while busy_ray_workers() and time.monotonic() < deadline:  # cancelled tasks are gone
+    time.sleep(0.1)
+marker.write_text(json.dumps({"interrupted": interrupted, "busy_after": busy_ray_workers()}))
+ray.shutdown()
+"""
+
+
+def test_ray_ctrl_c_cancels_the_outstanding_bags_and_leaves_no_partial_output(fleet, tmp_path):
+    """In its own process: Ray's driver may abort on a task completing after it was cancelled
+    ("Tried to complete task that was not pending", task_manager.cc), which must not end the
+    test session; the checks are written to ``marker`` before the driver shuts down."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("ray")  # in the test extra; skipped only where it cannot install
+    out, marker = tmp_path / "interrupted", tmp_path / "checked.json"
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")]))}
+    proc = subprocess.run([sys.executable, "-c", _RAY_CTRL_C, str(fleet), str(out), str(marker)], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=180)
+    assert marker.is_file(), (proc.returncode, proc.stderr[-2000:])
+    checked = json.loads(marker.read_text())
+    assert checked["interrupted"], "the replay finished before the Ctrl-C"
+    assert not checked["busy_after"]
     assert not staging_leftovers(out)
     for name in GOOD:  # each bag is complete or absent
         d = out / name
         assert not d.exists() or (d / "summary.json").is_file(), name
     assert not (out / "runs.parquet").exists()
-    deadline = time.monotonic() + 15
-    while busy_ray_workers() and time.monotonic() < deadline:  # cancelled tasks are gone
-        time.sleep(0.1)
-    assert not busy_ray_workers()
 
 
 def test_local_pool_retries_the_bags_of_a_killed_worker(fleet, local_run, tmp_path):
