@@ -65,6 +65,8 @@ class RowsConfig:
     min_height: float = 0.45  # Points lower than this above the ground are dropped (ground, traversable grass) (docs/defaults.md)
     crop_min_height: float = 0.55  # Only voxels at least this high are crop (grid, borders, width); lower ones are obstacles only (docs/defaults.md)
     max_height: float = 1.80  # m; "sky" crop — keeps the pergola canopy out of the grid
+    crop_column_min_top: float = 0.0  # m; with row tracking, a crop voxel counts only where its grid cell holds a voxel this high (tall grass is not a row; 0 = off, e.g. 0.8 in tall grass) (docs/defaults.md)
+    crop_column_reach: float = 0.2  # m; cells within this distance of such a column count too (a canopy's lowest leaves stand out beyond those above) (docs/defaults.md)
     # project the crop voxels along gravity onto the base plane with the odometry's roll / pitch (docs/defaults.md)
     level_with_attitude: bool = True
     level_max_tilt_deg: float = 20.0  # deg; a larger roll / pitch is taken for a bad orientation: not levelled, counted
@@ -153,7 +155,7 @@ class RowsConfig:
     obstacle_face_project: bool = True  # With range-growing noise: a face's points are reported at its smoothed range, not their own noisy one (docs/defaults.md)
     obstacle_occluder_both_sides: bool = True  # With range-growing noise: an occluder is nearer than the fronts on both sides, so a body's near corner is kept (docs/defaults.md)
     obstacle_min_face_width: float = 0.12  # m; a face at least this wide across the view is solid
-    obstacle_min_body_height: float = 0.10  # m above the ground the face must reach
+    obstacle_min_body_height: float = 0.10  # m above the ground the face must reach (docs/defaults.md)
     obstacle_face_min_bins: int = 4  # ... and hold at least this many bins with a return
     obstacle_face_roughness: float = 0.015  # m; mean |step| between its fronts at most this
     obstacle_face_roughness_per_m: float = 0.006  # m per m of range added to it

@@ -30,6 +30,8 @@ HELP: dict[str, tuple[str, str, str]] = {
     'rows.level_with_attitude': ('Project crop voxels along gravity onto the base plane with the odometry roll/pitch (canopy walls lean with the rover)', '', ROWBAG),
     'rows.level_max_tilt_deg': ('Roll/pitch beyond this is taken for a bad orientation: the frame is not levelled (counted warning)', 'deg', ROWBAG),
     'rows.crop_min_height': ('Only voxels at least this high are crop (grid, borders, width); lower ones are obstacles only', 'm', ROWBAG),
+    'rows.crop_column_min_top': ('With tracking: crop voxels count only where their grid cell holds a voxel this high (tall grass is not a row; 0 = off)', 'm', ROWBAG),
+    'rows.crop_column_reach': ('With crop_column_min_top: cells within this distance of such a column count too (a canopy\'s lowest leaves stand out)', 'm', ROWBAG),
     'rows.max_height': ('"sky" crop — keeps the pergola canopy out of the grid', 'm', ROWBAG),
     'rows.min_x': ('Points behind this x are ignored (negative: behind the sensor too, as 360-degree LIDARs see the row)', 'm', ROWBAG),
     'rows.outlier_neighbors': ('Statistical outlier removal: neighbours considered (open3d)', '', ROWBAG),

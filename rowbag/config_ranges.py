@@ -27,6 +27,8 @@ RANGES: dict[str, str] = {
     "rows.max_lateral": "(0, 1000]",
     "rows.min_height": "[-100, 100]",
     "rows.crop_min_height": "[-100, 100]",
+    "rows.crop_column_min_top": "[0, 100]",
+    "rows.crop_column_reach": "[0, 10]",
     "rows.level_max_tilt_deg": "(0, 90)",
     "rows.track_border_memory_behind": "[0, 100]",
     "rows.max_height": "[-100, 100]",

@@ -16,6 +16,7 @@ from collections.abc import Callable
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from rowbag.config import RowsConfig
@@ -396,11 +397,25 @@ class RowDetector:
 
     def _crop_mask(self, index: np.ndarray, min_z: float | None = None) -> np.ndarray:
         """Voxels at or above ``rows.crop_min_height`` (voxel centre; or ``min_z``): the crop rows;
-        the lower band (grass, boxes) only feeds the obstacles."""
+        the lower band (grass, boxes) only feeds the obstacles. With row tracking, crop voxels count
+        only in grid cells within ``crop_column_reach`` of a cell holding a voxel
+        ``crop_column_min_top`` high (``tracking: off`` stays the thesis' per-frame pipeline)."""
         box = self.box
         iz = index % box.shape[2]
         z = box.origin[2] + (iz + 0.5) * box.resolution
-        return z >= (self.cfg.crop_min_height if min_z is None else min_z)
+        keep = z >= (self.cfg.crop_min_height if min_z is None else min_z)
+        top = self.cfg.crop_column_min_top
+        if min_z is None and top > 0.0 and self.cfg.tracking == "on" and keep.any():
+            # a crop cell needs a voxel at least ``top`` high in its column: grass reaching into the
+            # crop band (to ~0.7 m) has none, a canopy or a trunk has
+            cell = index // box.shape[2]
+            high = np.zeros((box.shape[0], box.shape[1]), np.uint8)
+            high.ravel()[cell[z >= top]] = 1
+            reach = int(round(self.cfg.crop_column_reach / box.resolution))
+            if reach > 0:  # a canopy's lowest leaves may stand out beyond the foliage above them
+                high = cv2.dilate(high, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
+            keep &= high.ravel()[cell].astype(bool)
+        return keep
 
     def _borders(
         self, index: np.ndarray, xy: np.ndarray, sensor_xy: tuple[float, float], clock: _Clock, dbg: RowDebug | None
