@@ -234,6 +234,8 @@ class RowDetector:
             result = RowResult(stamp, RowStatus.EMPTY, width=width, n_points=int(index.size), debug=dbg)
         else:
             crop = self._crop_mask(index) & ~self._in_footprint(xy)
+            if cfg.crop_column_min_top > 0.0 and cfg.tracking == "on":  # off: the thesis' pipeline
+                crop &= self._near_high_column(index)
             c_index, c_xy = index[crop], np.compress(crop, xy, axis=0)
             if attitude is not None and cfg.level_with_attitude:  # canopy walls lean with the rover
                 c_index, c_xy = level.project_voxels(c_index, c_xy, box, level.gravity_shear(*attitude))
@@ -397,25 +399,24 @@ class RowDetector:
 
     def _crop_mask(self, index: np.ndarray, min_z: float | None = None) -> np.ndarray:
         """Voxels at or above ``rows.crop_min_height`` (voxel centre; or ``min_z``): the crop rows;
-        the lower band (grass, boxes) only feeds the obstacles. With row tracking, crop voxels count
-        only in grid cells within ``crop_column_reach`` of a cell holding a voxel
-        ``crop_column_min_top`` high (``tracking: off`` stays the thesis' per-frame pipeline)."""
+        the lower band (grass, boxes) only feeds the obstacles."""
         box = self.box
         iz = index % box.shape[2]
         z = box.origin[2] + (iz + 0.5) * box.resolution
-        keep = z >= (self.cfg.crop_min_height if min_z is None else min_z)
-        top = self.cfg.crop_column_min_top
-        if min_z is None and top > 0.0 and self.cfg.tracking == "on" and keep.any():
-            # a crop cell needs a voxel at least ``top`` high in its column: grass reaching into the
-            # crop band (to ~0.7 m) has none, a canopy or a trunk has
-            cell = index // box.shape[2]
-            high = np.zeros((box.shape[0], box.shape[1]), np.uint8)
-            high.ravel()[cell[z >= top]] = 1
-            reach = int(round(self.cfg.crop_column_reach / box.resolution))
-            if reach > 0:  # a canopy's lowest leaves may stand out beyond the foliage above them
-                high = cv2.dilate(high, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
-            keep &= high.ravel()[cell].astype(bool)
-        return keep
+        return z >= (self.cfg.crop_min_height if min_z is None else min_z)
+
+    def _near_high_column(self, index: np.ndarray) -> np.ndarray:
+        """Voxels whose grid cell lies within ``rows.crop_column_reach`` of a cell holding a voxel
+        ``crop_column_min_top`` high: grass reaching into the crop band (to ~0.7 m) has none, a
+        canopy or a trunk has; a canopy's lowest leaves may stand out beyond the foliage above."""
+        box, cfg = self.box, self.cfg
+        cell = index // box.shape[2]
+        high = np.zeros((box.shape[0], box.shape[1]), np.uint8)
+        high.ravel()[cell[self._crop_mask(index, cfg.crop_column_min_top)]] = 1
+        reach = int(round(cfg.crop_column_reach / box.resolution))
+        if reach > 0:
+            high = cv2.dilate(high, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
+        return high.ravel()[cell] != 0
 
     def _borders(
         self, index: np.ndarray, xy: np.ndarray, sensor_xy: tuple[float, float], clock: _Clock, dbg: RowDebug | None
