@@ -26,6 +26,10 @@ OPTICAL_TO_ROVER = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]
 D435 = CameraIntrinsics(
     width=640, height=480, fx=383.0, fy=383.0, cx=319.5, cy=239.5, frame_id="camera_depth_optical_frame"
 )
+# a quarter-resolution D435 keeps the analytic ray casting of many small boxes fast
+D435_QUARTER = CameraIntrinsics(
+    width=320, height=240, fx=191.5, fy=191.5, cx=159.5, cy=119.5, frame_id="camera_depth_optical_frame"
+)
 
 
 @dataclass(frozen=True)

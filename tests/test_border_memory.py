@@ -14,10 +14,7 @@ from rowbag.perceive.lines import BorderFit
 from rowbag.perceive.tracking import LEFT, RIGHT, Motion
 from rowbag.types import Line
 
-from tests.synthetic_rows import D435, Scene, Wall, camera_to_base, d435_cloud
-
-# half the D435's resolution: the same field of view, a quarter of the points
-HALF = dataclasses.replace(D435, width=320, height=240, fx=191.5, fy=191.5, cx=159.5, cy=119.5)
+from tests.synthetic_rows import D435_QUARTER, Scene, Wall, camera_to_base, d435_cloud
 
 
 def _wall_view(x0: float, lo: float = 1.5, hi: float = 4.5, step: float = 0.05) -> np.ndarray:
@@ -104,7 +101,7 @@ def test_remembered_points_hold_the_line_at_the_rover():
         t_cam = camera_to_base((0.3, 0.0, 0.6))
         res = None
         for k in range(25):  # from x = 0 to 2.4 m at 0.1 m per frame, odometry measured
-            xyz, t = d435_cloud(_kinked_scene(0.1 * k), t_cam, intr=HALF, seed=k)
+            xyz, t = d435_cloud(_kinked_scene(0.1 * k), t_cam, intr=D435_QUARTER, seed=k)
             res = det.detect(xyz, t, 0.25 * k, motion=Motion(0.1, 0.0, 0.0, 0.25, True) if k else None)
         assert res is not None and res.left is not None
         return abs(res.left.b - 1.25)

@@ -16,14 +16,12 @@ import pytest
 
 from rowbag.config import RowsConfig
 from rowbag.perceive import RowDetector
-from rowbag.types import CameraIntrinsics, RowStatus
-from tests.synthetic_rows import Box, Scene, Wall, d435_cloud, vineyard, vlp16_cloud
+from rowbag.types import RowStatus
+from tests.synthetic_rows import D435_QUARTER, Box, Scene, Wall, d435_cloud, vineyard, vlp16_cloud
 
 WIDTH = 2.5
 SEEDS = (0, 3)
 COLUMN = RowsConfig(crop_column_min_top=0.8)  # with the default reach (0.2 m)
-QUARTER = CameraIntrinsics(width=320, height=240, fx=191.5, fy=191.5, cx=159.5, cy=119.5,
-                           frame_id="camera_depth_optical_frame")  # ray casting 300 blades: time
 
 
 def tall_grass_scene(seed: int, patches: int = 10, blades: int = 30) -> Scene:
@@ -40,7 +38,7 @@ def tall_grass_scene(seed: int, patches: int = 10, blades: int = 30) -> Scene:
 
 
 def cloud(scene: Scene, sensor: str) -> tuple[np.ndarray, np.ndarray]:
-    return d435_cloud(scene, intr=QUARTER) if sensor == "d435" else vlp16_cloud(scene)
+    return d435_cloud(scene, intr=D435_QUARTER) if sensor == "d435" else vlp16_cloud(scene)
 
 
 def border_errors(cfg: RowsConfig, xyz: np.ndarray, t: np.ndarray) -> tuple[float, float] | None:
@@ -78,7 +76,7 @@ def test_tall_grass_beside_the_canopy_does_not_pull_the_borders(sensor):
 
 def test_a_low_box_in_the_lane_is_no_row_but_still_an_obstacle():
     box = Box((2.0, -0.3, 0.0), (2.4, 0.3, 0.6))  # 0.6 m fruit-box stack on the lane centre
-    xyz, t = d435_cloud(vineyard(width=WIDTH, boxes=(box,)), intr=QUARTER)
+    xyz, t = d435_cloud(vineyard(width=WIDTH, boxes=(box,)), intr=D435_QUARTER)
     res = RowDetector(COLUMN).detect(xyz, t, 0.0)
     assert res.status is RowStatus.OK
     assert res.left.y(2.2) == pytest.approx(WIDTH / 2, abs=0.03) and res.right.y(2.2) == pytest.approx(-WIDTH / 2, abs=0.03)
@@ -90,7 +88,7 @@ def test_a_canopy_lower_than_the_column_top_needs_the_test_off():
     """Rows lower than ``crop_column_min_top`` (young vines, low crops) are not seen with it: the
     default (0) sees them."""
     low = Scene(tuple(Wall(w.line, z_lo=0.4, z_hi=0.7) for w in vineyard(width=WIDTH).walls))
-    xyz, t = d435_cloud(low, intr=QUARTER)
+    xyz, t = d435_cloud(low, intr=D435_QUARTER)
     assert RowDetector(COLUMN).detect(xyz, t, 0.0).status is not RowStatus.OK
     res = RowDetector(RowsConfig()).detect(xyz, t, 0.0)
     assert res.status is RowStatus.OK

@@ -10,18 +10,15 @@ import pytest
 from rowbag.config import RowsConfig
 from rowbag.perceive import RowDetector, obstacles
 from rowbag.perceive.reduce import VoxelBox
-from rowbag.types import CameraIntrinsics, RowStatus
+from rowbag.types import RowStatus
 
-from tests.synthetic_rows import Box, d435_cloud, vineyard, vlp16_cloud
+from tests.synthetic_rows import D435_QUARTER, Box, d435_cloud, vineyard, vlp16_cloud
 
 CFG = RowsConfig()
 BOX = VoxelBox.from_config(CFG)  # 5 cm lattice, z from min_height 0.45 m
 RES = BOX.resolution
 EXTENT = obstacles.cells_for(CFG.obstacle_min_extent, RES)
 RISE = obstacles.cells_for(CFG.obstacle_min_rise, RES)
-# a quarter-resolution D435 keeps the analytic ray casting of many small boxes fast
-D435_QUARTER = CameraIntrinsics(width=320, height=240, fx=191.5, fy=191.5, cx=159.5, cy=119.5,
-                                frame_id="camera_depth_optical_frame")
 
 
 def lattice(*voxels: np.ndarray) -> np.ndarray:
