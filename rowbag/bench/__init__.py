@@ -73,7 +73,8 @@ from rowbag.bench.scoring import (
 
 __all__ = [
     "CAMERAS", "CONTROLLERS", "FULL_ROW_LENGTH", "LANES", "REDUCED_ROW_LENGTH", "REDUCED_TARGET_ROW_LENGTH",
-    "SENSORS", "LIDARS", "REDUCED_SENSORS", "TILTED", "TILTED_RPY_DEG", "TARGET_ROW_LENGTH", "WORLDS", "ALL_WORLDS", "REAL_LIKE_WORLDS", "Case", "build_matrix", "case_dict",
+    "SENSORS", "LIDARS", "REDUCED_SENSORS", "TILTED", "TILTED_RPY_DEG", "TARGET_ROW_LENGTH", "WORLDS", "ALL_WORLDS",
+    "REAL_LIKE_WORLDS", "Case", "build_matrix", "case_dict",
     "METRICS", "THESIS", "THESIS_TARGETS", "aggregate", "aggregate_targets", "baseline_reason", "checks", "failed_checks",
     "failure_reason", "markdown",
     "lane_length", "run_bench", "run_case", "run_duration", "scenario_config",

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, Iterable
 
 from rowbag import metrics
-from rowbag.bench.matrix import ALL_WORLDS, CONTROLLERS, INPUT_SEG, LANES, SENSORS, VARIANTS
+from rowbag.bench.matrix import ALL_WORLDS, CONTROLLERS, INPUT_SEG, LANES, SENSORS, TILTED, VARIANTS
 
 # ------------------------------------------------------------------------- thesis' own figures
 # Tables 6.5-6.8 of the seed, in the order (clearance time, Cum. γ_avg, v_avg, ω_std, MAE, MSE),
@@ -147,7 +147,7 @@ def checks(rows: list[dict[str, Any]], targets: dict[str, Any]) -> list[dict[str
             if bare is not None and bare["w_std"]["mean"] is not None:
                 limit = bare["w_std"]["mean"] + GRASS_W_STD_SLACK
                 add(f"{cell} w_std <= the bare lane's + {GRASS_W_STD_SLACK}", w, w is not None and w <= limit, why)
-        if r["world"] == "straight" and r["lane"] == "center" and variant in ("", "tilted"):
+        if r["world"] == "straight" and r["lane"] == "center" and variant in ("", TILTED):
             add(f"{cell} v_avg >= 0.39", v, v is not None and v >= 0.39, why)
             add(f"{cell} w_std <= 0.05", w, w is not None and w <= 0.05, why)
             add(f"{cell} MAE <= 0.05", e, e is not None and e <= 0.05, why)
