@@ -261,7 +261,7 @@ def test_damage_in_the_middle_costs_only_the_chunks_it_touches(tmp_path, rover, 
         bad, lost = data[:mid] + data[mid + 37:], times[k]
         if damage == "hole-truncated":
             bad = bad[:lay.summary_start - 200]
-            lost = lost | set().union(*times[-1:])  # the last chunk is cut by the truncation
+            lost = lost | set().union(*times[-1:])  # the last chunk is cut: at most the records before the cut are read
     else:  # 300 bytes of junk between chunk k's message indexes and chunk k + 1
         end_k = lay.chunks[k][0] + lay.chunks[k][1]
         junk = np.random.default_rng(3).integers(0, 256, 300, dtype=np.uint8).tobytes()
@@ -273,10 +273,47 @@ def test_damage_in_the_middle_costs_only_the_chunks_it_touches(tmp_path, rover, 
     all_times = sorted(t for ts in times for t in ts)
     expected = [t for t in all_times if t not in lost]
     got_ns = [int(round(t * 1e9)) if isinstance(t, float) else t for t in got]
+    if damage == "hole-truncated":  # the cut chunk's first messages, as far as its complete records go
+        cut = sorted(times[-1])
+        assert 0 <= len(got_ns) - len(expected) < len(cut)
+        expected = sorted(expected + cut[:len(got_ns) - len(expected)])
     assert len(got_ns) == len(expected)
     assert len(expected) < len(all_times) if lost else len(expected) == len(all_times)
     assert sorted(got_ns) == pytest.approx(expected, abs=2000)
     assert "data:damaged" in warned
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_a_file_cut_inside_its_last_chunk_keeps_the_complete_messages_before_the_cut(tmp_path, compression):
+    """A recording cut short (the recorder killed, a copy stopped) inside its last chunk: that
+    chunk's messages whose records lie wholly in the compressed blocks before the cut are read,
+    and the warning and the integrity note say so; a cut before any whole block costs the chunk."""
+    from rowbag.io.mcap_writer import McapWriter
+    from tests.mcap_mutants import layout
+
+    rng = np.random.default_rng(0)
+    path = tmp_path / "full.mcap"
+    sent = []
+    with McapWriter(path, chunk_size=4 << 20, compression=compression) as w:  # one chunk of 12 messages
+        for i in range(12):
+            data = rng.integers(0, 4, 60_000, dtype=np.uint8).tobytes()  # compressible: zstd / lz4 blocks
+            w.write_raw("/blob", "std_msgs/msg/String", data, T0 + 0.1 * i)
+            sent.append(data)
+    raw = path.read_bytes()
+    (off, length), = layout(raw).chunk_records
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(raw[:off + int(length * 0.75)])
+    with open_bag(cut) as bag:
+        got = [bytes(m.msg) for m in bag.messages(decode=False)]
+        warned = dict(bag.warnings.counts)
+        integrity = bag.integrity
+    assert 6 <= len(got) < 12
+    assert got == sent[:len(got)]  # the first messages, byte for byte
+    assert warned.get("truncated") == 1
+    assert integrity["checked"] == 0 and "cut" in integrity["note"]
+    cut.write_bytes(raw[:off + int(length * 0.02)])  # not one whole message (or compressed block) in it
+    with pytest.raises(InputError, match="truncated .* holds no recoverable message"):
+        open_bag(cut)
 
 
 @pytest.mark.parametrize("kind", ["one file", "split", "message zstd"])

@@ -21,7 +21,7 @@ except ImportError:  # pragma: no cover - isal is a dependency; zlib is the fall
     from zlib import crc32
 from mcap.records import Channel, ChunkIndex, Schema
 
-from rowbag.io.compression import decompress
+from rowbag.io.compression import decompress, decompress_prefix
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
@@ -93,6 +93,7 @@ class DataChunk:
     times: dict[int, np.ndarray] = field(default_factory=dict)  # channel id -> log times (message index records)
     indexed: bool = False  # message index records follow the chunk (or ``times`` were learned)
     learned: bool = False  # ``times`` come from the decompressed messages
+    cut: bool = False  # the file ends inside this record: ``length`` is what is there (``read_cut_chunk``)
 
     def index(self) -> ChunkIndex:
         """As an MCAP ChunkIndex (what the readers plan with); membership from the message indexes."""
@@ -149,12 +150,14 @@ def parse_channel(buf: memoryview | bytes) -> Channel:
     return Channel(id=cid, schema_id=sid, topic=topic, message_encoding=encoding, metadata=meta)
 
 
-def scan_data_section(f: Any, end: int, resume: list[int] | None = None) -> DataSection:
+def scan_data_section(f: Any, end: int, resume: list[int] | None = None, truncated: bool = False) -> DataSection:
     """Walk the records from the header to DataEnd (or ``end``) without decompressing. After a
     damaged record the walk picks up again at the next chunk record: one of ``resume`` (the
     summary's chunk indexes) when a chunk is found there, else the next byte run that is a
     complete, self-consistent chunk header (``find_chunk``; a record whose length was damaged, or
-    bytes lost in a copy, cost only the chunks they touch, not the rest of the file)."""
+    bytes lost in a copy, cost only the chunks they touch, not the rest of the file).
+    ``truncated`` (the file has no footer): a chunk record that ``end`` cuts, with no chunk after
+    it, is listed as ``cut`` (``_cut_chunk``)."""
     out = DataSection()
     resume = sorted(resume or [])
     pos = len(MAGIC)
@@ -178,6 +181,9 @@ def scan_data_section(f: Any, end: int, resume: list[int] | None = None) -> Data
                 out.reason = "record beyond the end of the file" if op in KNOWN_OPCODES else f"unknown record {op:#x}"
             out.resumed.append((pos, nxt))
             if nxt is None:
+                cut = _cut_chunk(f, pos, end) if truncated else None
+                if cut is not None:
+                    out.chunks.append(cut)
                 break
             pos = prev = nxt
             last = None
@@ -228,6 +234,24 @@ def scan_data_section(f: Any, end: int, resume: list[int] | None = None) -> Data
             last = last if op in (OP_CHUNK,) else None
         pos = body + length
     return out
+
+
+def _cut_chunk(f: Any, pos: int, end: int) -> DataChunk | None:
+    """The chunk record at ``pos`` that the end of the file (``end``) cuts, when its header is
+    whole and self-consistent (known compression, compressed size = record length - header: a
+    cut, not a damaged length field), as a ``DataChunk`` of the bytes that are there; else None."""
+    f.seek(pos)
+    head = f.read(min(_CHUNK_MIN + 4, end - pos))  # the header with a compression string of up to 4 bytes
+    if len(head) < _CHUNK_MIN:
+        return None
+    _op, length = RECORD.unpack_from(head, 0)
+    if not _chunk_header_ok(head, 0, pos + RECORD.size + length, pos):
+        return None
+    t0, t1, size, crc, n = CHUNK.unpack_from(head, RECORD.size)
+    if pos + _CHUNK_MIN + n >= end:  # not one byte of data
+        return None
+    (csize,) = struct.unpack_from("<Q", head, RECORD.size + CHUNK.size + n)
+    return DataChunk(pos, end - pos, t0, t1, size, crc, COMPRESSIONS[n].decode(), csize, cut=True)
 
 
 COMPRESSIONS = {0: b"", 3: b"lz4", 4: b"zstd"}  # compression string length -> the string MCAP writers use
@@ -325,6 +349,16 @@ def read_chunk_records(f: Any, index: Any) -> memoryview:
     return memoryview(out)
 
 
+def read_cut_chunk(f: Any, chunk: DataChunk) -> memoryview:
+    """The records area of a chunk that the end of the file cuts (``chunk.cut``), decompressed as
+    far as its compressed bytes go (zstd / lz4: whole blocks); not CRC-checked (the checksum
+    covers the whole chunk). ``split_chunk(..., partial=True)`` takes its complete records."""
+    f.seek(chunk.offset)
+    raw = f.read(chunk.length)
+    data = raw[_CHUNK_MIN + len(chunk.compression):]  # after the header and its compression string
+    return memoryview(decompress_prefix(chunk.compression, data, chunk.uncompressed_size, DamagedChunkError))
+
+
 @dataclass
 class ChunkRecords:
     """The records of one decompressed chunk."""
@@ -334,18 +368,24 @@ class ChunkRecords:
     channels: dict[int, Channel]
 
 
-def split_chunk(records: memoryview) -> ChunkRecords:
-    """Messages (as views), schema and channel records of a decompressed chunk, in file order."""
+def split_chunk(records: memoryview, partial: bool = False) -> ChunkRecords:
+    """Messages (as views), schema and channel records of a decompressed chunk, in file order;
+    ``partial``: the records area is a prefix (``read_cut_chunk``), whose last, incomplete record
+    is left out."""
     msgs: list[tuple[int, int, int, memoryview]] = []
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     pos, end = 0, len(records)
     while pos < end:
         if pos + RECORD.size > end:
+            if partial:
+                break
             raise DamagedChunkError("record header overruns the chunk")
         opcode, length = RECORD.unpack_from(records, pos)
         pos += RECORD.size
         if pos + length > end:
+            if partial:
+                break
             raise DamagedChunkError("record overruns the chunk")
         if opcode == OP_MESSAGE:
             if length < MESSAGE.size:

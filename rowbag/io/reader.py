@@ -79,6 +79,7 @@ from rowbag.io.mcap_records import (
     parse_channel,
     parse_schema,
     read_chunk_records,
+    read_cut_chunk,
     read_footer,
     scan_data_section,
     split_chunk,
@@ -396,8 +397,10 @@ class McapBag(Bag):
             self.close()
             raise InputError(f"{path} is truncated (no summary/footer) and holds no recoverable message")
         if self.truncated:
+            cut = sum(len(t) for c in self._data_chunks.values() if c.cut for t in c.times.values())
+            tail = f", {cut} of them from the complete records of the chunk it ends in (not CRC-checked)" if cut else ""
             self.warnings.warn("truncated", f"{path} is truncated (no summary/footer): read {self.message_count} "
-                               "recoverable messages from its intact chunks")
+                               f"recoverable messages from its intact chunks{tail}")
         self._check_not_empty()
 
     # ----------------------------------------------------------------------------- opening
@@ -419,7 +422,7 @@ class McapBag(Bag):
         trusted = footer is not None and self._summary_crc is not False
         data_end = (footer.summary_start or footer.offset) if trusted else footer.offset if footer is not None else size
         resume = [ci.chunk_start_offset for ci in summary.chunk_indexes] if summary is not None else []
-        data = scan_data_section(f, data_end, resume)
+        data = scan_data_section(f, data_end, resume, truncated=footer is None)
         picked = sum(r is not None for _, r in data.resumed)
         if picked:
             ends = "" if data.complete else "; the data section then ends early"
@@ -476,7 +479,7 @@ class McapBag(Bag):
         self._schemas, self._channels = dict(data.schemas), dict(data.channels)
         for c in sorted(chunks.values(), key=lambda c: c.offset):
             if not consistent or not c.indexed:  # the messages themselves: membership, counts, times
-                if not self._learn_chunk(c):
+                if not self._learn_chunk(c) or (c.cut and not any(len(t) for t in c.times.values())):
                     del chunks[c.offset]
             elif set(c.times) - set(self._channels) and not self._learn_chunk(c, records_only=True):
                 del chunks[c.offset]  # decompressed only for the schema / channel records written with the data
@@ -553,7 +556,7 @@ class McapBag(Bag):
         """Decompress one chunk at opening: its membership and log times (chunks without message
         indexes), or only its schema / channel records. False after a counted warning when damaged."""
         try:
-            recs = split_chunk(read_chunk_records(self._file, c.index()))
+            recs = self._records(c.index(), c)
         except Exception as exc:  # noqa: BLE001 - CRC mismatch, decompression or parse failure
             self._warn_damaged(c.offset, exc, self.warnings.warn)
             return False
@@ -744,7 +747,7 @@ class McapBag(Bag):
         the chunk's decompressed records (no copy per message)."""
         ids, s, e = plan.ids, plan.start_ns, plan.end_ns
         try:
-            recs = split_chunk(read_chunk_records(self._file, index))
+            recs = self._records(index)
         except Exception as exc:  # noqa: BLE001 - CRC mismatch, decompression or parse failure
             self._warn_damaged(index.chunk_start_offset, exc, warn)
             return []
@@ -760,6 +763,15 @@ class McapBag(Bag):
                 continue
             out.append((t, (self._channels[cid].topic, t, data)))
         return out
+
+    def _records(self, index: ChunkIndex, chunk: DataChunk | None = None) -> ChunkRecords:
+        """The records of one chunk (``chunk``: its data-section entry, default the chunk list's):
+        CRC-checked, or, of the chunk the end of a truncated file cuts, the complete records of
+        what is there (``read_cut_chunk``)."""
+        c = chunk if chunk is not None else self._data_chunks.get(index.chunk_start_offset)
+        if c is not None and c.cut:
+            return split_chunk(read_cut_chunk(self._file, c), partial=True)
+        return split_chunk(read_chunk_records(self._file, index))
 
     def _verify_chunk(self, index: ChunkIndex, recs: ChunkRecords, warn: Callable[[str, str], None]) -> None:
         c = self._data_chunks.get(index.chunk_start_offset)
@@ -789,11 +801,14 @@ class McapBag(Bag):
             parts = ["messages outside chunks carry no checksum: damage in them cannot be detected"]
             return {"checksums": "partial" if checked else "none", "checked": checked, "units": units, "note": "; ".join(parts)}
         units = len(self._data_chunks)
-        checked = sum(1 for c in self._data_chunks.values() if c.crc != 0)
+        checked = sum(1 for c in self._data_chunks.values() if c.crc != 0 and not c.cut)
+        cut = sum(1 for c in self._data_chunks.values() if c.cut)
         parts = []
-        if checked < units:
-            parts.append(f"{units - checked} of {units} chunks have no CRC (written without one): damage in them "
+        if checked + cut < units:
+            parts.append(f"{units - checked - cut} of {units} chunks have no CRC (written without one): damage in them "
                          "cannot be detected")
+        if cut:
+            parts.append("the chunk the file ends in is cut: its complete records are read without a CRC check")
         if self._summary_crc is None and not self.truncated:
             parts.append("the summary section has no CRC")
         if not parts:
