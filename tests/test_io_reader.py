@@ -15,6 +15,7 @@ from rowbag.io.reader import open_bag
 from rowbag.io.typestore import ros2_store
 from rowbag.types import Pose2D
 from tests.bags import FORMATS, T0, realsense_cloud, rover_messages, velodyne_cloud, write_bag, write_mcap
+from tests.conftest import SHARED
 
 EXPECTED_FORMAT = {"rosbag2-db3-split": "rosbag2-db3", "rosbag2-mcap-split": "rosbag2-mcap"}
 
@@ -314,6 +315,24 @@ def test_a_file_cut_inside_its_last_chunk_keeps_the_complete_messages_before_the
     cut.write_bytes(raw[:off + int(length * 0.02)])  # not one whole message (or compressed block) in it
     with pytest.raises(InputError, match="truncated .* holds no recoverable message"):
         open_bag(cut)
+
+
+LFUJI_BAG = SHARED / "field" / "lfuji" / "lfuji_vlp16.mcap"
+
+
+@pytest.mark.skipif(not LFUJI_BAG.is_file(), reason="needs ../shared")
+def test_the_real_lfuji_bag_cut_before_its_end_keeps_all_but_its_last_frame(tmp_path):
+    """The real VLP-16 bag (20 frames in 4 zstd chunks) cut 0.1 % before its end: the first 4 of
+    the last chunk's 5 frames are read, byte for byte as from the whole file."""
+    raw = LFUJI_BAG.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(raw[:int(len(raw) * 0.999)])
+    with open_bag(LFUJI_BAG) as bag:
+        whole = [bytes(m.msg) for m in bag.messages(["/points"], decode=False)]
+    with open_bag(cut) as bag:
+        got = [bytes(m.msg) for m in bag.messages(["/points"], decode=False)]
+        assert "4 of them from the complete records of the chunk it ends in" in bag.warnings.first["truncated"]
+    assert len(whole) == 20 and got == whole[:19]
 
 
 @pytest.mark.parametrize("kind", ["one file", "split", "message zstd"])
