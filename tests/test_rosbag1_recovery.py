@@ -77,11 +77,20 @@ def test_a_bag_cut_short_is_read_from_its_complete_chunks(intact, tmp_path):
     with open_bag(bad) as bag:
         assert isinstance(bag, Rosbag1ScanBag) and bag.truncated
         got = stream(bag)
-        assert Counter(got) == messages_of(path, [c for _s, e, c in spans if e <= cut])
-        assert got == sorted(got, key=lambda m: m[1]) and 0 < len(got) < len(ref_stream)
-        it = iter(ref_stream)
-        assert all(m in it for m in got)  # the recording's messages, in its order
-        assert {"truncated", "data:damaged"} <= set(bag.warnings.counts)
+        warned = dict(bag.warnings.first)
+    # the complete chunks, and of the cut one its first messages as far as its complete records go
+    extra = Counter(got) - messages_of(path, [c for _s, e, c in spans if e <= cut])
+    with open(path, "rb") as f:
+        conns = {cid: c.topic for cid, c in R1.scan(f, path.stat().st_size).connections.items()}
+        third = [(conns[cid], round(t / 1e9 * 1e9), bytes(d)) for cid, t, d in R1.chunk_messages(f, spans[2][2], set(conns), None, None)]
+    assert extra == Counter(third[:extra.total()])
+    if path.stem.endswith("none"):  # a stored chunk: every whole record (bz2 / lz4: whole blocks only)
+        assert 0 < extra.total() < len(third)
+        assert f"its {extra.total()} complete messages before the cut are read" in warned["data:damaged"]
+    assert got == sorted(got, key=lambda m: m[1]) and 0 < len(got) < len(ref_stream)
+    it = iter(ref_stream)
+    assert all(m in it for m in got)  # the recording's messages, in its order
+    assert {"truncated", "data:damaged"} <= set(warned)
 
 
 @pytest.mark.parametrize("where", ["chunk", "between"])
@@ -149,7 +158,7 @@ def test_a_bag_with_no_complete_chunk_is_a_one_line_input_error(intact, tmp_path
     path, *_ = intact
     spans = chunk_spans(path)
     bad = tmp_path / "cut.bag"
-    bad.write_bytes(path.read_bytes()[:(spans[0][0] + spans[0][1]) // 2])
+    bad.write_bytes(path.read_bytes()[:spans[0][2].data_offset + 8])  # not one whole record of the first chunk
     with pytest.raises(InputError, match="no intact chunk holds a message"):
         open_bag(bad)
     res = CliRunner().invoke(app, ["info", str(bad)])

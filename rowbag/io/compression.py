@@ -34,8 +34,8 @@ def decompress(compression: str, data: Any, size: int, error: type[Exception]) -
 
 
 def decompress_prefix(compression: str, data: Any, size: int, error: type[Exception]) -> bytes:
-    """What the start of a cut compressed stream ``data`` decompresses to (zstd / lz4: its whole
-    blocks; stored data as it is), at most ``size`` bytes; raises ``error`` when even that fails."""
+    """What the start of a cut compressed stream ``data`` decompresses to (zstd / lz4 / bz2: its
+    whole blocks; stored data as it is), at most ``size`` bytes; raises ``error`` when even that fails."""
     try:
         if compression in ("", "none"):
             out = bytes(data)
@@ -43,10 +43,12 @@ def decompress_prefix(compression: str, data: Any, size: int, error: type[Except
             out = zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
         elif compression == "lz4":
             out = lz4.frame.LZ4FrameDecompressor().decompress(bytes(data))
+        elif compression == "bz2":
+            out = bz2.BZ2Decompressor().decompress(bytes(data))
         else:
             raise error(f"unsupported chunk compression {compression!r}")
     except error:
         raise
-    except Exception as exc:  # noqa: BLE001 - zstd / lz4 errors on damaged data
+    except Exception as exc:  # noqa: BLE001 - zstd / lz4 / bz2 errors on damaged data
         raise error(f"cut chunk does not decompress ({type(exc).__name__}: {exc})".splitlines()[0]) from exc
     return out[:size]

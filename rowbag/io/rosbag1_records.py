@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from rowbag.io.compression import decompress
+from rowbag.io.compression import decompress, decompress_prefix
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MESSAGE, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
@@ -58,6 +58,7 @@ class Chunk:
     message_end_time: int = 0
     counts: dict[int, int] = field(default_factory=dict)  # connection id -> messages
     times: dict[int, np.ndarray] = field(default_factory=dict)  # connection id -> log times (ns, int64)
+    cut: bool = False  # the file ends inside this record: ``data_length`` is what is there
 
     @property
     def chunk_start_offset(self) -> int:  # the attribute rowbag.io.reader.merge_chunks orders by
@@ -102,20 +103,30 @@ def _op(fields: dict[str, bytes]) -> int:
     return op[0]
 
 
-def records(buf: bytes | memoryview) -> Iterator[tuple[int, dict[str, bytes], memoryview]]:
-    """(op, header fields, data) of the records in a decompressed chunk; raises on damage."""
+def records(buf: bytes | memoryview, partial: bool = False) -> Iterator[tuple[int, dict[str, bytes], memoryview]]:
+    """(op, header fields, data) of the records in a decompressed chunk; raises on damage.
+    ``partial``: ``buf`` is the start of a cut chunk (``chunk_content``), whose last, incomplete
+    record is left out."""
     view = memoryview(buf)
     pos, end = 0, len(view)
     while pos < end:
         if pos + 4 > end:
+            if partial:
+                return
             raise DamagedRecordError("record overruns the chunk")
         (hl,) = U32.unpack_from(view, pos)
-        if hl > MAX_HEADER or pos + 8 + hl > end:
+        if hl > MAX_HEADER:
+            raise DamagedRecordError("record overruns the chunk")
+        if pos + 8 + hl > end:
+            if partial:
+                return
             raise DamagedRecordError("record overruns the chunk")
         fields = parse_fields(view[pos + 4:pos + 4 + hl])
         (dl,) = U32.unpack_from(view, pos + 4 + hl)
         start = pos + 8 + hl
         if start + dl > end:
+            if partial:
+                return
             raise DamagedRecordError("record data overruns the chunk")
         yield _op(fields), fields, view[start:start + dl]
         pos = start + dl
@@ -141,14 +152,38 @@ def connection(fields: dict[str, bytes], data: memoryview) -> Connection:
 
 
 def chunk_content(f: Any, chunk: Chunk) -> bytes:
-    """The decompressed records of ``chunk``."""
+    """The decompressed records of ``chunk``; of a ``cut`` one, what its bytes decompress to
+    (``compression.decompress_prefix``), to be split with ``records(..., partial=True)``."""
     f.seek(chunk.data_offset)
     data = f.read(chunk.data_length)
     if len(data) != chunk.data_length:
         raise DamagedRecordError("chunk data truncated")
     if chunk.compression not in ("none", "bz2", "lz4"):
         raise DamagedRecordError(f"unsupported chunk compression {chunk.compression!r}")
+    if chunk.cut:
+        return decompress_prefix(chunk.compression, data, chunk.size, DamagedRecordError)
     return decompress(chunk.compression, data, chunk.size, DamagedRecordError)
+
+
+def cut_chunk_at(f: Any, pos: int, size: int) -> Chunk | None:
+    """The chunk record at ``pos`` that the end of the file (``size``) cuts, when its header is
+    whole and well formed, as a ``cut`` Chunk of the data bytes that are there; else None."""
+    f.seek(pos)
+    head = f.read(4)
+    if len(head) < 4:
+        return None
+    (hl,) = U32.unpack(head)
+    if hl > MAX_HEADER or pos + 8 + hl >= size:  # the header, its data length and one byte of data
+        return None
+    raw = f.read(hl + 4)
+    try:
+        fields = parse_fields(raw[:hl])
+    except (DamagedRecordError, struct.error, UnicodeDecodeError):
+        return None
+    if not _chunk_fields_ok(fields):
+        return None
+    start = pos + 8 + hl
+    return Chunk(pos, start, size - start, fields["compression"].decode(), U32.unpack(fields["size"])[0], cut=True)
 
 
 @dataclass(frozen=True)
@@ -243,6 +278,15 @@ def scan(f: Any, size: int) -> Scan:
                 out.damaged.append((prev, "its record runs into the next chunk record" if inside
                                     else "the record after it is damaged: its length is not trusted"))
             if nxt is None:
+                chunk = cut_chunk_at(f, pos, size) if cut else None
+                if chunk is not None:  # the chunk the file ends in: its complete records
+                    try:
+                        _learn(f, chunk, out.connections)
+                    except (DamagedRecordError, struct.error, UnicodeDecodeError) as exc2:
+                        out.damaged.append((pos, str(exc2)))
+                    else:
+                        if chunk.counts:
+                            out.chunks.append(chunk)
                 break
             pos = prev = nxt
             continue
@@ -273,7 +317,7 @@ def _learn(f: Any, chunk: Chunk, connections: dict[int, Connection]) -> None:
     """Fill ``chunk``'s counts and time range from its records (and register its connections)."""
     times: list[int] = []
     conns: list[int] = []
-    for op, fields, data in records(chunk_content(f, chunk)):
+    for op, fields, data in records(chunk_content(f, chunk), partial=chunk.cut):
         if op == OP_CONNECTION:
             c = connection(fields, data)
             connections.setdefault(c.id, c)
@@ -293,7 +337,7 @@ def chunk_messages(f: Any, chunk: Chunk, ids: set[int], start_ns: int | None,
                    end_ns: int | None) -> list[tuple[int, int, memoryview]]:
     """(connection id, log time ns, data) of ``chunk``'s messages on ``ids`` in the window, file order."""
     out = []
-    for op, fields, data in records(chunk_content(f, chunk)):
+    for op, fields, data in records(chunk_content(f, chunk), partial=chunk.cut):
         if op != OP_MESSAGE:
             continue
         cid, t = message_key(fields)

@@ -70,14 +70,19 @@ class Rosbag1ScanBag(Bag):
             by_topic[conn.topic] = (name, counts[cid] + (prev[1] if prev else 0), known if prev is None else prev[2])
             self._topic_ids.setdefault(conn.topic, set()).add(cid)
         self._set_topics(by_topic)
-        got = f"read {n_msgs} messages from {len(scan.chunks)} intact chunks"
+        n_cut = sum(1 for c in scan.chunks if c.cut)
+        got = f"read {n_msgs} messages from {len(scan.chunks) - n_cut} intact chunks" + (" and the chunk it ends in" if n_cut else "")
         if scan.indexed:
             self.warnings.warn("index", f"{path}: its index does not read ({why}); {got} by a scan of the file")
         else:
             self.warnings.warn("truncated", f"{path} has no index (the recording was not closed, or the file was cut "
                                f"short): {got} by a scan of the file")
         for at, nxt, reason, cut in scan.breaks:
-            if nxt is None and cut:
+            kept = next((c for c in scan.chunks if c.cut and c.offset == at), None)
+            if nxt is None and cut and kept is not None:
+                self.warnings.warn("data:damaged", f"{path}: the file ends inside the chunk at byte {at}; its "
+                                   f"{sum(kept.counts.values())} complete messages before the cut are read")
+            elif nxt is None and cut:
                 self.warnings.warn("data:damaged", f"{path}: the file ends inside the record at byte {at}; "
                                    "its messages are lost")
             else:
