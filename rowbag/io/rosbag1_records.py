@@ -280,26 +280,13 @@ def scan(f: Any, size: int) -> Scan:
             if nxt is None:
                 chunk = cut_chunk_at(f, pos, size) if cut else None
                 if chunk is not None:  # the chunk the file ends in: its complete records
-                    try:
-                        _learn(f, chunk, out.connections)
-                    except (DamagedRecordError, struct.error, UnicodeDecodeError) as exc2:
-                        out.damaged.append((pos, str(exc2)))
-                    else:
-                        if chunk.counts:
-                            out.chunks.append(chunk)
+                    _add_chunk(f, chunk, out)
                 break
             pos = prev = nxt
             continue
         prev = pos
         if rec.op == OP_CHUNK and _chunk_fields_ok(rec.fields):
-            chunk = _chunk(pos, rec)
-            try:
-                _learn(f, chunk, out.connections)
-            except (DamagedRecordError, struct.error, UnicodeDecodeError) as exc:
-                out.damaged.append((pos, str(exc)))
-            else:
-                if chunk.counts:
-                    out.chunks.append(chunk)
+            _add_chunk(f, _chunk(pos, rec), out)
         elif rec.op == OP_CONNECTION:
             try:
                 f.seek(rec.data_offset)
@@ -311,6 +298,17 @@ def scan(f: Any, size: int) -> Scan:
             out.indexed = True
         pos = rec.end
     return out
+
+
+def _add_chunk(f: Any, chunk: Chunk, out: Scan) -> None:
+    """``chunk`` learned (``_learn``) and listed in ``out`` when it holds messages, or listed as damaged."""
+    try:
+        _learn(f, chunk, out.connections)
+    except (DamagedRecordError, struct.error, UnicodeDecodeError) as exc:
+        out.damaged.append((chunk.offset, str(exc)))
+    else:
+        if chunk.counts:
+            out.chunks.append(chunk)
 
 
 def _learn(f: Any, chunk: Chunk, connections: dict[int, Connection]) -> None:
