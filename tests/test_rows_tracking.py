@@ -15,7 +15,7 @@ from rowbag.perceive import RowDetector
 from rowbag.perceive.lines import fit_line, robust_fit
 from rowbag.perceive.tracking import Motion, through_footprint
 from rowbag.types import Line, RowStatus
-from tests.synthetic_rows import Box, vineyard, vlp16_cloud
+from tests.synthetic_rows import Box, Scene, Wall, vineyard, vlp16_cloud
 
 LFUJI = Path(__file__).resolve().parents[1].parent / "shared" / "field" / "lfuji" / "lfuji_vlp16.mcap"
 SLOPE_TOL_DEG = 2.0
@@ -143,6 +143,64 @@ def test_the_track_restarts_when_measurements_keep_disagreeing():
     assert statuses[0].status is RowStatus.PREDICTED
     assert "new track" in statuses[cfg.track_reinit_frames - 1].reason
     assert slope_err_deg(statuses[-1].left, turned.left) < SLOPE_TOL_DEG
+
+
+def _locked_detector(cfg: RowsConfig, xyz: np.ndarray, t: np.ndarray) -> RowDetector:
+    """A detector tracking the straight row, then given a track whose angle between the
+    borders locked 8 deg off (right border kept, left one turned), as early non-parallel fits
+    of bare trees leave it."""
+    det = RowDetector(cfg)
+    for k in range(5):
+        det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    track = det.state.track
+    track.s[0], track.s[1] = math.radians(-4.0), math.radians(-4.0)
+    track.P[0, 1] = track.P[1, 0] = 0.0
+    track.P[1, 1] = math.radians(0.3) ** 2
+    return det
+
+
+def _drive(det: RowDetector, xyz: np.ndarray, t: np.ndarray, frames: int, step: float) -> list:
+    return [det.detect(xyz, t, 0.5 + 0.1 * k, motion=Motion(step, 0.0, 0.0, 0.1, True)) for k in range(frames)]
+
+
+def test_a_border_gated_out_over_a_distance_restarts_beside_the_kept_one():
+    """Gating then rejects every true fit of the turned border while the other keeps the track
+    alive; after ``track_restart_border_m`` of driving that border restarts beside the kept one."""
+    cfg = RowsConfig()
+    scene = vineyard(width=2.5, neighbours=False)
+    xyz, t = vlp16_cloud(scene)
+    step = 0.2  # m per frame along a straight row: the same view
+    frames = int(math.ceil(cfg.track_restart_border_m / step)) + 3
+    res = _drive(_locked_detector(cfg, xyz, t), xyz, t, frames, step)
+    assert res[0].status is RowStatus.ONE_SIDE and "left: off the tracked line" in res[0].reason
+    restart = [k for k, r in enumerate(res) if "left border restarted" in r.reason]
+    assert len(restart) == 1 and restart[0] * step >= cfg.track_restart_border_m - 1e-9
+    assert res[-1].status is RowStatus.OK
+    assert slope_err_deg(res[-1].left, scene.left) < SLOPE_TOL_DEG
+    assert slope_err_deg(res[-1].right, scene.right) < SLOPE_TOL_DEG
+    assert abs(res[-1].left.b - scene.left.b) < 0.1
+    # with the rule off the track stays locked
+    off = _drive(_locked_detector(dataclasses.replace(cfg, track_restart_border_m=0.0), xyz, t), xyz, t, frames, step)
+    assert all("left: off the tracked line" in r.reason for r in off)
+
+
+def test_a_border_whose_fits_are_far_from_parallel_does_not_restart():
+    """A border gated out because its fits, not the track, are wrong: fits 10 deg across the
+    kept border (a branch pulling each fit) do not restart it."""
+    cfg = RowsConfig()
+    scene = vineyard(width=2.5, neighbours=False)
+    xyz, t = vlp16_cloud(scene)
+    det = RowDetector(cfg)
+    for k in range(5):
+        det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    skew = Scene((Wall(Line(math.tan(math.radians(10.0)), 1.25)), Wall(scene.right)), left=scene.left,
+                 right=scene.right)
+    xyz2, t2 = vlp16_cloud(skew)
+    step = 0.2
+    res = _drive(det, xyz2, t2, int(math.ceil(cfg.track_restart_border_m / step)) + 3, step)
+    assert "left: off the tracked line" in res[0].reason
+    assert not any("border restarted" in r.reason for r in res)
+    assert slope_err_deg(res[-1].left, scene.left) < SLOPE_TOL_DEG
 
 
 def test_confidence_rises_as_frames_agree_and_falls_while_predicting():

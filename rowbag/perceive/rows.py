@@ -541,12 +541,20 @@ class RowDetector:
             accepted = upd.accepted
             reasons += [f"{k}: off the tracked line ({math.sqrt(d):.1f} sigma)" for k, d in upd.mahalanobis.items()
                         if not accepted[k]]
+            stale = [k for k in fits if not accepted[k] and cfg.track_restart_border_m > 0
+                     and track.gated_out_for(k) >= cfg.track_restart_border_m]
             if fits and not any(accepted.values()) and track.rejected_frames >= cfg.track_reinit_frames:
                 track.start(fits)  # the measurements have disagreed with the track for too long
                 accepted = dict.fromkeys(fits, True)
                 reasons.append("new track")
                 if memory is not None:  # points kept along the old track are not this one's
                     memory.reset()
+            elif stale and any(accepted.values()) and track.restart_border(stale[0], fits[stale[0]]):
+                # one border gated out frame after frame while the other keeps the track, and its
+                # fit parallel to that one: the angle between the borders or the width locked
+                # onto a wrong pair of early fits
+                accepted[stale[0]] = True
+                reasons.append(f"{stale[0]} border restarted (gated out over {cfg.track_restart_border_m:g} m)")
         if memory is not None:
             memory.commit(accepted, fits)
         n_acc = sum(accepted.values())

@@ -10,12 +10,15 @@ frame the track is carried into the new rover frame with the motion since the la
 (odometry, or the commanded motion), every border fit is gated against that prediction, and the
 accepted ones update it. ``delta`` has a small prior and drifts slowly, so the two borders stay
 near parallel unless several frames keep saying otherwise (a curve); ``w`` drifts slowly too.
+A border gated out over a distance while the other keeps the track restarts beside the kept one
+(``restart_border``): early fits can lock the angle between the borders onto a wrong pair.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -66,6 +69,12 @@ class TrackNoise:
     delta_sigma: float  # rad, prior sigma of delta (borders near parallel)
     width_sigma: float  # m, prior sigma of the width at the start of a track
     curvature_sigma: float  # 1/m, prior sigma of the curvature at the start of a track (rows are mostly straight)
+
+
+def _one_dof(gate: float) -> float:
+    """The chi-square (1 dof) threshold of the same probability as a 2-dof ``gate``."""
+    p = 1.0 - math.exp(-0.5 * gate)
+    return NormalDist().inv_cdf(0.5 + 0.5 * p) ** 2
 
 
 def chord_gains(chord: float) -> tuple[float, float]:
@@ -169,6 +178,9 @@ class RowTrack:
         self.P = np.zeros((5, 5))
         self.coast_s = 0.0  # time since a border was last accepted
         self.rejected_frames = 0  # consecutive frames whose every measured border was gated out
+        self.side_rejected: dict[str, int] = {}  # per border: consecutive measured frames it was gated out
+        self.odometer = 0.0  # m driven (along x, summed over predictions)
+        self.side_rejected_since: dict[str, float] = {}  # per border: the odometer at the first of those frames
         self.last_stamp: float | None = None  # of the last frame predicted to (set by the detector)
         self.edge_sigma: dict[str, float] = {}  # robust scatter of each border's last accepted fit (m)
 
@@ -182,17 +194,19 @@ class RowTrack:
         same_s = (self.s is None and other.s is None) or (
             self.s is not None and other.s is not None and np.array_equal(self.s, other.s))
         return (same_s and np.array_equal(self.P, other.P) and self.noise == other.noise
-                and (self.width_init, self.gate, self.coast_s, self.rejected_frames, self.last_stamp, self.edge_sigma,
-                     self.keep_width, self.learned_width)
-                == (other.width_init, other.gate, other.coast_s, other.rejected_frames, other.last_stamp, other.edge_sigma,
-                    other.keep_width, other.learned_width))
+                and (self.width_init, self.gate, self.coast_s, self.rejected_frames, self.side_rejected,
+                     self.odometer, self.side_rejected_since, self.last_stamp, self.edge_sigma, self.keep_width,
+                     self.learned_width)
+                == (other.width_init, other.gate, other.coast_s, other.rejected_frames, other.side_rejected,
+                    other.odometer, other.side_rejected_since, other.last_stamp, other.edge_sigma, other.keep_width,
+                    other.learned_width))
 
     __hash__ = None  # type: ignore[assignment]  # mutable state
 
     def reset(self) -> None:
         self._remember_width()
         self.s, self.coast_s, self.rejected_frames = None, 0.0, 0
-        self.edge_sigma = {}
+        self.edge_sigma, self.side_rejected, self.side_rejected_since, self.odometer = {}, {}, {}, 0.0
 
     def _remember_width(self) -> None:
         """Keep the width of the ending track when both borders measured it (its sigma below half
@@ -245,6 +259,7 @@ class RowTrack:
         self.s = base
         self.P = f @ self.P @ f.T + np.diag(q)
         self.coast_s += m.dt
+        self.odometer += ds
 
     def start(self, fits: dict[str, BorderFit]) -> None:
         """A new track from this frame's fits and the priors (near-parallel borders, width)."""
@@ -261,7 +276,53 @@ class RowTrack:
             (side, (z, _, _)), = meas.items()
             self.s[2] = z[1] - (0.5 if side == LEFT else -0.5) * width
         self._correct(meas)
-        self.coast_s, self.rejected_frames = 0.0, 0
+        self.coast_s, self.rejected_frames, self.side_rejected, self.side_rejected_since = 0.0, 0, {}, {}
+
+    def restart_border(self, side: str, fit: BorderFit) -> bool:
+        """Start one border again from its fit, keeping the other one: the kept border's tracked
+        angle, offset and the curvature stay (with their covariance); the angle between the
+        borders and the width go back to their priors, and this border's fit corrects them. For
+        a border gated out frame after frame while the other kept the track alive. Only a fit
+        whose direction agrees with that prior (near parallel to the kept border, the angle
+        alone against the gate's probability) restarts it; otherwise the fits, not the track,
+        are what disagree, and nothing changes (False)."""
+        assert self.s is not None
+        n = self.noise
+        k = _SIGN[RIGHT if side == LEFT else LEFT]  # the kept border
+        theta, delta, c, w, kappa = (float(v) for v in self.s)
+        width = self.learned_width if self.learned_width is not None else self.width_init
+        # (phi, rho, kappa) of the kept border, then delta and w from their priors
+        j = np.array([[1.0, k, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.5 * k, 0.0], [0.0, 0.0, 0.0, 0.0, 1.0]])
+        u = np.zeros((5, 5))
+        u[:3, :3] = j @ self.P @ j.T
+        u[3, 3], u[4, 4] = n.delta_sigma**2, n.width_sigma**2
+        # state (theta, delta, c, w, kappa) from u = (phi, rho, kappa, delta, w)
+        t = np.array([
+            [1.0, 0.0, 0.0, -k, 0.0],
+            [0.0, 0.0, 0.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0, -0.5 * k],
+            [0.0, 0.0, 0.0, 0.0, 1.0],
+            [0.0, 0.0, 1.0, 0.0, 0.0],
+        ])
+        phi, rho = theta + k * delta, c + k * w / 2.0
+        s = np.array([phi, 0.0, rho - 0.5 * k * width, width, kappa])
+        p = t @ u @ t.T
+        z, r, gain = self._measurement(fit)
+        zhat, h = _measure(s, side, gain)
+        s_angle = float((h[0:1] @ p @ h[0:1].T).item() + r[0, 0])
+        if math.remainder(float(z[0] - zhat[0]), math.pi) ** 2 > _one_dof(self.gate) * s_angle:
+            return False
+        self.s, self.P = s, p
+        self.edge_sigma[side] = fit.sigma
+        self._correct({side: (z, r, gain)})
+        self.coast_s, self.rejected_frames, self.side_rejected[side] = 0.0, 0, 0
+        return True
+
+    def gated_out_for(self, side: str) -> float:
+        """Metres driven while ``side`` was gated out in every frame it was measured (0: accepted last)."""
+        if not self.side_rejected.get(side, 0):
+            return 0.0
+        return self.odometer - self.side_rejected_since.get(side, self.odometer)
 
     def _measurement(self, fit: BorderFit) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
         return np.array(line_to_polar(fit.line)), _polar_cov(fit, self.noise), fit.curve_gain
@@ -282,6 +343,9 @@ class RowTrack:
             det = sm[0, 0] * sm[1, 1] - sm[0, 1] * sm[1, 0]
             d2[side] = float((sm[1, 1] * nu[0] ** 2 - 2.0 * sm[0, 1] * nu[0] * nu[1] + sm[0, 0] * nu[1] ** 2) / det)
             accepted[side] = d2[side] <= self.gate
+            self.side_rejected[side] = 0 if accepted[side] else self.side_rejected.get(side, 0) + 1
+            if self.side_rejected[side] == 1:
+                self.side_rejected_since[side] = self.odometer
             if accepted[side]:
                 keep[side] = (z, r, gain)
                 self.edge_sigma[side] = fit.sigma
