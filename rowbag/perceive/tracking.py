@@ -178,9 +178,8 @@ class RowTrack:
         self.P = np.zeros((5, 5))
         self.coast_s = 0.0  # time since a border was last accepted
         self.rejected_frames = 0  # consecutive frames whose every measured border was gated out
-        self.side_rejected: dict[str, int] = {}  # per border: consecutive measured frames it was gated out
         self.odometer = 0.0  # m driven (along x, summed over predictions)
-        self.side_rejected_since: dict[str, float] = {}  # per border: the odometer at the first of those frames
+        self.gated_since: dict[str, float] = {}  # per border gated out in its last measured frames: the odometer at the first
         self.last_stamp: float | None = None  # of the last frame predicted to (set by the detector)
         self.edge_sigma: dict[str, float] = {}  # robust scatter of each border's last accepted fit (m)
 
@@ -194,19 +193,17 @@ class RowTrack:
         same_s = (self.s is None and other.s is None) or (
             self.s is not None and other.s is not None and np.array_equal(self.s, other.s))
         return (same_s and np.array_equal(self.P, other.P) and self.noise == other.noise
-                and (self.width_init, self.gate, self.coast_s, self.rejected_frames, self.side_rejected,
-                     self.odometer, self.side_rejected_since, self.last_stamp, self.edge_sigma, self.keep_width,
-                     self.learned_width)
-                == (other.width_init, other.gate, other.coast_s, other.rejected_frames, other.side_rejected,
-                    other.odometer, other.side_rejected_since, other.last_stamp, other.edge_sigma, other.keep_width,
-                    other.learned_width))
+                and (self.width_init, self.gate, self.coast_s, self.rejected_frames, self.odometer, self.gated_since,
+                     self.last_stamp, self.edge_sigma, self.keep_width, self.learned_width)
+                == (other.width_init, other.gate, other.coast_s, other.rejected_frames, other.odometer, other.gated_since,
+                    other.last_stamp, other.edge_sigma, other.keep_width, other.learned_width))
 
     __hash__ = None  # type: ignore[assignment]  # mutable state
 
     def reset(self) -> None:
         self._remember_width()
         self.s, self.coast_s, self.rejected_frames = None, 0.0, 0
-        self.edge_sigma, self.side_rejected, self.side_rejected_since, self.odometer = {}, {}, {}, 0.0
+        self.edge_sigma, self.gated_since, self.odometer = {}, {}, 0.0
 
     def _remember_width(self) -> None:
         """Keep the width of the ending track when both borders measured it (its sigma below half
@@ -276,7 +273,7 @@ class RowTrack:
             (side, (z, _, _)), = meas.items()
             self.s[2] = z[1] - (0.5 if side == LEFT else -0.5) * width
         self._correct(meas)
-        self.coast_s, self.rejected_frames, self.side_rejected, self.side_rejected_since = 0.0, 0, {}, {}
+        self.coast_s, self.rejected_frames, self.gated_since = 0.0, 0, {}
 
     def restart_border(self, side: str, fit: BorderFit) -> bool:
         """Start one border again from its fit, keeping the other one: the kept border's tracked
@@ -315,14 +312,13 @@ class RowTrack:
         self.s, self.P = s, p
         self.edge_sigma[side] = fit.sigma
         self._correct({side: (z, r, gain)})
-        self.coast_s, self.rejected_frames, self.side_rejected[side] = 0.0, 0, 0
+        self.coast_s, self.rejected_frames = 0.0, 0
+        self.gated_since.pop(side, None)
         return True
 
     def gated_out_for(self, side: str) -> float:
         """Metres driven while ``side`` was gated out in every frame it was measured (0: accepted last)."""
-        if not self.side_rejected.get(side, 0):
-            return 0.0
-        return self.odometer - self.side_rejected_since.get(side, self.odometer)
+        return self.odometer - self.gated_since.get(side, self.odometer)
 
     def _measurement(self, fit: BorderFit) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
         return np.array(line_to_polar(fit.line)), _polar_cov(fit, self.noise), fit.curve_gain
@@ -343,9 +339,10 @@ class RowTrack:
             det = sm[0, 0] * sm[1, 1] - sm[0, 1] * sm[1, 0]
             d2[side] = float((sm[1, 1] * nu[0] ** 2 - 2.0 * sm[0, 1] * nu[0] * nu[1] + sm[0, 0] * nu[1] ** 2) / det)
             accepted[side] = d2[side] <= self.gate
-            self.side_rejected[side] = 0 if accepted[side] else self.side_rejected.get(side, 0) + 1
-            if self.side_rejected[side] == 1:
-                self.side_rejected_since[side] = self.odometer
+            if accepted[side]:
+                self.gated_since.pop(side, None)
+            else:
+                self.gated_since.setdefault(side, self.odometer)
             if accepted[side]:
                 keep[side] = (z, r, gain)
                 self.edge_sigma[side] = fit.sigma
