@@ -282,6 +282,9 @@ class MissionConfig:
     # m; distance travelled without any row in view that ends the row (docs/defaults.md)
     end_of_row_distance: float = 2.5
     end_of_row_time: float = 8.0  # s without a row in view → end of row (2.5 m at 0.4 m/s + margin)
+    # m; when the rows drop out short of the farthest row point seen, both limits above stretch
+    # until the rover is this far past it (< 0: off) (docs/defaults.md)
+    end_of_row_past_reach: float = 1.0
     start_on_topic: bool = False  # wait for the start topic even when the bag has none
     # What the mission does with tracked lines below rows.min_confidence: "slow" drives the NMPC on
     # them at most low_confidence_v, "coast" as if measured, "fallback" treats them as unusable

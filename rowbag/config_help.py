@@ -124,6 +124,7 @@ HELP: dict[str, tuple[str, str, str]] = {
     'mission.reach_offset': ('Reached when x_rover >= x_target + reach_offset (row frame)', 'm', ROWBAG),
     'mission.end_of_row_distance': ('Distance travelled without any row in view that ends the row', 'm', ROWBAG),
     'mission.end_of_row_time': ('Time without any row in view that ends the row', 's', ROWBAG),
+    'mission.end_of_row_past_reach': ('Rows lost short of the farthest row point seen: the end-of-row limits stretch until the rover is this far past it (< 0: off)', 'm', ROWBAG),
     'mission.start_on_topic': ('Wait for the start topic even when the bag has none', '', 'thesis 5.4'),
     'mission.fallback_after_s': ('Rows misaligned / too narrow this long hands over to the fallback', 's', 'thesis 5.4 (value: rowbag)'),
     'mission.max_heading_error_deg': ('Rover yaw this far from the row direction triggers the fallback', 'deg', ROWBAG),

@@ -126,6 +126,7 @@ RANGES: dict[str, str] = {
     "mission.reach_offset": "[-100, 100]",
     "mission.end_of_row_distance": "(0, 1e6]",
     "mission.end_of_row_time": "(0, 1e6]",
+    "mission.end_of_row_past_reach": "[-1000, 1000]",
     "mission.fallback_after_s": "[0, 3600]",
     "mission.max_heading_error_deg": "[0, 180]",
     "mission.resume_heading_error_deg": "[0, 180]",

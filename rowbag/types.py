@@ -222,6 +222,9 @@ class RowResult:
     # not the lane centre): such lines may not start the mission or fix its row frame
     low_direction_confidence: bool = False
     view: ObstacleView | None = None  # where the low-obstacle test looked (None: no negative evidence)
+    # farthest x (rover frame) of the border points this frame's lines were measured from (NaN:
+    # none measured): how far ahead the row was seen (mission end-of-row test)
+    reach: float = float("nan")
 
     @property
     def has_lanes(self) -> bool:

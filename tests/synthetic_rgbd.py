@@ -107,12 +107,16 @@ def line_in_rover(c: float, pose: Pose2D):
 
 class FakeRowDetector:
     """Lane lines straight from the true pose (the harness sets ``pose`` before each frame).
-    ``status_override(stamp)`` may return a RowStatus to force (e.g. misaligned)."""
+    ``status_override(stamp)`` may return a RowStatus to force (e.g. misaligned). With
+    ``view_range`` the borders are measured up to that far ahead (``RowResult.reach``) and the
+    rows drop out once less than ``min_ahead`` of them lies ahead, like a camera's."""
 
-    def __init__(self, row: StraightRow, status_override=None) -> None:
+    def __init__(self, row: StraightRow, status_override=None, view_range: float | None = None,
+                 min_ahead: float = 0.0) -> None:
         self.row = row
         self.pose = Pose2D(0.0, 0.0, 0.0)
         self.status_override = status_override
+        self.view_range, self.min_ahead = view_range, min_ahead
 
     def reset(self) -> None:
         pass
@@ -123,12 +127,14 @@ class FakeRowDetector:
         forced = self.status_override(stamp) if self.status_override else None
         if forced is not None:
             return RowResult(stamp, forced)
-        if self.pose.x > self.row.x_end:
+        if self.pose.x > self.row.x_end - self.min_ahead:
             return RowResult(stamp, RowStatus.EMPTY)
         hw, m = self.row.half_width, self.row.margin
         left, right = line_in_rover(hw, self.pose), line_in_rover(-hw, self.pose)
+        reach = min(self.view_range, self.row.x_end - self.pose.x) if self.view_range is not None else math.nan
         return RowResult(
-            stamp, RowStatus.OK, left, right, line_in_rover(hw - m, self.pose), line_in_rover(-hw + m, self.pose), 2 * hw, n_points=500
+            stamp, RowStatus.OK, left, right, line_in_rover(hw - m, self.pose), line_in_rover(-hw + m, self.pose), 2 * hw,
+            n_points=500, reach=reach,
         )
 
 

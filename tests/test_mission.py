@@ -95,6 +95,24 @@ def test_end_of_row_then_idle(row_run):
     assert "fallback" not in states
 
 
+@pytest.mark.parametrize("past", [1.0, -1.0])
+def test_rows_lost_before_their_end_end_the_row_past_the_last_point_seen(past):
+    """A camera-like view: borders measured up to 4 m ahead, rows lost 2 m before their end. The
+    end of row waits until the rover is ``end_of_row_past_reach`` past the farthest row point
+    seen (the row's end), not end_of_row_distance after the rows dropped out (off: < 0)."""
+    cfg = CFG.replace(mission={"end_of_row_past_reach": past})
+    rows = FakeRowDetector(StraightRow(), view_range=4.0, min_ahead=2.0)
+    nav = Navigator(cfg, row_detector=rows, nmpc=FakeNmpc(), fallback=FallbackController(cfg.fallback))
+    run = drive(nav, rows, Scene([]), INTR, 60.0)
+    ends = [e for e in run.events if e.kind == "end_of_row"]
+    assert len(ends) == 1
+    x_end = run.true_poses[frame_at(run, ends[0].stamp)].x
+    row = StraightRow()
+    expected = row.x_end + past if past >= 0 else row.x_end - 2.0 + cfg.mission.end_of_row_distance
+    assert x_end == pytest.approx(expected, abs=0.1)
+    assert ends[0].data["absent_m"] == pytest.approx(expected - (row.x_end - 2.0), abs=0.1)
+
+
 def test_cancel_mid_row_stops_the_mission():
     nav, rows = navigator()
 

@@ -58,19 +58,38 @@ def test_low_confidence_lines_are_driven_slowly_for_a_bounded_time_then_the_miss
     assert "fallback_start" not in kinds(mission.events.events)  # no manoeuvre on doubtful lines
 
 
-def test_rows_lost_before_a_lane_centre_was_seen_hold_the_rover_not_fail_the_mission():
+def test_rows_lost_before_a_lane_centre_was_seen_coast_along_the_row_frame_not_fail_the_mission():
     """Started on lines whose direction is confident but whose lane centre is not (one trunk per
-    border): a frame without rows has no lane centre to coast along or fall back to, so the
-    rover holds still and drives on when the lines come back."""
+    border): a frame without rows has no lane centre to fall back to, but the row frame's
+    heading is known, so the rover coasts along it (a camera at a row entrance sees more trees
+    from inside the row) and drives on the NMPC when the lines come back."""
     mission = bare_mission()
-    here = Pose2D(0.0, 0.0, 0.0)
-    out = mission.tick(MissionInput(0.0, low(0.0), here))
+    here = Pose2D(0.0, 0.0, math.radians(5.0))
+    out = mission.tick(MissionInput(0.0, low(0.0, a=-math.tan(math.radians(5.0))), here))
     assert out.state == "navigating" and mission.mem.last_good_goal is None
+    assert mission.mem.row_frame is not None and mission.mem.row_frame.heading == pytest.approx(0.0, abs=1e-9)
+    v_row = mission.mem.last_row_v
+    assert 0.0 < v_row <= CFG.mission.low_confidence_v + 1e-9
+    for k in (1, 2, 3):
+        out = mission.tick(MissionInput(0.1 * k, RowResult(0.1 * k, RowStatus.NO_ROW), here))
+        assert out.state == "navigating" and out.control.source == "coast"
+        assert out.control.v == pytest.approx(v_row) and out.control.w < 0.0  # turning back onto the row
+    out = mission.tick(MissionInput(0.4, low(0.4), here))
+    assert out.control.source == "nmpc" and out.control.v > 0.0
+    assert "failure" not in kinds(mission.events.events)
+
+
+def test_rows_lost_without_a_row_frame_hold_the_rover():
+    """Started by the start topic on lines that set no row frame (direction not confident):
+    nothing to coast along, so the rover holds still until lines come back."""
+    mission = bare_mission(CFG.replace(mission={"start_on_topic": True}))
+    here = Pose2D(0.0, 0.0, 0.0)
+    mission.request_start()
+    out = mission.tick(MissionInput(0.0, low(0.0, direction=True), here))
+    assert out.state == "navigating" and mission.mem.row_frame is None
     for k in (1, 2, 3):
         out = mission.tick(MissionInput(0.1 * k, RowResult(0.1 * k, RowStatus.NO_ROW), here))
         assert out.state == "navigating" and out.control.source == "hold" and out.control.v == 0.0
-    out = mission.tick(MissionInput(0.4, low(0.4), here))
-    assert out.control.source == "nmpc" and out.control.v > 0.0
     assert "failure" not in kinds(mission.events.events)
 
 

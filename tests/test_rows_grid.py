@@ -113,7 +113,7 @@ def test_facing_border_equals_a_per_row_sort_on_random_clusters():
             np.testing.assert_array_equal(borders.facing_border(xy, row, idx, side), idx[order[first]])
 
 
-def _assign(xy, memory=None):
+def _assign(xy, memory=None, pair_rule=None):
     """Run grid + borders on 2-D points the way RowDetector does."""
     i = np.floor((xy[:, 0] - ORIGIN[0]) / RES).astype(np.int64)
     j = np.floor((xy[:, 1] - ORIGIN[1]) / RES).astype(np.int64)
@@ -121,7 +121,8 @@ def _assign(xy, memory=None):
     occ[i, j] = 1
     lit = grid.shadow(occ, ORIGIN, RES, SENSOR)
     outlines, labels = grid.contours(grid.morphology(lit.grid, 3, 1))
-    return borders.assign_sides(xy, i, labels[i, j], outlines, lit, SENSOR, memory or borders.SideMemory(), 0.4, 0.9, 5)
+    return borders.assign_sides(xy, i, labels[i, j], outlines, lit, SENSOR, memory or borders.SideMemory(), 0.4, 0.9, 5,
+                                pair_rule)
 
 
 def _wall(y, x0=1.5, x1=4.9):
@@ -180,3 +181,43 @@ def test_two_zones_on_the_same_side_of_the_remembered_lines_are_that_side():
     # two zones that straddle the remembered lane stay left and right
     s = _assign(np.vstack([_wall(1.2), _wall(-1.3)]), mem)
     assert s.how == "two" and np.all(np.vstack([_wall(1.2), _wall(-1.3)])[s.left, 1] > 0)
+
+
+PAIR = borders.PairRule(max_angle_deg=55.0, half_length=0.30, half_width=0.25)
+
+
+def _trunk(x, y, r=0.12):
+    """The lane-facing half of a trunk's outline: points within r of (x, y)."""
+    t = np.linspace(-np.pi / 2, np.pi / 2, 12)
+    return np.column_stack([x - r * np.cos(t), y + r * np.sin(t)]).astype(np.float32)
+
+
+def test_two_trunks_of_one_row_are_one_border_with_the_pair_rule():
+    """Rover at a row entrance, 0.4 m right of the lane centre and turned 15 deg left: the two
+    trunks in view both belong to the left row (the right row is outside the camera's view).
+    The seed's rule makes the farther trunk the right border, which then runs through the
+    rover; the pair rule (rows.tracking: on) keeps both on the left."""
+    near, far = _trunk(3.04, 1.67), _trunk(4.97, 1.15)
+    pts = np.vstack([near, far])
+    assert _assign(pts).how == "two"  # the seed's rule: left and right by their y
+    s = _assign(pts, pair_rule=PAIR)
+    assert s.how == "pair" and len(s.left) == len(pts) and len(s.right) == 0
+    mirrored = pts * np.array([1.0, -1.0], np.float32)
+    s = _assign(mirrored, pair_rule=PAIR)
+    assert s.how == "pair" and len(s.right) == len(pts) and len(s.left) == 0
+
+
+def test_pair_rule_keeps_left_and_right_when_the_pair_is_not_one_border():
+    # the two rows of the lane: opposite sides
+    walls = np.vstack([_wall(1.2), _wall(-1.3)])
+    assert _assign(walls, pair_rule=PAIR).how == "two"
+    # both left of the heading, but only a line steeper than max_angle_deg joins them (a turned
+    # rover seeing the left row near and the right row far, crossing its heading line)
+    steep = np.vstack([_trunk(2.0, 2.2), _trunk(3.0, 0.2)])
+    assert _assign(steep, pair_rule=PAIR).how == "two"
+    # both right of the heading, but the line through them passes through the footprint
+    row, post = _wall(-0.5, 1.6, 3.0), _wall(-1.9, 3.4, 3.8)
+    assert _assign(np.vstack([row, post]), pair_rule=PAIR).how == "two"
+    # fresh lines in the side memory decide first, as before
+    mem = borders.SideMemory(last_side="both", last_left=Line(0.0, 1.2), last_right=Line(0.0, -1.2))
+    assert _assign(np.vstack([_trunk(3.0, 1.2), _trunk(4.5, 1.1)]), mem, PAIR).how == "memory"

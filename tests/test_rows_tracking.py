@@ -395,3 +395,36 @@ def test_a_new_one_sided_track_starts_from_the_width_an_earlier_track_measured(k
         assert abs(centre) < 0.05 and abs(res.width - 3.6) < 0.1
     else:  # the thesis' initial width: the lane is placed (3.6 - 2.5) / 2 m towards the seen border
         assert abs(centre + 0.5 * (3.6 - cfg.width_init)) < 0.05
+
+
+def test_the_side_memory_forgets_the_lines_of_an_ended_track():
+    """The side memory's lines decide which cluster is which border; once the track that set
+    them has ended (coasted out), they no longer move with the rover and must not decide."""
+    cfg = RowsConfig()
+    scene = vineyard(width=2.5, neighbours=False)
+    xyz, t = vlp16_cloud(scene)
+    det = RowDetector(cfg)
+    for k in range(3):
+        det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    assert det.state.memory.last_left is not None and det.state.memory.last_side == "both"
+    empty = np.zeros((0, 3), np.float32)
+    stamps = np.arange(0.3, 0.3 + cfg.track_max_coast_s + 0.5, 0.1)
+    for s in stamps:
+        det.detect(empty, t, float(s), motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    assert not det.state.track.active
+    assert det.state.memory.last_left is None and det.state.memory.last_right is None
+    assert det.state.memory.last_side == "both"  # the side seen last is kept
+    assert det.detect(xyz, t, float(stamps[-1]) + 0.1, motion=Motion(0.0, 0.0, 0.0, 0.1, True)).status is RowStatus.OK
+
+
+@pytest.mark.parametrize("tracking", ["on", "off"])
+def test_reach_is_how_far_ahead_the_row_was_measured(tracking):
+    """RowResult.reach: the farthest border point the lines were measured from (the mission's
+    end-of-row test uses it): the crop's range on a long row, the row's end on one ending ahead."""
+    cfg = dataclasses.replace(RowsConfig(), tracking=tracking)
+    long_row = RowDetector(cfg).detect(*vlp16_cloud(vineyard(neighbours=False)), 0.0)
+    assert long_row.status is RowStatus.OK and 4.0 < long_row.reach <= cfg.max_range + 0.5
+    end = ((3.0, 100.0),)
+    ending = RowDetector(cfg).detect(*vlp16_cloud(vineyard(neighbours=False, left_gaps=end, right_gaps=end)), 0.0)
+    assert ending.status is RowStatus.OK and ending.reach == pytest.approx(3.0, abs=0.1)
+    assert math.isnan(RowDetector(cfg).detect(np.zeros((0, 3), np.float32), np.eye(4), 0.0).reach)

@@ -145,6 +145,10 @@ class _Memory:
     absent_since: float | None = None  # stamp of the first frame of the current absent run
     absent_distance: float = 0.0  # path length travelled since then
     absent_last_pose: Pose2D | None = None
+    # end-of-row distance of the current absent run: end_of_row_distance, or more when the rows
+    # dropped out short of row_reach (mission.end_of_row_past_reach)
+    absent_needed: float = 0.0
+    row_reach: float | None = None  # along-row position (row frame) of the farthest row point seen
     # first frame of the current run without drivable lines: rows misaligned / too narrow / facing
     # away, or lines the NMPC rejects (bad_input); ended by lines the NMPC accepts or absent rows
     unusable_since: float | None = None
@@ -313,11 +317,13 @@ class _Leaf(py_trees.behaviour.Behaviour):
                 result = dataclasses.replace(result, v=mem.cfg.low_confidence_v)
             mem.last_row_v = result.v
             return result
-        if mem.absent and mem.last_good_goal is not None:
+        if mem.absent and (mem.last_good_goal is not None or mem.row_frame is not None):
+            # the row frame's heading is known even when no lane centre was confident yet (a
+            # camera at a row entrance sees more of the row from inside it)
             return self._coast()
         if mem.absent:
-            # no lane centre seen yet (only doubtful first lines): nothing to coast along or fall
-            # back to, so wait for the rows; the end-of-row counters run meanwhile
+            # no row direction yet (started by the start topic on doubtful lines): nothing to
+            # coast along, so wait for the rows; the end-of-row counters run meanwhile
             return command(0.0, 0.0, "hold")
         if mem.unusable_since is not None and stamp - mem.unusable_since < mem.cfg.fallback_after_s:
             return command(0.0, 0.0, "hold")
@@ -362,6 +368,7 @@ class Topics2BB(_Leaf):
         mem.drive_decided = False
         if pose is not None and mem.row_ok:
             self._follow_row(row, pose, inp.stamp)
+            self._note_reach(row, pose)
         mem.frame_goal = self._frame_goal(row, pose) if mem.row_ok else None
         mem.last_stamp = inp.stamp
         self._count_absent(row, pose, inp.stamp)
@@ -428,14 +435,27 @@ class Topics2BB(_Leaf):
             return None
         return Pose2D(goal.x, goal.y, math.remainder(frame.heading, 2.0 * math.pi))
 
+    def _note_reach(self, row: RowResult, pose: Pose2D) -> None:
+        """Keep the along-row position of the farthest row point measured so far: how far the
+        row is known to go on (a camera loses the last trees metres before it reaches them)."""
+        mem = self.mem
+        if mem.row_frame is None or row.status not in (RowStatus.OK, RowStatus.ONE_SIDE) or not math.isfinite(row.reach):
+            return
+        along = mem.row_frame.to_row(pose.x + row.reach * math.cos(pose.yaw), pose.y + row.reach * math.sin(pose.yaw))[0]
+        mem.row_reach = along if mem.row_reach is None else max(mem.row_reach, along)
+
     def _count_absent(self, row: RowResult, pose: Pose2D | None, stamp: float) -> None:
         """Time and path length since the rows went out of view (end-of-row test)."""
-        mem = self.mem
+        mem, cfg = self.mem, self.mem.cfg
         if not mem.absent:
             mem.absent_since, mem.absent_distance, mem.absent_last_pose = None, 0.0, None
             return
         if mem.absent_since is None:
             mem.absent_since, mem.absent_distance = stamp, 0.0
+            mem.absent_needed = cfg.end_of_row_distance
+            if cfg.end_of_row_past_reach >= 0 and mem.row_reach is not None and mem.row_frame is not None and pose is not None:
+                ahead = mem.row_reach + cfg.end_of_row_past_reach - mem.row_frame.to_row(pose.x, pose.y)[0]
+                mem.absent_needed = max(mem.absent_needed, ahead)
         elif pose is not None and mem.absent_last_pose is not None:
             mem.absent_distance += math.hypot(pose.x - mem.absent_last_pose.x, pose.y - mem.absent_last_pose.y)
         mem.absent_last_pose = pose
@@ -474,7 +494,9 @@ class EndOfRow(_Leaf):
         if mem.absent_since is None:
             return Status.FAILURE
         elapsed = self.bb.stamp - mem.absent_since
-        if elapsed < cfg.end_of_row_time and mem.absent_distance < cfg.end_of_row_distance:
+        # both limits stretch alike when the row was seen to go on (MissionConfig.end_of_row_past_reach)
+        stretch = mem.absent_needed / cfg.end_of_row_distance if cfg.end_of_row_distance > 0 else 1.0
+        if elapsed < cfg.end_of_row_time * stretch and mem.absent_distance < mem.absent_needed:
             return Status.FAILURE
         mem.outcome = "end_of_row"
         mem.events.emit(self.bb.stamp, "end_of_row", absent_s=round(elapsed, 6), absent_m=round(mem.absent_distance, 6))

@@ -33,11 +33,39 @@ class SideMemory:
     last_right: Line | None = None
 
 
+@dataclass(frozen=True)
+class PairRule:
+    """When two clusters lie on one side of the rover and one line within ``max_angle_deg`` of
+    the heading, clear of the footprint (``half_length`` x ``half_width``), runs through both,
+    they are one border (rows.tracking: on): e.g. two trunks of one row, the other row out of
+    the camera's view, from a turned rover at a row entrance."""
+
+    max_angle_deg: float
+    half_length: float
+    half_width: float
+
+    def side_of(self, xy: np.ndarray, upper: np.ndarray, lower: np.ndarray) -> str | None:
+        """LEFT or RIGHT when the pair is one border on that side, else None."""
+        yu, yl = float(xy[upper, 1].mean()), float(xy[lower, 1].mean())
+        if (yu > 0) != (yl > 0):
+            return None
+        pts = np.take(xy, np.concatenate([upper, lower]), axis=0).astype(np.float64)
+        if np.ptp(pts[:, 0]) <= 1e-6:
+            return None
+        a, b = np.polyfit(pts[:, 0], pts[:, 1], 1)
+        if math.degrees(abs(math.atan(a))) > self.max_angle_deg:
+            return None
+        ends = (b - a * self.half_length, b + a * self.half_length)  # y at x = -hl, +hl
+        if yu > 0:
+            return LEFT if min(ends) >= self.half_width else None
+        return RIGHT if max(ends) <= -self.half_width else None
+
+
 @dataclass
 class Sides:
     left: np.ndarray  # indices of the kept points in the left cluster
     right: np.ndarray
-    how: str  # "two" | "many" | "hole" | "memory" | "trend" | "none"
+    how: str  # "two" | "many" | "hole" | "memory" | "pair" | "trend" | "none"
 
 
 def facing_border(xy: np.ndarray, row: np.ndarray, idx: np.ndarray, side: str) -> np.ndarray:
@@ -70,6 +98,7 @@ def assign_sides(
     hole_min_gap: float,
     hole_run_fraction: float,
     min_border_points: int,
+    pair_rule: PairRule | None = None,
 ) -> Sides:
     """Split the kept points into the left and right clusters (labels from ``grid.contours``)."""
     ids = np.flatnonzero(np.bincount(point_label, minlength=len(contours) + 1)[1:]) + 1
@@ -90,11 +119,12 @@ def assign_sides(
     mean_y = np.array([xy[c, 1].mean() for c in clusters])
     order = np.argsort(-mean_y, kind="stable")  # left (largest y) first
     if len(clusters) == 2:
-        return _two_sides(xy, clusters[order[0]], clusters[order[1]], memory)
+        return _two_sides(xy, clusters[order[0]], clusters[order[1]], memory, pair_rule)
     return _merge_into_extremes(clusters, [contours[k - 1] for k in ids], order)
 
 
-def _two_sides(xy: np.ndarray, upper: np.ndarray, lower: np.ndarray, memory: SideMemory) -> Sides:
+def _two_sides(xy: np.ndarray, upper: np.ndarray, lower: np.ndarray, memory: SideMemory,
+               pair_rule: PairRule | None = None) -> Sides:
     """Two clusters: the seed's left (larger y) and right, unless the previous frame's border
     lines put both nearer the same one; then both are that side (our addition). The rover moves
     centimetres between frames, so the nearer line is the better guess: at the end of a row, with
@@ -106,6 +136,11 @@ def _two_sides(xy: np.ndarray, upper: np.ndarray, lower: np.ndarray, memory: Sid
         if sides[0] == sides[1]:
             both, empty = np.sort(np.concatenate([upper, lower])), np.zeros(0, np.int64)
             return Sides(both, empty, "memory") if sides[0] == LEFT else Sides(empty, both, "memory")
+    elif pair_rule is not None:  # no fresh lines to go by: one border when the pair's geometry says so
+        side = pair_rule.side_of(xy, upper, lower)
+        if side is not None:
+            both, empty = np.sort(np.concatenate([upper, lower])), np.zeros(0, np.int64)
+            return Sides(both, empty, "pair") if side == LEFT else Sides(empty, both, "pair")
     return Sides(upper, lower, "two")
 
 

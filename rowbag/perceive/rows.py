@@ -102,6 +102,9 @@ class RowDetector:
             raise ConfigError(f"config section 'rows': {exc}") from None
         self.band = low_obstacles.Band.from_config(self.cfg, self.box.origin, self.box.resolution, reduce.VOXEL_OFFSET)
         self.weights = lines.Weights(self.cfg.weight_range, self.cfg.weight_width)
+        # rows.tracking: off keeps the thesis' two-contour rule (left and right by their y)
+        self.pair_rule = (borders.PairRule(self.cfg.max_line_angle_deg, self.cfg.footprint_half_length,
+                                           self.cfg.footprint_half_width) if self.cfg.tracking == "on" else None)
         self.state = self._new_state()
         self.last_step_ms: dict[str, float] = {}  # per-step wall time of the last call
 
@@ -130,6 +133,8 @@ class RowDetector:
         self.state.track.reset()
         if self.state.border_memory is not None:
             self.state.border_memory.reset()
+        # the side memory's lines were the ended track's: stale once it no longer updates them
+        self.state.memory = borders.SideMemory(self.state.memory.last_side)
 
     # ------------------------------------------------------------------------------ inputs
     def detect_depth(
@@ -432,7 +437,7 @@ class RowDetector:
         row = cell // box.shape[1]
         sides = borders.assign_sides(
             xy, row, labels.ravel()[cell], outlines, lit, sensor_xy, self.state.memory,
-            cfg.hole_min_gap, cfg.hole_run_fraction, cfg.min_border_points,
+            cfg.hole_min_gap, cfg.hole_run_fraction, cfg.min_border_points, self.pair_rule,
         )
         left_pts = np.take(xy, borders.facing_border(xy, row, sides.left, borders.LEFT), axis=0)
         right_pts = np.take(xy, borders.facing_border(xy, row, sides.right, borders.RIGHT), axis=0)
@@ -476,8 +481,9 @@ class RowDetector:
                              n_points=n_kept, debug=dbg)
         st.memory = borders.SideMemory(side, left, right)
         lane_left, lane_right = lines.choose_lane(*lines.with_margin(left, right, cfg.safety_margin), cfg.lane)
+        reach = max(float(p[:, 0].max()) for p, used in ((left_pts, has_l), (right_pts, has_r)) if used)
         return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right,
-                         width=st.width, n_points=n_kept, debug=dbg)
+                         width=st.width, n_points=n_kept, debug=dbg, reach=reach)
 
     def _border_fit(self, side: str, pts: np.ndarray, track: RowTrack | None) -> tuple[lines.BorderFit | None, str, bool]:
         """The robust fit of one border's points (started from the line the track predicts for
@@ -589,7 +595,9 @@ class RowDetector:
         side = borders.BOTH if n_acc == 2 else (LEFT if accepted.get(LEFT) else RIGHT if accepted.get(RIGHT) else None)
         st.memory = borders.SideMemory(side if side is not None else st.memory.last_side, left, right)
         lane_left, lane_right = lines.choose_lane(*lines.with_margin(left, right, cfg.safety_margin), cfg.lane)
-        return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right, **common)
+        reach = max((fits[k].x_hi for k in fits if accepted[k]), default=math.nan)
+        return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right,
+                         reach=reach, **common)
 
 
 __all__ = ["ReducedCloud", "RowDetector", "RowState"]
