@@ -159,6 +159,16 @@ def _locked_detector(cfg: RowsConfig, xyz: np.ndarray, t: np.ndarray) -> RowDete
     return det
 
 
+def _tracked(cfg: RowsConfig, frames: int) -> tuple[RowDetector, Scene, np.ndarray, np.ndarray]:
+    """A detector that tracked the straight VLP-16 row for ``frames`` frames, its scene and cloud."""
+    scene = vineyard(width=2.5, neighbours=False)
+    xyz, t = vlp16_cloud(scene)
+    det = RowDetector(cfg)
+    for k in range(frames):
+        det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    return det, scene, xyz, t
+
+
 def _drive(det: RowDetector, xyz: np.ndarray, t: np.ndarray, frames: int, step: float) -> list:
     return [det.detect(xyz, t, 0.5 + 0.1 * k, motion=Motion(step, 0.0, 0.0, 0.1, True)) for k in range(frames)]
 
@@ -188,11 +198,7 @@ def test_a_border_whose_fits_are_far_from_parallel_does_not_restart():
     """A border gated out because its fits, not the track, are wrong: fits 10 deg across the
     kept border (a branch pulling each fit) do not restart it."""
     cfg = RowsConfig()
-    scene = vineyard(width=2.5, neighbours=False)
-    xyz, t = vlp16_cloud(scene)
-    det = RowDetector(cfg)
-    for k in range(5):
-        det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    det, scene, xyz, t = _tracked(cfg, 5)
     skew = Scene((Wall(Line(math.tan(math.radians(10.0)), 1.25)), Wall(scene.right)), left=scene.left,
                  right=scene.right)
     xyz2, t2 = vlp16_cloud(skew)
@@ -401,11 +407,7 @@ def test_the_side_memory_forgets_the_lines_of_an_ended_track():
     """The side memory's lines decide which cluster is which border; once the track that set
     them has ended (coasted out), they no longer move with the rover and must not decide."""
     cfg = RowsConfig()
-    scene = vineyard(width=2.5, neighbours=False)
-    xyz, t = vlp16_cloud(scene)
-    det = RowDetector(cfg)
-    for k in range(3):
-        det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+    det, _, xyz, t = _tracked(cfg, 3)
     assert det.state.memory.last_left is not None and det.state.memory.last_side == "both"
     empty = np.zeros((0, 3), np.float32)
     stamps = np.arange(0.3, 0.3 + cfg.track_max_coast_s + 0.5, 0.1)

@@ -495,7 +495,7 @@ class EndOfRow(_Leaf):
             return Status.FAILURE
         elapsed = self.bb.stamp - mem.absent_since
         # both limits stretch alike when the row was seen to go on (MissionConfig.end_of_row_past_reach)
-        stretch = mem.absent_needed / cfg.end_of_row_distance if cfg.end_of_row_distance > 0 else 1.0
+        stretch = mem.absent_needed / cfg.end_of_row_distance  # > 0 (config_ranges)
         if elapsed < cfg.end_of_row_time * stretch and mem.absent_distance < mem.absent_needed:
             return Status.FAILURE
         mem.outcome = "end_of_row"

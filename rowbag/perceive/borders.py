@@ -19,6 +19,7 @@ import numpy as np
 
 from rowbag.perceive.grid import Shadow
 from rowbag.perceive.lines import median
+from rowbag.perceive.tracking import through_footprint
 from rowbag.types import Line
 
 LEFT, RIGHT, BOTH = "left", "right", "both"
@@ -55,10 +56,8 @@ class PairRule:
         a, b = np.polyfit(pts[:, 0], pts[:, 1], 1)
         if math.degrees(abs(math.atan(a))) > self.max_angle_deg:
             return None
-        ends = (b - a * self.half_length, b + a * self.half_length)  # y at x = -hl, +hl
-        if yu > 0:
-            return LEFT if min(ends) >= self.half_width else None
-        return RIGHT if max(ends) <= -self.half_width else None
+        side = LEFT if yu > 0 else RIGHT
+        return None if through_footprint(Line(float(a), float(b)), side, self.half_length, self.half_width) else side
 
 
 @dataclass
@@ -134,14 +133,18 @@ def _two_sides(xy: np.ndarray, upper: np.ndarray, lower: np.ndarray, memory: Sid
     if memory.last_left is not None and memory.last_right is not None:
         sides = [_nearer_line(np.take(xy, c, axis=0), memory) for c in (upper, lower)]  # ~10x xy[c]
         if sides[0] == sides[1]:
-            both, empty = np.sort(np.concatenate([upper, lower])), np.zeros(0, np.int64)
-            return Sides(both, empty, "memory") if sides[0] == LEFT else Sides(empty, both, "memory")
+            return _both_on(sides[0], upper, lower, "memory")
     elif pair_rule is not None:  # no fresh lines to go by: one border when the pair's geometry says so
         side = pair_rule.side_of(xy, upper, lower)
         if side is not None:
-            both, empty = np.sort(np.concatenate([upper, lower])), np.zeros(0, np.int64)
-            return Sides(both, empty, "pair") if side == LEFT else Sides(empty, both, "pair")
+            return _both_on(side, upper, lower, "pair")
     return Sides(upper, lower, "two")
+
+
+def _both_on(side: str, upper: np.ndarray, lower: np.ndarray, how: str) -> Sides:
+    """Both clusters as the one border on ``side``."""
+    both, empty = np.sort(np.concatenate([upper, lower])), np.zeros(0, np.int64)
+    return Sides(both, empty, how) if side == LEFT else Sides(empty, both, how)
 
 
 def _nearer_line(xy: np.ndarray, memory: SideMemory) -> str:
