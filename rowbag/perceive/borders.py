@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from rowbag.perceive.grid import Shadow
-from rowbag.perceive.lines import median
+from rowbag.perceive.lines import is_misaligned, median
 from rowbag.perceive.tracking import through_footprint
 from rowbag.types import Line
 
@@ -54,10 +54,10 @@ class PairRule:
         if np.ptp(pts[:, 0]) <= 1e-6:
             return None
         a, b = np.polyfit(pts[:, 0], pts[:, 1], 1)
-        if math.degrees(abs(math.atan(a))) > self.max_angle_deg:
+        line, side = Line(float(a), float(b)), (LEFT if yu > 0 else RIGHT)
+        if is_misaligned(line, self.max_angle_deg) or through_footprint(line, side, self.half_length, self.half_width):
             return None
-        side = LEFT if yu > 0 else RIGHT
-        return None if through_footprint(Line(float(a), float(b)), side, self.half_length, self.half_width) else side
+        return side
 
 
 @dataclass
