@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rowbag.config import NmpcConfig
-from rowbag.control import compiled
+from rowbag.control import compiled, ocp
 from rowbag.control.nmpc import NmpcController
 from rowbag.types import Line
 
@@ -24,7 +24,7 @@ def cache(tmp_path, monkeypatch):
 
 
 @pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler")
-def test_compiled_nlp_gives_the_interpreted_commands_bit_for_bit(cache):
+def test_compiled_nlp_gives_the_interpreted_commands_bit_for_bit(cache, monkeypatch):
     interpreted, fast = NmpcController(CFG), NmpcController(CFG, compiled="on")
     interpreted.warm_up(full=False)
     fast.warm_up(full=False)
@@ -39,10 +39,26 @@ def test_compiled_nlp_gives_the_interpreted_commands_bit_for_bit(cache):
         assert (a.v, a.w, a.objective, a.iterations) == (b.v, b.w, b.objective, b.iterations)
         assert np.array_equal(a.controls, b.controls)
         last = (a.v, a.w)
-    again = NmpcController(CFG, compiled="cached")  # a later process: loaded from the cache
+    reference = NmpcController(CFG).solve(LEFT, RIGHT, OBSTACLES, (0.3, 0.0))
+    # a later process: the NLPs come straight from the cached libraries, never built symbolically
+    monkeypatch.setattr(ocp, "_fatrop_nlp", lambda *a: pytest.fail("built symbolically"))
+    again = NmpcController(CFG, compiled="cached")
     again.warm_up(full=False)
     r = again.solve(LEFT, RIGHT, OBSTACLES, (0.3, 0.0))
-    assert r.v == NmpcController(CFG).solve(LEFT, RIGHT, OBSTACLES, (0.3, 0.0)).v
+    assert (r.v, r.w, r.objective, r.iterations) == (reference.v, reference.w, reference.objective, reference.iterations)
+
+
+@pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler")
+def test_an_unloadable_cached_library_is_built_symbolically_with_a_warning(cache, monkeypatch):
+    monkeypatch.setattr(compiled, "warnings", compiled.WarningCounter())
+    cache.mkdir(parents=True)
+    key = compiled.nlp_key(CFG, 0, CFG.solver)
+    (cache / f"{key}.so").write_bytes(b"not a library")
+    c = NmpcController(CFG, compiled="cached")
+    prob = c.problem(0)
+    assert compiled.warnings.counts.get("compile:load", 0) >= 1
+    assert c.solve(LEFT, RIGHT, None, (0.3, 0.0)).v == NmpcController(CFG).solve(LEFT, RIGHT, None, (0.3, 0.0)).v
+    assert prob.per_step == 0
 
 
 def test_cached_mode_never_compiles(cache):
@@ -85,12 +101,14 @@ def test_sample_bag_replays_byte_identical_with_compiled_nlps(cache, tmp_path, m
     assert warm.wait_compiled(120)
     bag = SAMPLE_DATA / "straight_vlp16.mcap"
     loaded = []
-    load = compiled.CompiledNlps._load
-    monkeypatch.setattr(compiled.CompiledNlps, "_load", lambda self, p, k: loaded.append(load(self, p, k)) or loaded[-1])
+    load = compiled.CompiledNlps.prebuilt
+    monkeypatch.setattr(compiled.CompiledNlps, "prebuilt",
+                        lambda self, *a: loaded.append((self.mode, load(self, *a))) or loaded[-1][1])
     out = {}
     for mode in ("off", "on"):
         cfg.replay = dataclasses.replace(cfg.replay, nmpc_compile=mode)
         replay_bag(bag, tmp_path / mode, cfg, timings=False, progress=False, pipeline="off")
         out[mode] = [(tmp_path / mode / f).read_bytes() for f in ("frames.csv", "replay.mcap", "events.jsonl")]
-    assert loaded and all(loaded)  # the "on" replay solved with the compiled NLPs
+    on = [p for mode, p in loaded if mode == "on"]
+    assert on and all(p is not None for p in on)  # the "on" replay solved with the compiled NLPs
     assert out["on"] == out["off"]

@@ -27,7 +27,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import casadi as ca
 
@@ -82,6 +82,20 @@ class CompiledNlps:
         self._pending: dict[str, Any] = {}  # key -> Problem still interpreted, its library on the way
         self._queued: list[tuple[str, Any]] = []  # compiled one at a time (~10-15 s of one CPU each)
         self._next_poll = 0.0
+
+    def prebuilt(self, per_step: int, plugin: str, build: Callable[[str], Any]) -> Any | None:
+        """``build(library)`` for the NLP's cached library (no symbolic build: at start-up that
+        is most of the NMPC's time), None when the cache has none or it does not load."""
+        if self.mode == "off":
+            return None
+        lib = cache_dir() / f"{nlp_key(dataclasses.replace(self.cfg, solver=plugin), per_step, plugin)}.so"
+        if not lib.exists():
+            return None
+        try:
+            return build(str(lib))
+        except RuntimeError as exc:  # an unloadable library: built symbolically, interpreted
+            warnings.warn("compile:load", f"NMPC: cannot load the compiled NLP {lib} ({exc}); interpreted".splitlines()[0])
+            return None
 
     def attach(self, problem: Any, per_step: int, plugin: str) -> None:
         """Use the cached library for ``problem`` (built by ocp.build) if there is one, else

@@ -238,8 +238,12 @@ class NmpcController:
         solver = solver or self.cfg.solver
         key = (solver, per_step)
         if key not in self._problems:
-            self._problems[key] = build(dataclasses.replace(self.cfg, solver=solver), per_step)
-            self._compiled.attach(self._problems[key], per_step, solver)
+            cfg = dataclasses.replace(self.cfg, solver=solver)
+            prob = self._compiled.prebuilt(per_step, solver, lambda lib: build(cfg, per_step, library=lib))
+            if prob is None:
+                prob = build(cfg, per_step)
+                self._compiled.attach(prob, per_step, solver)
+            self._problems[key] = prob
         self._compiled.poll()
         return self._problems[key]
 

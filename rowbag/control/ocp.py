@@ -66,19 +66,22 @@ def _params(cfg: NmpcConfig, K: int):
     return p, obj.Lanes(p[0], p[1], p[2], p[3]), (p[4], p[5]), ox, oy
 
 
-def build(cfg: NmpcConfig, per_step: int) -> Problem:
-    """The NLP for ``cfg.solver`` with ``per_step`` obstacle slots per step."""
+def build(cfg: NmpcConfig, per_step: int, library: str | None = None) -> Problem:
+    """The NLP for ``cfg.solver`` with ``per_step`` obstacle slots per step; ``library``: its
+    functions from that compiled library (rowbag.control.compiled), without building them
+    symbolically (most of a cached start-up's NMPC time)."""
     if cfg.solver == "fatrop":
-        return _build_fatrop(cfg, per_step)
+        return _build_fatrop(cfg, per_step, library)
     if cfg.solver == "ipopt":
-        return _build_generic(cfg, per_step)
+        return _build_generic(cfg, per_step, library)
     raise ValueError(f"unknown NMPC solver {cfg.solver!r} (ipopt | fatrop)")
 
 
 # ---------------------------------------------------------------------------------- generic
 
 
-def _build_generic(cfg: NmpcConfig, K: int) -> Problem:
+def _generic_nlp(cfg: NmpcConfig, K: int) -> dict:
+    """The symbolic NLP of the generic layout (casadi nlpsol's x, p, f, g)."""
     n = cfg.horizon
     nu, nx = NU * n, NX * n
     z = ca.SX.sym("z", nu + nx + n)
@@ -93,8 +96,14 @@ def _build_generic(cfg: NmpcConfig, K: int) -> Problem:
         dy = ca.repmat(Xf[1, :], K, 1) - oy
         g.append(ca.vec(cfg.obstacle_radius**2 - dx * dx - dy * dy - ca.repmat(S.T, K, 1)))
     f = obj.objective(X, U, u_last, lanes, weights_of(cfg, K > 0)) + cfg.slack_weight * ca.sum1(S)
+    return {"x": z, "p": p, "f": f, "g": ca.vertcat(*g)}
+
+
+def _build_generic(cfg: NmpcConfig, K: int, library: str | None = None) -> Problem:
+    n = cfg.horizon
+    nu, nx = NU * n, NX * n
     options = _ipopt_options(cfg)
-    solver = ca.nlpsol("nmpc", "ipopt", {"x": z, "p": p, "f": f, "g": ca.vertcat(*g)}, options)
+    solver = ca.nlpsol("nmpc", "ipopt", library if library is not None else _generic_nlp(cfg, K), options)
 
     def pack(U, X, S, _u_last=None):
         return np.concatenate([np.asarray(U).T.ravel(), np.asarray(X).T.ravel(), np.asarray(S)])
@@ -132,27 +141,45 @@ def _ipopt_options(cfg: NmpcConfig) -> dict:
 _NXA, _NUA = 7, 3  # augmented state (x, y, q0, q3, s, v_prev, w_prev), control (v, w, sigma)
 
 
-def _build_fatrop(cfg: NmpcConfig, K: int) -> Problem:
+def _fatrop_nlp(cfg: NmpcConfig, K: int) -> dict:
+    """The symbolic NLP of the stage-wise layout (casadi nlpsol's x, p, f, g), in fatrop's order
+    per stage: x_k, u_k; the gap constraint x_{k+1} - F(x_k, u_k) first."""
     n = cfg.horizon
     w = weights_of(cfg, K > 0)
     p, lanes, u_last, ox, oy = _params(cfg, K)
     F = rk4_function(cfg.dt)
     xs = [ca.SX.sym(f"x{k}", _NXA) for k in range(n + 1)]
     us = [ca.SX.sym(f"u{k}", _NUA) for k in range(n)]
-    z, g, lbg, ubg, lbx, ubx, ng = [], [], [], [], [], [], []
+    z, g = [], []
     f = 0
     for k in range(n + 1):
         x = xs[k]
         z.append(x)
-        if k < n:  # fatrop order per stage: x_k, u_k; gap constraint x_{k+1} - F(x_k, u_k) first
+        if k < n:
             u = us[k]
             z.append(u)
             f += obj.stage_cost(x, lanes, w) + w.k_lin * (u[0] - x[5]) ** 2 + w.k_ang * (u[1] - x[6]) ** 2
             g.append(xs[k + 1] - ca.vertcat(F(x[:4], u[:2]), u[2], u[0], u[1]))
-            lbg += [0.0] * _NXA
-            ubg += [0.0] * _NXA
         if k == 0:  # x_0 = (0, 0, 1, 0, 0, v_last, w_last)
             g.append(x - ca.vertcat(ca.DM(IDENTITY_STATE), 0, u_last[0], u_last[1]))
+        else:
+            if K:
+                dx, dy = x[0] - ox[:, k - 1], x[1] - oy[:, k - 1]
+                g.append(cfg.obstacle_radius**2 - dx * dx - dy * dy - x[4])
+            f += cfg.slack_weight * x[4]
+        if k == n:
+            f += obj.terminal_cost(x, lanes, w)
+    return {"x": ca.vertcat(*z), "p": p, "f": f, "g": ca.vertcat(*g)}
+
+
+def _build_fatrop(cfg: NmpcConfig, K: int, library: str | None = None) -> Problem:
+    n = cfg.horizon
+    lbg, ubg, lbx, ubx, ng = [], [], [], [], []  # in _fatrop_nlp's order of z and g
+    for k in range(n + 1):
+        if k < n:
+            lbg += [0.0] * _NXA
+            ubg += [0.0] * _NXA
+        if k == 0:
             lbg += [0.0] * _NXA
             ubg += [0.0] * _NXA
             lbx += [-INF] * _NXA
@@ -160,19 +187,14 @@ def _build_fatrop(cfg: NmpcConfig, K: int) -> Problem:
             ng.append(_NXA)
         else:
             if K:
-                dx, dy = x[0] - ox[:, k - 1], x[1] - oy[:, k - 1]
-                g.append(cfg.obstacle_radius**2 - dx * dx - dy * dy - x[4])
                 lbg += [-INF] * K
                 ubg += [0.0] * K
             ng.append(K)
             lbx += [-INF] * 4 + [0.0] + [-INF] * 2
             ubx += [INF] * _NXA
-            f += cfg.slack_weight * x[4]
         if k < n:
             lbx += [cfg.v_min, -cfg.w_max, 0.0]
             ubx += [cfg.v_max, cfg.w_max, INF]
-        else:
-            f += obj.terminal_cost(x, lanes, w)
     opts = {
         "structure_detection": "manual",
         "N": n,
@@ -187,7 +209,7 @@ def _build_fatrop(cfg: NmpcConfig, K: int) -> Problem:
             "mu_init": 1e-3 if cfg.warm_start else 0.1,
         },
     }
-    solver = ca.nlpsol("nmpc", "fatrop", {"x": ca.vertcat(*z), "p": p, "f": f, "g": ca.vertcat(*g)}, opts)
+    solver = ca.nlpsol("nmpc", "fatrop", library if library is not None else _fatrop_nlp(cfg, K), opts)
     stride = _NXA + _NUA
 
     def pack(U, X, S, u_last_v):
