@@ -108,6 +108,7 @@ class RowsConfig:
     track_gate: float = 13.8  # squared Mahalanobis distance of a border fit (chi2, 2 dof, 99.9 %)
     track_max_coast_s: float = 1.0  # s; lines predicted this long without an accepted border
     track_reinit_frames: int = 8  # frames in a row with every border gated out: start a new track
+    track_direction_hold_m: float = 5.0  # m; a track running ahead is not replaced by a fit steeper than max_line_angle_deg (this long after it ended; 0: off) (docs/defaults.md)
     track_restart_border_m: float = 1.5  # m driven with one border gated out in each frame it was measured (the other kept): restart it (0 = off)
     track_heading_per_m: float = 0.02  # rad/sqrt(m); row-direction random walk along the row
     track_heading_per_s: float = 0.03  # rad/s; yaw that odometry misses

@@ -264,6 +264,7 @@ HELP: dict[str, tuple[str, str, str]] = {
     'rows.track_gate': ('Squared Mahalanobis distance beyond which a border fit is rejected against the tracked lines (chi2 2 dof, 99.9 %)', '', ROWBAG),
     'rows.track_max_coast_s': ('Longest time the tracked lines are predicted without an accepted border', 's', ROWBAG),
     'rows.track_reinit_frames': ('Frames in a row with every measured border gated out before a new track starts', 'frames', ROWBAG),
+    'rows.track_direction_hold_m': ('Row tracking: driven after a track running ahead ended, fits steeper than max_line_angle_deg do not start a new one (0 = off)', 'm', ROWBAG),
     'rows.track_restart_border_m': ('Row tracking: driven with one border gated out in each frame, the other kept, before it restarts beside the kept one (0 = off)', 'm', ROWBAG),
     'rows.track_heading_per_m': ('Row-direction random walk along the row', 'rad/sqrt(m)', ROWBAG),
     'rows.track_heading_per_s': ('Yaw rate the motion estimate (odometry) misses', 'rad/s', ROWBAG),

@@ -32,6 +32,7 @@ RANGES: dict[str, str] = {
     "rows.level_max_tilt_deg": "(0, 90)",
     "rows.track_border_memory_behind": "[0, 100]",
     "rows.track_restart_border_m": "[0, 1000]",
+    "rows.track_direction_hold_m": "[0, 1000]",
     "rows.max_height": "[-100, 100]",
     "rows.min_x": "[-1000, 1000]",
     "rows.outlier_neighbors": "[1, 1000]",

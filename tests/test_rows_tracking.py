@@ -430,3 +430,71 @@ def test_reach_is_how_far_ahead_the_row_was_measured(tracking):
     ending = RowDetector(cfg).detect(*vlp16_cloud(vineyard(neighbours=False, left_gaps=end, right_gaps=end)), 0.0)
     assert ending.status is RowStatus.OK and ending.reach == pytest.approx(3.0, abs=0.1)
     assert math.isnan(RowDetector(cfg).detect(np.zeros((0, 3), np.float32), np.eye(4), 0.0).reach)
+
+
+@pytest.mark.parametrize("hold_m", [5.0, 0.0])
+def test_a_row_seen_ahead_is_not_replaced_by_lines_across_it(hold_m):
+    """The rover tracked a straight row and has not turned (odometry); then only lines 70 deg
+    across it are seen (one canopy, trees of a grid in a diagonal): they do not start a new
+    track while the lost track's direction is held (``track_direction_hold_m``); off (0), the
+    thesis' ``misaligned`` follows."""
+    cfg = RowsConfig(track_direction_hold_m=hold_m)
+    det = RowDetector(cfg)
+    still = Motion(0.0, 0.0, 0.0, 0.1, True)
+    xyz, t = vlp16_cloud(vineyard(width=2.5, neighbours=False))
+    for k in range(5):
+        assert det.detect(xyz, t, 0.1 * k, motion=still).status is RowStatus.OK
+    xyz2, t2 = vlp16_cloud(vineyard(width=2.5, yaw_deg=70.0, neighbours=False))
+    n = cfg.track_reinit_frames + int(cfg.track_max_coast_s / 0.1) + 5
+    res = [det.detect(xyz2, t2, 0.5 + 0.1 * k, motion=still) for k in range(n)]
+    statuses = {r.status for r in res}
+    if hold_m > 0:
+        assert RowStatus.MISALIGNED not in statuses and res[-1].status is RowStatus.NO_ROW
+        assert "across the row the last track followed" in res[-1].reason
+    else:
+        assert res[-1].status is RowStatus.MISALIGNED
+
+
+def test_lines_across_the_row_count_once_the_rover_turned_or_drove_on():
+    """The held direction turns with the rover: turned 70 deg towards the crop, the lines across
+    are the row's (``misaligned``, the thesis' fallback); driven farther than
+    ``track_direction_hold_m``, the lost direction is forgotten."""
+    cfg = RowsConfig()
+    xyz, t = vlp16_cloud(vineyard(width=2.5, neighbours=False))
+    xyz2, t2 = vlp16_cloud(vineyard(width=2.5, yaw_deg=70.0, neighbours=False))
+    empty = np.zeros((0, 3), np.float32)
+    for turn, dx in ((math.radians(70.0) / 10, 0.0), (0.0, 0.6)):
+        det = RowDetector(cfg)
+        for k in range(5):
+            det.detect(xyz, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+        for k in range(5, 5 + int(cfg.track_max_coast_s / 0.1) + 2):  # nothing seen: the track ends
+            det.detect(empty, t, 0.1 * k, motion=Motion(0.0, 0.0, 0.0, 0.1, True))
+        assert not det.state.track.active and det.state.track.lost_direction == pytest.approx(0.0, abs=0.05)
+        for k in range(10):  # turning on the spot, or driving on 6 m
+            det.detect(empty, t, 2.0 + 0.1 * k, motion=Motion(dx, 0.0, turn, 0.1, True))
+        assert det.detect(xyz2, t2, 3.0, motion=Motion(0.0, 0.0, 0.0, 0.1, True)).status is RowStatus.MISALIGNED
+
+
+def test_a_border_fit_seeks_the_tracked_row_past_the_next_row_seen_through_its_gaps():
+    """A border's points hold its own canopy edge (gappy, rough) and as many of the next row's,
+    seen through the gaps 2 m farther out: the median residual scale spans both, so the
+    M-estimate lies between them (`not a line`); from the tracked line with a fixed scale the
+    biweight keeps the near row."""
+    rng = np.random.default_rng(5)
+    x_near, x_far = rng.uniform(0.5, 4.5, 40), rng.uniform(0.5, 4.5, 40)
+    x = np.concatenate([x_near, x_far])
+    y = np.concatenate([-1.25 + rng.normal(0.0, 0.1, x_near.size), -3.25 + rng.normal(0.0, 0.08, x_far.size)])
+    w = 1.0 / (1.0 + 0.3 * np.hypot(x, y))
+    cfg = RowsConfig()
+    plain = robust_fit(x, y, w, cfg.fit_scale_floor, start=Line(0.0, -1.4))
+    assert plain.sigma > cfg.max_border_sigma  # the case: rejected as "not a line" before
+    near = robust_fit(x, y, w, cfg.fit_scale_floor, start=Line(0.0, -1.4), scale=cfg.max_border_sigma)
+    assert abs(near.line.b + 1.25) < 0.05 and slope_err_deg(near.line, Line(0.0, -1.25)) < SLOPE_TOL_DEG
+    assert near.sigma < 0.12 and near.n_inliers == pytest.approx(x_near.size, abs=3)
+    # in the detector: the tracked right border takes that fit; without a track nothing is "nearest"
+    det, _, _, _ = _tracked(cfg, 3)
+    pts = np.column_stack([x, y]).astype(np.float32)
+    fit, why, _ = det._border_fit("right", pts, det.state.track)
+    assert fit is not None and why == "" and abs(fit.line.b + 1.25) < 0.05, why
+    fit, why, _ = det._border_fit("right", pts, None)
+    assert fit is None and "scatter" in why

@@ -228,14 +228,20 @@ def _median(v: np.ndarray) -> float:
     return float(np.partition(v, k)[k])
 
 
+TUKEY_C = 4.685  # Tukey's biweight constant (95 % efficiency at the normal distribution)
+
+
 def robust_fit(x: np.ndarray, y: np.ndarray, w: np.ndarray, scale_floor: float, iterations: int = 8,
-               start: Line | None = None, tukey_c: float = 4.685) -> BorderFit:
+               start: Line | None = None, tukey_c: float = TUKEY_C, scale: float | None = None) -> BorderFit:
     """Weighted M-estimate of y = a x + b: iteratively re-weighted least squares with Tukey's
     biweight on the residuals (scale: 1.4826 x median |residual|, at least ``scale_floor``), the
     prior weights ``w`` (range, width) multiplied in, until the line moves less than 0.1 mm.
     Starts from ``start`` (e.g. the tracked prediction) or a Theil-Sen estimate, so a few stray
     points in the corridor get weight 0 instead of a say in the slope. ``cov`` is the weighted
-    least-squares covariance at the final weights."""
+    least-squares covariance at the final weights. ``scale``: a fixed residual scale instead
+    (with ``start``: the biweight then seeks the line nearest the start, ignoring a second
+    structure more than ``tukey_c`` x ``scale`` away), the reported scale being that of the
+    points within its support."""
     x, y, w = x.astype(np.float64), y.astype(np.float64), w.astype(np.float64)
     xx, xy = x * x, x * y
     line = start if start is not None else _theil_sen_start(x, y, w)
@@ -243,7 +249,7 @@ def robust_fit(x: np.ndarray, y: np.ndarray, w: np.ndarray, scale_floor: float, 
     sigma, rw = scale_floor, w
     for _ in range(iterations):
         r = y - (a * x + b)
-        sigma = max(1.4826 * _median(np.abs(r)), scale_floor)
+        sigma = scale if scale is not None else max(1.4826 * _median(np.abs(r)), scale_floor)
         u = r * (1.0 / (tukey_c * sigma))
         u = np.clip(1.0 - u * u, 0.0, None)
         rw = w * (u * u)
@@ -260,6 +266,9 @@ def robust_fit(x: np.ndarray, y: np.ndarray, w: np.ndarray, scale_floor: float, 
             break
     line = Line(a, b)
     r = y - (a * x + b)
+    if scale is not None:
+        near = np.abs(r) < tukey_c * scale
+        sigma = max(1.4826 * _median(np.abs(r[near])), scale_floor) if near.any() else scale
     inl = np.abs(r) <= 2.5 * sigma
     # covariance of the weighted fit with unit-mean weights: sigma^2 (X^T W X)^-1
     wn = rw * (max(np.count_nonzero(rw), 1) / max(float(rw.sum()), 1e-12))

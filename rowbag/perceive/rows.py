@@ -122,7 +122,7 @@ class RowDetector:
             curvature_sigma=c.track_curvature_sigma,
         )
         memory = BorderMemory(c.track_border_memory_behind, c.voxel_size) if c.track_border_memory_behind > 0 else None
-        return RowState(width=c.width_init, track=RowTrack(noise, c.width_init, c.track_gate, c.track_keep_width), border_memory=memory)
+        return RowState(width=c.width_init, track=RowTrack(noise, c.width_init, c.track_gate, c.track_keep_width, c.track_direction_hold_m), border_memory=memory)
 
     def reset(self) -> None:
         self.state = self._new_state()
@@ -485,6 +485,10 @@ class RowDetector:
         return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right,
                          width=st.width, n_points=n_kept, debug=dbg, reach=reach)
 
+    def _runs_ahead(self, direction: float) -> bool:
+        """A row direction (rad, rover frame) within max_line_angle_deg of the heading."""
+        return abs(math.remainder(direction, math.pi)) <= math.radians(self.cfg.max_line_angle_deg)
+
     def _border_fit(self, side: str, pts: np.ndarray, track: RowTrack | None) -> tuple[lines.BorderFit | None, str, bool]:
         """The robust fit of one border's points (started from the line the track predicts for
         them), or None and why it is no row line; the flag: it is a row line that ends behind
@@ -496,6 +500,12 @@ class RowDetector:
         w = self.weights.of(x, y)
         start = track.predicted_fit(side, lines.curve_gains(x, w)) if track is not None else None
         fit = lines.robust_fit(x, y, w, cfg.fit_scale_floor, start=start)
+        if fit.sigma > cfg.max_border_sigma and start is not None:
+            # two structures in one border's points (its canopy, and the next row through a gap):
+            # the median scale spans both; seek the one nearest the tracked line instead
+            near = lines.robust_fit(x, y, w, cfg.fit_scale_floor, start=start, scale=cfg.max_border_sigma)
+            if near.sigma <= cfg.max_border_sigma:
+                fit = near
         if fit.inliers < cfg.min_inlier_fraction:
             return None, f"{side}: not a line ({fit.inliers:.0%} inliers)", False
         span = fit.x_hi - fit.x_lo
@@ -531,6 +541,12 @@ class RowDetector:
             elif why:
                 reasons.append(why)
                 behind += ends_behind
+        if fits and not track.active and track.lost_direction is not None and self._runs_ahead(track.lost_direction):
+            # the track that ended ran ahead and the rover has not turned since (odometry): a fit
+            # steeper than max_line_angle_deg is a cross-row alignment or one canopy, not the row
+            for side in [k for k in fits if lines.is_misaligned(fits[k].line, cfg.max_line_angle_deg)]:
+                reasons.append(f"{side}: across the row the last track followed")
+                del fits[side]
         if not fits and behind and behind == len(reasons):  # the rows end behind the rover: nothing ahead
             self._reset_track()
             return RowResult(stamp, RowStatus.EMPTY, width=track.width, n_points=n_kept, debug=dbg,
@@ -549,7 +565,12 @@ class RowDetector:
                         if not accepted[k]]
             stale = [k for k in fits if not accepted[k] and cfg.track_restart_border_m > 0
                      and track.gated_out_for(k) >= cfg.track_restart_border_m]
-            if fits and not any(accepted.values()) and track.rejected_frames >= cfg.track_reinit_frames:
+            # fits steeper than max_line_angle_deg do not replace a track that runs ahead (as above)
+            fresh = {k: f for k, f in fits.items() if not (
+                cfg.track_direction_hold_m > 0.0 and self._runs_ahead(float(track.s[0]))
+                and lines.is_misaligned(f.line, cfg.max_line_angle_deg))}
+            if fresh and not any(accepted.values()) and track.rejected_frames >= cfg.track_reinit_frames:
+                fits = fresh
                 track.start(fits)  # the measurements have disagreed with the track for too long
                 accepted = dict.fromkeys(fits, True)
                 reasons.append("new track")

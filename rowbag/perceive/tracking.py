@@ -168,8 +168,14 @@ class RowTrack:
     """The EKF. ``predict`` once per frame, then ``update`` with the border fits that passed the
     plausibility checks; ``lines()`` are the tracked borders."""
 
-    def __init__(self, noise: TrackNoise, width_init: float, gate: float, keep_width: bool = True) -> None:
+    def __init__(self, noise: TrackNoise, width_init: float, gate: float, keep_width: bool = True,
+                 direction_hold_m: float = 0.0) -> None:
         self.noise = noise
+        self.direction_hold_m = direction_hold_m
+        # row direction (rad, rover frame) of the last ended track, turned with the motion since, for
+        # direction_hold_m of driving; None: no track ended, or it is forgotten
+        self.lost_direction: float | None = None
+        self.lost_driven = 0.0  # m driven since that track ended
         self.width_init = width_init
         self.keep_width = keep_width
         self.learned_width: float | None = None  # the width an earlier track measured (keep_width)
@@ -194,14 +200,18 @@ class RowTrack:
             self.s is not None and other.s is not None and np.array_equal(self.s, other.s))
         return (same_s and np.array_equal(self.P, other.P) and self.noise == other.noise
                 and (self.width_init, self.gate, self.coast_s, self.rejected_frames, self.odometer, self.gated_since,
-                     self.last_stamp, self.edge_sigma, self.keep_width, self.learned_width)
+                     self.last_stamp, self.edge_sigma, self.keep_width, self.learned_width, self.direction_hold_m,
+                     self.lost_direction, self.lost_driven)
                 == (other.width_init, other.gate, other.coast_s, other.rejected_frames, other.odometer, other.gated_since,
-                    other.last_stamp, other.edge_sigma, other.keep_width, other.learned_width))
+                    other.last_stamp, other.edge_sigma, other.keep_width, other.learned_width, other.direction_hold_m,
+                    other.lost_direction, other.lost_driven))
 
     __hash__ = None  # type: ignore[assignment]  # mutable state
 
     def reset(self) -> None:
         self._remember_width()
+        if self.s is not None and self.direction_hold_m > 0.0:
+            self.lost_direction, self.lost_driven = float(self.s[0]), 0.0
         self.s, self.coast_s, self.rejected_frames = None, 0.0, 0
         self.edge_sigma, self.gated_since, self.odometer = {}, {}, 0.0
 
@@ -238,6 +248,10 @@ class RowTrack:
 
     def predict(self, m: Motion) -> None:
         if self.s is None:
+            if self.lost_direction is not None:
+                self.lost_driven += abs(m.dx)
+                self.lost_direction = (math.remainder(self.lost_direction - m.dyaw, 2 * math.pi)
+                                       if self.lost_driven <= self.direction_hold_m else None)
             return
         n = self.noise
         base, f = _moved(self.s, m)
@@ -274,6 +288,7 @@ class RowTrack:
             self.s[2] = z[1] - (0.5 if side == LEFT else -0.5) * width
         self._correct(meas)
         self.coast_s, self.rejected_frames, self.gated_since = 0.0, 0, {}
+        self.lost_direction = None
 
     def restart_border(self, side: str, fit: BorderFit) -> bool:
         """Start one border again from its fit, keeping the other one: the kept border's tracked
