@@ -542,8 +542,8 @@ class RowDetector:
                 reasons.append(why)
                 behind += ends_behind
         if fits and not track.active and track.lost_direction is not None and self._runs_ahead(track.lost_direction):
-            # the track that ended ran ahead and the rover has not turned since (odometry): a fit
-            # steeper than max_line_angle_deg is a cross-row alignment or one canopy, not the row
+            # the track that ended still runs ahead (its direction turned with the motion since):
+            # a fit steeper than max_line_angle_deg is one canopy or trees lined up across rows
             for side in [k for k in fits if lines.is_misaligned(fits[k].line, cfg.max_line_angle_deg)]:
                 reasons.append(f"{side}: across the row the last track followed")
                 del fits[side]
