@@ -485,9 +485,15 @@ class RowDetector:
         return RowResult(stamp, status, left=left, right=right, lane_left=lane_left, lane_right=lane_right,
                          width=st.width, n_points=n_kept, debug=dbg, reach=reach)
 
-    def _runs_ahead(self, direction: float) -> bool:
-        """A row direction (rad, rover frame) within max_line_angle_deg of the heading."""
-        return abs(math.remainder(direction, math.pi)) <= math.radians(self.cfg.max_line_angle_deg)
+    def _across_the_row(self, fits: dict[str, lines.BorderFit], direction: float | None) -> list[str]:
+        """The sides whose fit is steeper than max_line_angle_deg while the row direction of a
+        track (rad, rover frame; None: none) runs within that angle of the heading: one canopy,
+        or trees lined up across the rows, not the row (rows.track_direction_hold_m)."""
+        cfg = self.cfg
+        if direction is None or cfg.track_direction_hold_m <= 0.0 or (
+                abs(math.remainder(direction, math.pi)) > math.radians(cfg.max_line_angle_deg)):
+            return []
+        return [k for k, f in fits.items() if lines.is_misaligned(f.line, cfg.max_line_angle_deg)]
 
     def _border_fit(self, side: str, pts: np.ndarray, track: RowTrack | None) -> tuple[lines.BorderFit | None, str, bool]:
         """The robust fit of one border's points (started from the line the track predicts for
@@ -541,10 +547,8 @@ class RowDetector:
             elif why:
                 reasons.append(why)
                 behind += ends_behind
-        if fits and not track.active and track.lost_direction is not None and self._runs_ahead(track.lost_direction):
-            # the track that ended still runs ahead (its direction turned with the motion since):
-            # a fit steeper than max_line_angle_deg is one canopy or trees lined up across rows
-            for side in [k for k in fits if lines.is_misaligned(fits[k].line, cfg.max_line_angle_deg)]:
+        if fits and not track.active:  # the track that ended, its direction turned with the motion since
+            for side in self._across_the_row(fits, track.lost_direction):
                 reasons.append(f"{side}: across the row the last track followed")
                 del fits[side]
         if not fits and behind and behind == len(reasons):  # the rows end behind the rover: nothing ahead
@@ -565,17 +569,15 @@ class RowDetector:
                         if not accepted[k]]
             stale = [k for k in fits if not accepted[k] and cfg.track_restart_border_m > 0
                      and track.gated_out_for(k) >= cfg.track_restart_border_m]
-            # fits steeper than max_line_angle_deg do not replace a track that runs ahead (as above)
-            fresh = {k: f for k, f in fits.items() if not (
-                cfg.track_direction_hold_m > 0.0 and self._runs_ahead(float(track.s[0]))
-                and lines.is_misaligned(f.line, cfg.max_line_angle_deg))}
-            if fresh and not any(accepted.values()) and track.rejected_frames >= cfg.track_reinit_frames:
-                fits = fresh
-                track.start(fits)  # the measurements have disagreed with the track for too long
-                accepted = dict.fromkeys(fits, True)
-                reasons.append("new track")
-                if memory is not None:  # points kept along the old track are not this one's
-                    memory.reset()
+            if fits and not any(accepted.values()) and track.rejected_frames >= cfg.track_reinit_frames:
+                across = self._across_the_row(fits, float(track.s[0]))
+                if len(across) < len(fits):  # the measurements have disagreed with the track for too long
+                    fits = {k: f for k, f in fits.items() if k not in across}
+                    track.start(fits)
+                    accepted = dict.fromkeys(fits, True)
+                    reasons.append("new track")
+                    if memory is not None:  # points kept along the old track are not this one's
+                        memory.reset()
             elif stale and any(accepted.values()) and track.restart_border(stale[0], fits[stale[0]]):
                 # one border gated out frame after frame while the other keeps the track, and its
                 # fit parallel to that one: the angle between the borders or the width locked
