@@ -88,12 +88,17 @@ class CompiledNlps:
         is most of the NMPC's time), None when the cache has none or it does not load."""
         if self.mode == "off":
             return None
-        lib = cache_dir() / f"{nlp_key(dataclasses.replace(self.cfg, solver=plugin), per_step, plugin)}.so"
+        return self._open(nlp_key(dataclasses.replace(self.cfg, solver=plugin), per_step, plugin), build)
+
+    def _open(self, key: str, make: Callable[[str], Any]) -> Any | None:
+        """``make(path)`` of the cached library ``key``; None when there is none or it does not
+        load (e.g. truncated by a full disk: the NLP stays interpreted, with a warning)."""
+        lib = cache_dir() / f"{key}.so"
         if not lib.exists():
             return None
         try:
-            return build(str(lib))
-        except RuntimeError as exc:  # an unloadable library: built symbolically, interpreted
+            return make(str(lib))
+        except RuntimeError as exc:
             warnings.warn("compile:load", f"NMPC: cannot load the compiled NLP {lib} ({exc}); interpreted".splitlines()[0])
             return None
 
@@ -135,14 +140,10 @@ class CompiledNlps:
         return not (self._pending or self._queued)
 
     def _load(self, problem: Any, key: str) -> bool:
-        lib = cache_dir() / f"{key}.so"
-        if not lib.exists():
+        solver = self._open(key, lambda lib: ca.nlpsol(problem.solver.name(), problem.plugin, lib, problem.options))
+        if solver is None:
             return False
-        try:
-            problem.solver = ca.nlpsol(problem.solver.name(), problem.plugin, str(lib), problem.options)
-        except RuntimeError as exc:  # an unloadable library (e.g. truncated by a full disk): interpreted
-            warnings.warn("compile:load", f"NMPC: cannot load the compiled NLP {lib} ({exc}); interpreted".splitlines()[0])
-            return False
+        problem.solver = solver
         return True
 
     def _start(self, problem: Any, key: str) -> bool:
